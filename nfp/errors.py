@@ -1,0 +1,36 @@
+"""User-facing errors.
+
+Everything the user can cause (a bad file, a bad option, an unusable capture) raises an
+:class:`NfpError`. The command line prints its message as one line and exits non-zero;
+anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class NfpError(Exception):
+    """Base class of errors caused by input or configuration, not by a bug."""
+
+
+class InputError(NfpError):
+    """A file (or in-memory input) that cannot be used, with the reason.
+
+    Args:
+        path: the offending file, or ``None`` for in-memory data.
+        problem: what is wrong, as a short phrase.
+    """
+
+    def __init__(self, path: str | Path | None, problem: str) -> None:
+        self.path = None if path is None else Path(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}" if self.path is not None else problem)
+
+
+class ConfigError(NfpError):
+    """An option that does not exist or has an unusable value."""
+
+
+class PluginError(NfpError):
+    """A plugin that cannot be loaded or does not follow the plugin spec."""
