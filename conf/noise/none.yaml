@@ -1,0 +1,2 @@
+# Ideal captures, no hand-held noise.
+name: none

@@ -1,0 +1,8 @@
+# Relation map, 'exact' variant (ours): gain K_L K_theta^3, albedo-invariant on flat samples.
+name: exact
+kl: auto  # nominal | centre | auto (centre when the window is unsaturated, else nominal)
+window: 1
+threshold: 0.95
+eps: 1.0e-4
+clip_level: 0.99
+min_unsaturated: 0.5

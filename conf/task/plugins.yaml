@@ -1,0 +1,2 @@
+# List every registered plugin with its kind and source.
+name: plugins

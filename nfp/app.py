@@ -1,0 +1,67 @@
+"""The pure entry point behind ``python -m nfp``: ``run(cfg)`` dispatches to a task."""
+
+from __future__ import annotations
+
+import logging
+import random
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from nfp import plugins, registry
+from nfp.errors import ConfigError, NfpError
+from nfp.io import atomic_write
+
+log = logging.getLogger("nfp")
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={name} was asked for, but torch sees no CUDA device")
+    return torch.device(name)
+
+
+def save_resolved_config(cfg: DictConfig, out_dir: Path) -> Path:
+    """Write ``config_resolved.yaml`` (interpolations resolved) into the run directory."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dest = out_dir / "config_resolved.yaml"
+    with atomic_write(dest) as tmp:
+        tmp.write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    return dest
+
+
+def run(cfg: DictConfig, out_dir: str | Path) -> Any:
+    """Run the task ``cfg.task.name`` with outputs in ``out_dir``.
+
+    Discovers plugins (also ``cfg.plugin_dirs``), seeds every RNG with ``cfg.seed``,
+    saves and logs the resolved config, then calls the task function
+    ``task(cfg, out_dir) -> result``.
+    """
+    out_dir = Path(out_dir)
+    plugins.discover(cfg.plugin_dirs)
+    task = registry.get("task", cfg.task.name)
+    seed_everything(cfg.seed)
+    save_resolved_config(cfg, out_dir)
+    log.info("resolved config:\n%s", OmegaConf.to_yaml(cfg, resolve=True))
+    return task(cfg, out_dir)
+
+
+def run_cli(cfg: DictConfig, out_dir: str | Path) -> Any:
+    """:func:`run` for the command line: user errors become one line and exit code 2."""
+    try:
+        return run(cfg, out_dir)
+    except NfpError as exc:
+        print(f"nfp: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

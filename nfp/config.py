@@ -1,0 +1,53 @@
+"""Structured-config schemas, registered in Hydra's ConfigStore.
+
+The primary config ``conf/config.yaml`` starts from ``nfp_schema``, so Hydra rejects an
+override of a key that does not exist (``capture.nearr=3`` names ``nearr``). Plugin
+groups (``relation``, ``noise``, ``material``, ``task``) are open mappings whose ``name``
+picks the registry entry; their other keys are the plugin's constructor parameters and
+are checked against its signature when it is built (:meth:`nfp.registry.Registry.build`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+
+
+@dataclass
+class CaptureConfig:
+    """Capture geometry and exposure (distances in half-sample-widths)."""
+
+    near: float = 2.414  # h_N: near-field flash/camera height
+    far: float = 10.0  # h_F: far-field height
+    resolution: int = 256  # pixels per side of the material square
+    lamp_intensity: float = 16.0  # E of the flash
+    gamma: float = 2.2  # encoding gamma of LDR captures
+    exposure_ratio: float = 1.0  # exposure of the near shot / exposure of the far shot
+
+
+@dataclass
+class InputConfig:
+    """Files a task reads (each task documents which it uses)."""
+
+    maps: str | None = None  # five-panel PNG or folder of maps
+    resize: bool = False  # resample maps smaller than capture.resolution instead of failing
+
+
+@dataclass
+class NfpConfig:
+    task: Any = field(default_factory=lambda: {"name": "demo"})
+    capture: CaptureConfig = field(default_factory=CaptureConfig)
+    input: InputConfig = field(default_factory=InputConfig)
+    material: Any = field(default_factory=lambda: {"name": "procedural"})
+    relation: Any = field(default_factory=lambda: {"name": "exact"})
+    noise: Any = field(default_factory=lambda: {"name": "handheld"})
+    seed: int = 0  # seeds python, numpy and torch for the run
+    device: str = "cpu"  # cpu | cuda | auto
+    albedo_gamma: float = 1.0  # decode stored diffuse/specular with x^gamma at load time
+    plugin_dirs: list[str] = field(default_factory=list)  # extra plugin folders
+
+
+def register_configs() -> None:
+    ConfigStore.instance().store(name="nfp_schema", node=NfpConfig)

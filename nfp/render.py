@@ -1,0 +1,154 @@
+"""Differentiable Cook-Torrance/GGX point-light renderer (CONVENTIONS sections 1 and 3).
+
+All functions are batched torch, differentiable, dtype- and device-agnostic. Surface
+points are the pixel grid of the sample square on z = 0; a light or camera position is
+given per batch item.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from nfp.svbrdf import SVBRDF, normalize
+
+ROUGHNESS_FLOOR = 0.05
+DOT_EPS = 1e-12
+DEFAULT_LAMP_INTENSITY = 16.0
+
+
+def pixel_grid(
+    height: int, width: int, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu"
+) -> Tensor:
+    """Surface positions of the pixel grid, ``(1, 3, H, W)``.
+
+    Pixel (i, j) sits at x = -1 + 2j/(W-1), y = 1 - 2i/(H-1), z = 0 (end points
+    included; row 0 is the top edge y = +1).
+    """
+    ys = torch.linspace(1.0, -1.0, height, dtype=dtype, device=device)
+    xs = torch.linspace(-1.0, 1.0, width, dtype=dtype, device=device)
+    y, x = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([x, y, torch.zeros_like(x)]).unsqueeze(0)
+
+
+def _positions(p: Tensor | tuple[float, float, float], batch: int, like: Tensor) -> Tensor:
+    """Light or camera positions as ``(B, 3, 1, 1)`` from ``(3,)``, ``(B, 3)`` or a tuple."""
+    p = torch.as_tensor(p, dtype=like.dtype, device=like.device)
+    if p.dim() == 1:
+        p = p.unsqueeze(0).expand(batch, 3)
+    if p.shape != (batch, 3):
+        raise ValueError(f"positions must be (3,) or (B={batch}, 3), got {tuple(p.shape)}")
+    return p.view(batch, 3, 1, 1)
+
+
+def dot(a: Tensor, b: Tensor) -> Tensor:
+    """Channel dot product clamped to at least ``DOT_EPS``, ``(B, 1, H, W)``."""
+    return (a * b).sum(dim=1, keepdim=True).clamp_min(DOT_EPS)
+
+
+def ggx_alpha(r: Tensor) -> Tensor:
+    """GGX alpha = max(r, 0.05)^2."""
+    return r.clamp_min(ROUGHNESS_FLOOR) ** 2
+
+
+def ggx_distribution(n_dot_h: Tensor, alpha: Tensor) -> Tensor:
+    """GGX normal distribution D = alpha^2 / (pi ((n.h)^2 (alpha^2 - 1) + 1)^2)."""
+    a2 = alpha * alpha
+    return a2 / (math.pi * (n_dot_h * n_dot_h * (a2 - 1) + 1) ** 2)
+
+
+def smith_g1(c: Tensor, alpha: Tensor) -> Tensor:
+    """Schlick-Smith G1(c) = c / (c (1 - k) + k), k = alpha / 2."""
+    k = alpha / 2
+    return c / (c * (1 - k) + k)
+
+
+def fresnel_schlick(s: Tensor, v_dot_h: Tensor) -> Tensor:
+    """UE4 Schlick Fresnel: s + (1 - s) 2^((-5.55473 v.h - 6.98316) v.h)."""
+    return s + (1 - s) * torch.pow(2.0, (-5.55473 * v_dot_h - 6.98316) * v_dot_h)
+
+
+def cook_torrance(
+    n: Tensor, d: Tensor, r: Tensor, s: Tensor, l: Tensor, v: Tensor  # noqa: E741
+) -> Tensor:
+    """BRDF value f = d/pi + D G F / (4 (n.l)(n.v)).
+
+    Args:
+        n: unit normals ``(B, 3, H, W)``; d, s: ``(B, 3, H, W)``; r: ``(B, 1, H, W)``.
+        l, v: unit light and view directions ``(B, 3, H, W)``.
+
+    Returns:
+        f, ``(B, 3, H, W)``.
+    """
+    h = normalize(l + v)
+    n_l, n_v, n_h, v_h = dot(n, l), dot(n, v), dot(n, h), dot(v, h)
+    alpha = ggx_alpha(r)
+    spec = (
+        ggx_distribution(n_h, alpha)
+        * smith_g1(n_l, alpha)
+        * smith_g1(n_v, alpha)
+        * fresnel_schlick(s, v_h)
+        / (4 * n_l * n_v)
+    )
+    return d / math.pi + spec
+
+
+def render(
+    svbrdf: SVBRDF,
+    light_pos: Tensor | tuple[float, float, float],
+    camera_pos: Tensor | tuple[float, float, float],
+    lamp_intensity: float = DEFAULT_LAMP_INTENSITY,
+) -> Tensor:
+    """Linear radiance I = E f (n.l) / |p_l - x|^2 of a point light, not clipped.
+
+    Args:
+        svbrdf: maps ``(B, C, H, W)``.
+        light_pos, camera_pos: ``(3,)`` or ``(B, 3)`` world positions.
+        lamp_intensity: E.
+
+    Returns:
+        ``(B, 3, H, W)`` linear radiance.
+    """
+    b, h, w = svbrdf.shape
+    x = pixel_grid(h, w, svbrdf.dtype, svbrdf.device)
+    to_light = _positions(light_pos, b, svbrdf.n) - x
+    to_cam = _positions(camera_pos, b, svbrdf.n) - x
+    dist2 = (to_light * to_light).sum(dim=1, keepdim=True)
+    l, v = normalize(to_light), normalize(to_cam)  # noqa: E741
+    f = cook_torrance(svbrdf.n, svbrdf.d, svbrdf.r, svbrdf.s, l, v)
+    return lamp_intensity * f * dot(svbrdf.n, l) / dist2
+
+
+def colocated(
+    svbrdf: SVBRDF,
+    position: Tensor | tuple[float, float, float],
+    lamp_intensity: float = DEFAULT_LAMP_INTENSITY,
+) -> Tensor:
+    """Render with the flash and the camera at the same ``position`` (``(3,)`` or ``(B, 3)``)."""
+    return render(svbrdf, position, position, lamp_intensity)
+
+
+def capture(
+    svbrdf: SVBRDF, distance: float, lamp_intensity: float = DEFAULT_LAMP_INTENSITY
+) -> Tensor:
+    """Ideal co-located capture from (0, 0, distance), linear and unclipped, ``(B, 3, H, W)``."""
+    return colocated(svbrdf, (0.0, 0.0, float(distance)), lamp_intensity)
+
+
+def capture_pair(
+    svbrdf: SVBRDF, near: float, far: float, lamp_intensity: float = DEFAULT_LAMP_INTENSITY
+) -> tuple[Tensor, Tensor]:
+    """Ideal near- and far-field captures ``(B, 3, H, W)`` each, linear and unclipped."""
+    return capture(svbrdf, near, lamp_intensity), capture(svbrdf, far, lamp_intensity)
+
+
+def to_ldr(radiance: Tensor, gamma: float = 2.2) -> Tensor:
+    """Captured LDR pixel values: clip to [0, 1], then gamma-encode."""
+    return radiance.clamp(0, 1) ** (1.0 / gamma)
+
+
+def from_ldr(pixels: Tensor, gamma: float = 2.2) -> Tensor:
+    """Decode gamma-encoded LDR pixel values to linear: x^gamma."""
+    return pixels.clamp(0, 1) ** gamma

@@ -1,0 +1,3 @@
+"""Built-in tasks (``task=NAME``), registered in the ``task`` registry on import."""
+
+from nfp.tasks import demo, list_plugins, render  # noqa: F401

@@ -1,0 +1,55 @@
+"""Pictures for people: labelled contact sheets of images and maps."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+Tile = tuple[str, np.ndarray]
+
+
+def display(x: Tensor | np.ndarray) -> np.ndarray:
+    """A displayable float image ``(H, W, 3)`` in [0, 1] from ``(1|3, H, W)`` or ``(1, C, H, W)``."""
+    if isinstance(x, Tensor):
+        x = x.detach().float().cpu()
+        if x.dim() == 4:
+            x = x[0]
+        x = x.permute(1, 2, 0).numpy()
+    x = np.asarray(x, dtype=np.float32)
+    if x.ndim == 2:
+        x = x[..., None]
+    if x.shape[2] == 1:
+        x = np.repeat(x, 3, axis=2)
+    return np.clip(x, 0, 1)
+
+
+def robust_normalize(x: Tensor, lo_pct: float = 1.0, hi_pct: float = 99.0) -> Tensor:
+    """Stretch ``x`` so that its ``lo_pct``..``hi_pct`` percentiles span [0, 1]."""
+    flat = x.detach().flatten().float()
+    lo, hi = torch.quantile(flat, lo_pct / 100), torch.quantile(flat, hi_pct / 100)
+    return ((x - lo) / (hi - lo).clamp_min(1e-12)).clamp(0, 1)
+
+
+def contact_sheet(rows: list[list[Tile]], tile: int = 256, label_height: int = 22) -> np.ndarray:
+    """A grid of labelled tiles as an RGB float image in [0, 1].
+
+    Args:
+        rows: rows of (label, image) pairs; images are ``(H, W, 3)`` floats in [0, 1]
+            (see :func:`display`), resized to ``tile`` pixels wide.
+        tile: tile width in pixels.
+    """
+    cols = max(len(r) for r in rows)
+    cell_h = tile + label_height
+    sheet = np.ones((cell_h * len(rows), tile * cols, 3), np.float32) * 0.12
+    for i, row in enumerate(rows):
+        for j, (label, img) in enumerate(row):
+            img = display(img)
+            h = max(1, round(img.shape[0] * tile / img.shape[1]))
+            img = cv2.resize(img, (tile, min(h, tile)), interpolation=cv2.INTER_AREA)
+            y0, x0 = i * cell_h, j * tile
+            sheet[y0 + label_height : y0 + label_height + img.shape[0], x0 : x0 + tile] = img
+            cv2.putText(sheet, label, (x0 + 4, y0 + label_height - 6), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.5, (1.0, 1.0, 1.0), 1, cv2.LINE_AA)
+    return sheet
