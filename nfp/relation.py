@@ -65,7 +65,7 @@ def flat_cosines(
     dtype: torch.dtype = torch.float32,
     device: torch.device | str = "cpu",
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """cos_N, cos_F and cos_N - cos_F for a flat sample lit from (0, 0, h), each ``(1, 1, H, W)``.
+    """cos_N, cos_F and cos_F - cos_N for a flat sample lit from (0, 0, h), each ``(1, 1, H, W)``.
 
     Args:
         grid: ``convention`` uses the pixel grid of CONVENTIONS section 1; ``reference``
@@ -74,7 +74,7 @@ def flat_cosines(
 
     The difference uses the conjugate form rho^2 (1/h_N^2 - 1/h_F^2) / (L_N L_F (L_N + L_F))
     with L = sqrt(1 + rho^2 / h^2), which stays accurate near the centre where the two
-    cosines are almost equal.
+    cosines are almost equal. It is >= 0 when h_N < h_F.
     """
     if grid == "convention":
         ys = torch.linspace(1.0, -1.0, height, dtype=torch.float64)
@@ -149,7 +149,8 @@ class RelationExtractor:
     implement :meth:`relation_map`.
 
     Args:
-        kl: K_L estimate, ``nominal``, ``centre`` or ``auto`` (see :func:`estimate_kl`).
+        kl: K_L estimate, ``nominal``, ``centre`` or ``auto`` (see :func:`estimate_kl`);
+            ``None`` takes the variant's ``default_kl``.
         window: side of the central window used for K_L (1 = the centre pixel).
         threshold: over-exposure threshold of the mask M_R (RGB max of the near or the
             gained far image).
@@ -161,16 +162,18 @@ class RelationExtractor:
 
     theta_power: int = 1
     grid: str = "convention"
+    default_kl: str = "centre"
 
     def __init__(
         self,
-        kl: str = "centre",
+        kl: str | None = None,
         window: int = 1,
         threshold: float = 0.95,
         eps: float = 1e-4,
         clip_level: float = 0.99,
         min_unsaturated: float = 0.5,
     ) -> None:
+        kl = self.default_kl if kl is None else kl
         if kl not in KL_MODES:
             raise ConfigError(f"relation.kl must be one of {', '.join(KL_MODES)}, got '{kl}'")
         if window < 1:
@@ -192,20 +195,20 @@ class RelationExtractor:
         """
         _check_pair(near, far)
         _, _, h, w = near.shape
-        cos_n, cos_f, cos_diff = flat_cosines(h, w, h_near, h_far, self.grid, near.dtype,
+        cos_n, cos_f, cos_gap = flat_cosines(h, w, h_near, h_far, self.grid, near.dtype,
                                               near.device)
         nominal = (h_far / h_near) ** 2 * exposure_ratio
         k_l = estimate_kl(near, far, self.kl, nominal, self.window, self.clip_level,
                           self.min_unsaturated)
         k_theta = cos_n / cos_f
         gain = k_l.view(-1, 1, 1, 1) * k_theta**self.theta_power
-        relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_diff)
+        relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_gap)
         mask = self.over_exposure(near, self.mask_gain(k_l, gain) * far)
         return RelationResult(relation, relation_log, mask, k_l, k_theta, gain)
 
     def relation_map(
         self, near: Tensor, far: Tensor, gain: Tensor, cos_n: Tensor, cos_f: Tensor,
-        cos_diff: Tensor,
+        cos_gap: Tensor,
     ) -> tuple[Tensor, Tensor]:
         """R_M and its log-compressed copy, each ``(B, 1, H, W)``.
 
@@ -213,7 +216,7 @@ class RelationExtractor:
         |I_N - gain I_F| / max(cos_N |cos_N - cos_F|, eps).
         """
         diff = (near.mean(1, keepdim=True) - gain * far.mean(1, keepdim=True)).abs()
-        relation = diff / (cos_n * cos_diff.abs()).clamp_min(self.eps)
+        relation = diff / (cos_n * cos_gap.abs()).clamp_min(self.eps)
         return relation, torch.log1p(relation)
 
     def mask_gain(self, k_l: Tensor, gain: Tensor) -> Tensor:

@@ -16,6 +16,4 @@ class ExactRelation(RelationExtractor):
     """Albedo-invariant relation map; K_L ``auto`` by default (survives a saturated centre)."""
 
     theta_power = 3
-
-    def __init__(self, kl: str = "auto", **kwargs) -> None:
-        super().__init__(kl=kl, **kwargs)
+    default_kl = "auto"

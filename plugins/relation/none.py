@@ -19,7 +19,7 @@ class NoRelation(RelationExtractor):
 
     def relation_map(
         self, near: Tensor, far: Tensor, gain: Tensor, cos_n: Tensor, cos_f: Tensor,
-        cos_diff: Tensor,
+        cos_gap: Tensor,
     ) -> tuple[Tensor, Tensor]:
         zero = torch.zeros_like(near[:, :1])
         return zero, zero.clone()

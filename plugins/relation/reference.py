@@ -35,9 +35,9 @@ class ReferenceRelation(RelationExtractor):
 
     def relation_map(
         self, near: Tensor, far: Tensor, gain: Tensor, cos_n: Tensor, cos_f: Tensor,
-        cos_diff: Tensor,
+        cos_gap: Tensor,
     ) -> tuple[Tensor, Tensor]:
-        coeff = -cos_diff / cos_n  # (cos_F - cos_N) / cos_N
+        coeff = cos_gap / cos_n  # (cos_F - cos_N) / cos_N
         coeff = (coeff / coeff.amax()).clamp_min(FLOOR)
         diff = ((gain * far).clamp(0, 1) - near).abs().mean(1, keepdim=True)
         relation = diff / coeff
