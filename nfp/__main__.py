@@ -41,7 +41,7 @@ def main() -> None:
         raise SystemExit(2) from None
     override = plugins.search_path_override(config_dirs)
     if override:
-        sys.argv.append(override)
+        sys.argv.insert(1, override)
     _hydra_main()
 
 

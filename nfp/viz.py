@@ -42,14 +42,17 @@ def contact_sheet(rows: list[list[Tile]], tile: int = 256, label_height: int = 2
     """
     cols = max(len(r) for r in rows)
     cell_h = tile + label_height
-    sheet = np.ones((cell_h * len(rows), tile * cols, 3), np.float32) * 0.12
+    sheet = np.full((cell_h * len(rows), tile * cols, 3), 30, np.uint8)
     for i, row in enumerate(rows):
         for j, (label, img) in enumerate(row):
             img = display(img)
-            h = max(1, round(img.shape[0] * tile / img.shape[1]))
-            img = cv2.resize(img, (tile, min(h, tile)), interpolation=cv2.INTER_AREA)
+            h = min(tile, max(1, round(img.shape[0] * tile / img.shape[1])))
+            img = cv2.resize(img, (tile, h), interpolation=cv2.INTER_AREA)
             y0, x0 = i * cell_h, j * tile
-            sheet[y0 + label_height : y0 + label_height + img.shape[0], x0 : x0 + tile] = img
+            sheet[y0 + label_height : y0 + label_height + h, x0 : x0 + tile] = np.round(
+                img * 255
+            ).astype(np.uint8)
+            # OpenCV draws text on 8-bit images only.
             cv2.putText(sheet, label, (x0 + 4, y0 + label_height - 6), cv2.FONT_HERSHEY_SIMPLEX,
-                        0.5, (1.0, 1.0, 1.0), 1, cv2.LINE_AA)
-    return sheet
+                        0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    return sheet.astype(np.float32) / 255

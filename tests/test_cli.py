@@ -1,0 +1,189 @@
+"""Command-line tests: ``python -m nfp`` in a subprocess, as a user runs it."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nfp.io import read_image, write_png
+from tests.test_plugins import write_fake_distribution, write_plugin_dir
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def nfp(*args: str, cwd: Path | None = None, env: dict | None = None,
+        ) -> subprocess.CompletedProcess:
+    full_env = {**os.environ, "PYTHONPATH": str(REPO), **(env or {})}
+    return subprocess.run([sys.executable, "-m", "nfp", *args], capture_output=True, text=True,
+                          cwd=cwd or REPO, env=full_env, timeout=300)
+
+
+def assert_clean_failure(res: subprocess.CompletedProcess, *needles: str) -> None:
+    assert res.returncode != 0
+    err = res.stderr.strip().splitlines()
+    assert "Traceback" not in res.stderr, res.stderr
+    assert err and err[-1].startswith("nfp: error:"), res.stderr
+    for needle in needles:
+        assert needle in err[-1], (needle, err[-1])
+
+
+RENDER_OUTPUTS = ["near.exr", "far.exr", "near.png", "far.png", "relation.exr", "mask.png",
+                  "preview.png", "maps/normal.png", "maps/diffuse.png", "maps/roughness.png",
+                  "maps/specular.png"]
+
+
+def test_render_shared_file(deschaintre_files, tmp_path):
+    out = tmp_path / "out"
+    res = nfp("task=render", f"input.maps='{deschaintre_files[0]}'", f"hydra.run.dir={out}")
+    assert res.returncode == 0, res.stderr
+    for rel in RENDER_OUTPUTS:
+        assert (out / rel).is_file(), rel
+    assert (out / "config_resolved.yaml").is_file()
+    assert not list(out.glob(".staging-*"))
+    near, far = read_image(out / "near.exr"), read_image(out / "far.exr")
+    assert near.shape == far.shape == (256, 256, 3)
+    assert near.max() > 1.0  # linear, not clipped
+    assert read_image(out / "relation.exr").shape == (256, 256, 1)
+    assert read_image(out / "preview.png").shape[2] == 3
+    # The LDR capture is the clipped EXR with gamma 2.2.
+    ldr = read_image(out / "near.png")
+    np.testing.assert_allclose(ldr, np.clip(near, 0, 1) ** (1 / 2.2), atol=1e-4)
+
+
+def test_render_procedural_default_and_exact_centre(tmp_path):
+    out = tmp_path / "out"
+    res = nfp("task=render", "material.seed=3", "capture.resolution=65", f"hydra.run.dir={out}")
+    assert res.returncode == 0, res.stderr
+    near = read_image(out / "near.exr")
+    n = read_image(out / "maps/normal.png") * 2 - 1
+    d, r, s = (read_image(out / f"maps/{m}.png") for m in ("diffuse", "roughness", "specular"))
+    c = 32
+    if n[c, c, 2] > 0.9999:  # flat at the centre pixel: the closed form applies
+        alpha = max(float(r[c, c, 0]), 0.05) ** 2
+        want = 16 * (d[c, c] / math.pi + s[c, c] / (4 * math.pi * alpha**2)) / 2.414**2
+        np.testing.assert_allclose(near[c, c], want, rtol=5e-3)
+
+
+def test_demo_is_the_default(tmp_path):
+    out = tmp_path / "demo"
+    res = nfp(f"hydra.run.dir={out}", "capture.resolution=64")
+    assert res.returncode == 0, res.stderr
+    assert "outputs:" in res.stdout and (out / "preview.png").is_file()
+
+
+def test_a_run_never_overwrites_an_earlier_one(tmp_path):
+    out = tmp_path / "out"
+    assert nfp("task=render", "capture.resolution=32", f"hydra.run.dir={out}").returncode == 0
+    before = (out / "near.exr").read_bytes()
+    res = nfp("task=render", "capture.resolution=32", "material.seed=9", f"hydra.run.dir={out}")
+    assert_clean_failure(res, "already exists from an earlier run")
+    assert (out / "near.exr").read_bytes() == before
+
+
+@pytest.mark.parametrize("case", ["missing", "truncated", "four_panels", "too_small"])
+def test_bad_inputs_fail_with_one_clear_line(case, tmp_path):
+    gen = np.random.default_rng(0)
+    bad = tmp_path / f"{case};x.png"
+    panels = np.concatenate([gen.random((128, 128, 3))] * 5, axis=1)
+    if case == "truncated":
+        write_png(bad, panels)
+        bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 2])
+        needles = ("truncated",)
+    elif case == "four_panels":
+        write_png(bad, panels[:, : 4 * 128])
+        needles = ("5 square panels",)
+    elif case == "too_small":
+        write_png(bad, panels)
+        needles = ("smaller than capture.resolution=256", "input.resize=true")
+    else:
+        needles = ("no such file or folder",)
+    out = tmp_path / "out"
+    res = nfp("task=render", f"input.maps='{bad}'", f"hydra.run.dir={out}")
+    assert_clean_failure(res, str(bad), *needles)
+    for rel in RENDER_OUTPUTS:
+        assert not (out / rel).exists()
+
+
+def test_too_small_resized_on_request(tmp_path):
+    src = tmp_path / "small.png"
+    gen = np.random.default_rng(1)
+    normal = np.concatenate([gen.random((64, 64, 2)) * 0.2 + 0.4, np.ones((64, 64, 1))], axis=2)
+    write_png(src, np.concatenate([gen.random((64, 64, 3)), normal, *[gen.random((64, 64, 3))] * 3],
+                                  axis=1))
+    res = nfp("task=render", f"input.maps={src}", "input.resize=true", "capture.resolution=128",
+              f"hydra.run.dir={tmp_path / 'out'}")
+    assert res.returncode == 0, res.stderr
+    assert read_image(tmp_path / "out" / "near.exr").shape == (128, 128, 3)
+
+
+def test_typo_in_override_names_the_key(tmp_path):
+    res = nfp("capture.nearr=3", f"hydra.run.dir={tmp_path}")
+    assert res.returncode != 0 and "nearr" in res.stderr
+    res = nfp("relation.kll=auto", f"hydra.run.dir={tmp_path}")
+    assert res.returncode != 0 and "relation.kll" in res.stderr
+    # Forcing a new key past Hydra (+key) still fails, at the plugin's signature.
+    res = nfp("+relation.kll=auto", f"hydra.run.dir={tmp_path}")
+    assert_clean_failure(res, "kll", "relation=exact")
+
+
+def test_help_lists_the_groups():
+    res = nfp("--help")
+    assert res.returncode == 0
+    for group in ("task:", "capture:", "material:", "relation:", "noise:", "experiment:"):
+        assert group in res.stdout, group
+
+
+def test_experiment_overlay(tmp_path):
+    res = nfp("+experiment=real_setup", "--cfg", "job")
+    assert res.returncode == 0, res.stderr
+    assert "near: 4.0" in res.stdout and "window: 20" in res.stdout
+
+
+def test_plugin_folder_selectable_from_cli(tmp_path):
+    root = write_plugin_dir(tmp_path / "myplugins", "tmp_constant_cli")
+    out = tmp_path / "out"
+    res = nfp("task=render", "relation=tmp_constant_cli", f"plugin_dirs=[{root}]",
+              "capture.resolution=32", f"hydra.run.dir={out}")
+    assert res.returncode == 0, res.stderr
+    np.testing.assert_allclose(read_image(out / "relation.exr"), 0.25)
+    listing = nfp("task=plugins", f"plugin_dirs=[{root}]", f"hydra.run.dir={tmp_path / 'ls'}")
+    assert listing.returncode == 0, listing.stderr
+    line = next(x for x in listing.stdout.splitlines() if "tmp_constant_cli" in x)
+    assert line.split()[0] == "relation" and f"dir:{root.resolve()}" in line
+    # Also through the environment variable.
+    res = nfp("task=render", "relation=tmp_constant_cli", "capture.resolution=16",
+              f"hydra.run.dir={tmp_path / 'env'}", env={"NFP_PLUGIN_DIRS": str(root)})
+    assert res.returncode == 0, res.stderr
+
+
+def test_installed_entry_point_plugin_selectable_from_cli(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    write_fake_distribution(site, "nfp_fake_cli")
+    env = {"PYTHONPATH": os.pathsep.join([str(site), str(REPO)])}
+    listing = nfp("task=plugins", f"hydra.run.dir={tmp_path / 'ls'}", env=env)
+    assert listing.returncode == 0, listing.stderr
+    line = next(x for x in listing.stdout.splitlines() if "ep_shift" in x)
+    assert line.split()[:2] == ["noise", "ep_shift"] and "entrypoint:nfp_fake_cli:fake" in line
+    composed = nfp("noise=ep_shift", "noise.offset=0.3", "--cfg", "job", env=env)
+    assert composed.returncode == 0, composed.stderr
+    assert "name: ep_shift" in composed.stdout and "offset: 0.3" in composed.stdout
+
+
+def test_multirun_sweep_on_capture_distance(tmp_path):
+    sweep = tmp_path / "sweep"
+    res = nfp("-m", "task=render", "capture.resolution=16", "capture.far=6,8",
+              f"hydra.sweep.dir={sweep}")
+    assert res.returncode == 0, res.stderr
+    runs = sorted(p for p in sweep.iterdir() if p.is_dir())
+    assert [p.name for p in runs] == ["0", "1"]
+    fars = [float(read_image(p / "far.exr").mean()) for p in runs]
+    assert fars[0] > fars[1]  # the flash at 6 lights the sample more than at 8
+    for p in runs:
+        assert "far: " in (p / "config_resolved.yaml").read_text()

@@ -1,0 +1,65 @@
+"""The registry: register, duplicates, unknown names, building from config."""
+
+from __future__ import annotations
+
+import pytest
+
+from nfp import registry
+from nfp.errors import ConfigError
+from nfp.registry import DuplicatePluginError, Registry, UnknownPluginError
+
+
+def test_register_get_and_source():
+    reg = Registry("widget")
+
+    @reg.register("a")
+    class A:
+        def __init__(self, size: int = 1) -> None:
+            self.size = size
+
+    assert reg.get("a") is A
+    assert "a" in reg and len(reg) == 1
+    assert reg.entries()[0].source == "nfp"
+    with registry.plugin_source("dir:/somewhere"):
+        reg.register("b")(A)
+    assert {e.name: e.source for e in reg.entries()} == {"a": "nfp", "b": "dir:/somewhere"}
+
+
+def test_duplicate_name_fails():
+    reg = Registry("widget")
+    reg.register("a")(object)
+    with pytest.raises(DuplicatePluginError, match="widget 'a' is already registered"):
+        reg.register("a")(dict)
+
+
+def test_unknown_name_lists_known():
+    reg = Registry("widget")
+    reg.register("beta")(object)
+    reg.register("alpha")(object)
+    with pytest.raises(UnknownPluginError) as info:
+        reg.get("gamma")
+    assert str(info.value) == "unknown widget 'gamma'; known widget plugins: alpha, beta"
+    assert isinstance(info.value, KeyError)
+    with pytest.raises(UnknownPluginError, match="known kinds: task, registration"):
+        registry.registry("gizmo")
+
+
+def test_build_checks_parameters():
+    reg = Registry("widget")
+
+    @reg.register("a")
+    class A:
+        def __init__(self, size: int = 1, colour: str = "red") -> None:
+            self.size, self.colour = size, colour
+
+    assert reg.build({"name": "a", "size": 3}).size == 3
+    with pytest.raises(ConfigError, match=r"widget=a: .*'sise'.*parameters are: size, colour"):
+        reg.build({"name": "a", "sise": 3})
+    with pytest.raises(ConfigError, match="no 'name' key"):
+        reg.build({"size": 3})
+
+
+def test_all_kinds_of_the_issue_exist():
+    for kind in ("registration", "denoiser", "relation", "predictor", "baseline", "material",
+                 "dataset", "metric", "exporter", "noise", "task"):
+        assert registry.registry(kind).kind == kind
