@@ -100,7 +100,8 @@ def _add_config_dir(path: Path) -> None:
 
 def _load_folder(root: Path, source: str) -> None:
     # A stable module prefix per folder (hash() is salted per process).
-    tag = "builtin" if source == "builtin" else "dir_" + hashlib.sha1(str(root).encode()).hexdigest()[:10]
+    digest = hashlib.sha1(str(root).encode()).hexdigest()[:10]
+    tag = "builtin" if source == "builtin" else f"dir_{digest}"
     for kind_dir in sorted(p for p in root.iterdir() if p.is_dir()):
         if kind_dir.name.startswith(("_", ".")) or kind_dir.name == "conf":
             continue
@@ -125,7 +126,7 @@ def _load_file(file: Path, module_name: str, source: str) -> None:
     # Registered before execution: dataclasses and pickling look modules up by name.
     sys.modules[module_name] = module
     try:
-        with registry.plugin_source(source if source != "builtin" else "builtin"):
+        with registry.plugin_source(source):
             spec.loader.exec_module(module)
     except registry.DuplicatePluginError:
         sys.modules.pop(module_name, None)

@@ -71,7 +71,7 @@ def fresnel_schlick(s: Tensor, v_dot_h: Tensor) -> Tensor:
 
 
 def cook_torrance(
-    n: Tensor, d: Tensor, r: Tensor, s: Tensor, l: Tensor, v: Tensor  # noqa: E741
+    n: Tensor, d: Tensor, r: Tensor, s: Tensor, l: Tensor, v: Tensor
 ) -> Tensor:
     """BRDF value f = d/pi + D G F / (4 (n.l)(n.v)).
 
@@ -116,7 +116,7 @@ def render(
     to_light = _positions(light_pos, b, svbrdf.n) - x
     to_cam = _positions(camera_pos, b, svbrdf.n) - x
     dist2 = (to_light * to_light).sum(dim=1, keepdim=True)
-    l, v = normalize(to_light), normalize(to_cam)  # noqa: E741
+    l, v = normalize(to_light), normalize(to_cam)
     f = cook_torrance(svbrdf.n, svbrdf.d, svbrdf.r, svbrdf.s, l, v)
     return lamp_intensity * f * dot(svbrdf.n, l) / dist2
 

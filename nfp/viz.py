@@ -11,7 +11,7 @@ Tile = tuple[str, np.ndarray]
 
 
 def display(x: Tensor | np.ndarray) -> np.ndarray:
-    """A displayable float image ``(H, W, 3)`` in [0, 1] from ``(1|3, H, W)`` or ``(1, C, H, W)``."""
+    """A displayable float ``(H, W, 3)`` image in [0, 1] from ``(C, H, W)`` or ``(1, C, H, W)``."""
     if isinstance(x, Tensor):
         x = x.detach().float().cpu()
         if x.dim() == 4:

@@ -120,7 +120,7 @@ def test_entry_point_spec_violations(monkeypatch):
         pass
 
     mock_entry_points(monkeypatch, [FakeEntryPoint("empty", nothing)])
-    with pytest.raises(PluginError, match="entry point fake-dist:empty .* registered no plugins"):
+    with pytest.raises(PluginError, match=r"entry point fake-dist:empty .* registered no plugins"):
         plugins.discover()
 
     future = types.ModuleType("future_plugin")

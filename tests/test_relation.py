@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import torch
@@ -60,7 +62,7 @@ def test_relation_decreases_with_roughness(name):
     ex = extractor(name, kl="nominal")
     values = [float(ex(*flat_pair(0.3, r), H_N, H_F).relation[0, 0].numpy()[ring].mean())
               for r in np.linspace(0.3, 1.0, 8)]
-    assert all(a > b for a, b in zip(values, values[1:], strict=False)), values
+    assert all(a > b for a, b in itertools.pairwise(values)), values
 
 
 def test_exact_fully_rough_is_near_zero():

@@ -80,7 +80,7 @@ def test_helmholtz_reciprocity():
     n_items = 64
     n = _random_dirs(n_items, gen)
     n = normalize(n + torch.tensor([0, 0, 2.0], dtype=torch.float64).view(1, 3, 1, 1))
-    l, v = _random_dirs(n_items, gen), _random_dirs(n_items, gen)  # noqa: E741
+    l, v = _random_dirs(n_items, gen), _random_dirs(n_items, gen)
     d = torch.rand(n_items, 3, 1, 1, generator=gen, dtype=torch.float64)
     s = torch.rand(n_items, 3, 1, 1, generator=gen, dtype=torch.float64)
     r = torch.rand(n_items, 1, 1, 1, generator=gen, dtype=torch.float64)
@@ -99,7 +99,7 @@ def test_energy_bound_white_furnace():
                                                                              dtype=torch.float64)
     z = u1
     rr = torch.sqrt(1 - z**2)
-    l = torch.stack([rr * torch.cos(2 * math.pi * u2), rr * torch.sin(2 * math.pi * u2), z])  # noqa: E741
+    l = torch.stack([rr * torch.cos(2 * math.pi * u2), rr * torch.sin(2 * math.pi * u2), z])
     l = l.T.reshape(m, 3, 1, 1)
     v = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).view(1, 3, 1, 1).expand(m, 3, 1, 1)
     n = v.clone()
