@@ -1,9 +1,11 @@
-"""The capture record produced by ``noise`` plugins."""
+"""The capture record produced by ``noise`` plugins, and their shared sampling helpers."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import torch
 from torch import Tensor
 
 
@@ -23,3 +25,10 @@ class Capture:
     far_position: Tensor
     near_sigma: Tensor
     far_sigma: Tensor
+
+
+def lognormal(mean: float, std: float, n: int, generator: torch.Generator) -> Tensor:
+    """``n`` draws of a log-normal with the given linear-space mean and std, ``(n,)``."""
+    s2 = math.log1p((std / mean) ** 2)
+    mu = math.log(mean) - s2 / 2
+    return torch.exp(mu + math.sqrt(s2) * torch.randn(n, generator=generator))

@@ -17,22 +17,13 @@ Parametrisation (all configurable):
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import Tensor
 
-from nfp.noise import Capture
+from nfp.noise import Capture, lognormal
 from nfp.registry import register
 from nfp.render import colocated
 from nfp.svbrdf import SVBRDF
-
-
-def lognormal(mean: float, std: float, n: int, generator: torch.Generator) -> Tensor:
-    """``n`` draws of a log-normal with the given linear-space mean and std, ``(n,)``."""
-    s2 = math.log1p((std / mean) ** 2)
-    mu = math.log(mean) - s2 / 2
-    return torch.exp(mu + math.sqrt(s2) * torch.randn(n, generator=generator))
 
 
 @register("noise", "handheld")
