@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 import sys
@@ -11,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nfp.io import read_image, write_png
+from nfp.io import load_maps_folder, read_image, write_png
+from nfp.render import capture
 from tests.test_plugins import write_fake_distribution, write_plugin_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -56,18 +56,16 @@ def test_render_shared_file(deschaintre_files, tmp_path):
     np.testing.assert_allclose(ldr, np.clip(near, 0, 1) ** (1 / 2.2), atol=1e-4)
 
 
-def test_render_procedural_default_and_exact_centre(tmp_path):
+def test_render_procedural_matches_its_saved_maps(tmp_path):
     out = tmp_path / "out"
-    res = nfp("task=render", "material.seed=3", "capture.resolution=65", f"hydra.run.dir={out}")
+    res = nfp("task=render", "material.seed=3", "capture.resolution=64", f"hydra.run.dir={out}")
     assert res.returncode == 0, res.stderr
+    maps = load_maps_folder(out / "maps")
     near = read_image(out / "near.exr")
-    n = read_image(out / "maps/normal.png") * 2 - 1
-    d, r, s = (read_image(out / f"maps/{m}.png") for m in ("diffuse", "roughness", "specular"))
-    c = 32
-    if n[c, c, 2] > 0.9999:  # flat at the centre pixel: the closed form applies
-        alpha = max(float(r[c, c, 0]), 0.05) ** 2
-        want = 16 * (d[c, c] / math.pi + s[c, c] / (4 * math.pi * alpha**2)) / 2.414**2
-        np.testing.assert_allclose(near[c, c], want, rtol=5e-3)
+    again = capture(maps, 2.414)[0].permute(1, 2, 0).numpy()
+    # The saved maps are 16-bit PNGs: re-rendering them reproduces the capture.
+    rel = np.abs(again - near) / np.maximum(near, 1e-3)
+    assert np.median(rel) < 1e-3 and rel.max() < 0.05
 
 
 def test_demo_is_the_default(tmp_path):

@@ -13,8 +13,8 @@ def random_svbrdf(b: int = 2, size: int = 8, seed: int = 0) -> SVBRDF:
     g = torch.Generator().manual_seed(seed)
     n = normalize(torch.randn(b, 3, size, size, generator=g)
                   + torch.tensor([0, 0, 2.0]).view(1, 3, 1, 1))
-    return SVBRDF(n, torch.rand(b, 3, size, size, generator=g),
-                  torch.rand(b, 1, size, size, generator=g), torch.rand(b, 3, size, size, generator=g))
+    d, r, s = (torch.rand(b, c, size, size, generator=g) for c in (3, 1, 3))
+    return SVBRDF(n, d, r, s)
 
 
 def test_network_space_round_trip():
