@@ -1,36 +1,16 @@
-"""No hand-held noise: the ideal co-located captures, clipped to [0, 1]."""
+"""No hand-held noise: the ideal co-located captures from (0, 0, h), clipped to [0, 1]."""
 
 from __future__ import annotations
 
-import torch
+from nfp.registry import get, register
 
-from nfp.noise import Capture
-from nfp.registry import register
-from nfp.render import colocated
-from nfp.svbrdf import SVBRDF
+# Built-in plugins load in name order, so "handheld" is registered before this file.
+HandheldNoise = get("noise", "handheld")
 
 
 @register("noise", "none")
-class NoNoise:
-    """Ideal captures from (0, 0, h_N) and (0, 0, h_F)."""
+class NoNoise(HandheldNoise):
+    """The hand-held model at zero scale: no position offset, no sensor noise."""
 
-    def __call__(
-        self,
-        svbrdf: SVBRDF,
-        near: float,
-        far: float,
-        lamp_intensity: float,
-        generator: torch.Generator,
-    ) -> Capture:
-        b = svbrdf.batch_size
-        zeros = torch.zeros(b, dtype=svbrdf.dtype, device=svbrdf.device)
-        pos = {}
-        for shot, h in (("near", near), ("far", far)):
-            pos[shot] = torch.zeros(b, 3, dtype=svbrdf.dtype, device=svbrdf.device)
-            pos[shot][:, 2] = h
-        return Capture(
-            near=colocated(svbrdf, pos["near"], lamp_intensity).clamp(0, 1),
-            far=colocated(svbrdf, pos["far"], lamp_intensity).clamp(0, 1),
-            near_position=pos["near"], far_position=pos["far"],
-            near_sigma=zeros, far_sigma=zeros.clone(),
-        )
+    def __init__(self) -> None:
+        super().__init__(position_scale=0.0, snr_scale=0.0)
