@@ -1,17 +1,39 @@
 # nfp primary config. Groups pick plugins by name; see `python -m nfp --help`.
+# `_self_` comes first: the groups below (and +experiment=...) override these values.
 defaults:
   - nfp_schema
+  - _self_
   - task: demo
   - capture: synthetic
   - material: procedural
   - relation: exact
   - noise: handheld
-  - _self_
+  - denoiser: nafnet
+  - predictor: two_branch
+  - model: small
+  - data: procedural
+  - trainer: default
+  - scale: cpu
 
 seed: 0
 device: cpu
 albedo_gamma: 1.0
 plugin_dirs: []
+stage: predictor  # training stage: denoiser | predictor | joint
+
+train:
+  steps: {denoiser: 300, predictor: 300, joint: 100}  # per stage; set by scale=
+  max_steps: ${train.steps.${stage}}
+  lr: null  # null: 5e-4 in stage 1, 1e-4 in the joint stage (cosine to lr_min)
+  lr_min: 1.0e-5
+  val_every: 100  # validation every N steps
+  ckpt_every: 100  # checkpoint every N steps (checkpoints/last.ckpt is always kept)
+  resume: false  # continue from checkpoints/last.ckpt of this hydra.run.dir
+  render_weight: 1.0  # joint stage: weight of the rendering loss
+  render_views: 3  # joint stage: random light/view configurations per sample
+  init:  # joint stage: stage-1 results (bundle folders or .ckpt files)
+    denoiser: null
+    predictor: null
 
 hydra:
   run:

@@ -43,6 +43,13 @@ class NfpConfig:
     material: Any = field(default_factory=lambda: {"name": "procedural"})
     relation: Any = field(default_factory=lambda: {"name": "exact"})
     noise: Any = field(default_factory=lambda: {"name": "handheld"})
+    denoiser: Any = field(default_factory=lambda: {"name": "nafnet"})
+    predictor: Any = field(default_factory=lambda: {"name": "two_branch"})
+    model: Any = field(default_factory=dict)  # network sizes shared by the plugins
+    data: Any = field(default_factory=dict)  # training / evaluation data
+    stage: str = "predictor"  # training stage: denoiser | predictor | joint
+    train: Any = field(default_factory=dict)  # optimisation, checkpoints, initialisation
+    trainer: Any = field(default_factory=dict)  # passed to lightning.Trainer
     seed: int = 0  # seeds python, numpy and torch for the run
     device: str = "cpu"  # cpu | cuda | auto
     albedo_gamma: float = 1.0  # decode stored diffuse/specular with x^gamma at load time

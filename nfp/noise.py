@@ -3,10 +3,24 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
+
+# An ideal capture position: a height h, meaning (0, 0, h), or an (x, y, z) point.
+Position = float | Sequence[float]
+
+
+def ideal_position(p: Position) -> Tensor:
+    """The ideal flash/camera position as a ``(3,)`` tensor."""
+    if isinstance(p, int | float):
+        return torch.tensor([0.0, 0.0, float(p)])
+    t = torch.as_tensor(list(p), dtype=torch.float32)
+    if t.shape != (3,):
+        raise ValueError(f"a capture position is a height or (x, y, z), got {p}")
+    return t
 
 
 @dataclass

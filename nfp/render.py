@@ -152,3 +152,16 @@ def to_ldr(radiance: Tensor, gamma: float = 2.2) -> Tensor:
 def from_ldr(pixels: Tensor, gamma: float = 2.2) -> Tensor:
     """Decode gamma-encoded LDR pixel values to linear: x^gamma."""
     return pixels.clamp(0, 1) ** gamma
+
+
+def hemisphere_positions(
+    n: int, distance: float, max_polar_deg: float, generator: torch.Generator
+) -> Tensor:
+    """``n`` points uniformly distributed (in solid angle) on the spherical cap of polar
+    angle up to ``max_polar_deg`` around +z, at ``distance`` from the centre, ``(n, 3)``."""
+    cos_max = math.cos(math.radians(max_polar_deg))
+    u, v = torch.rand(n, generator=generator), torch.rand(n, generator=generator)
+    cos_t = 1 - u * (1 - cos_max)
+    sin_t = torch.sqrt((1 - cos_t**2).clamp_min(0))
+    phi = 2 * math.pi * v
+    return distance * torch.stack([sin_t * torch.cos(phi), sin_t * torch.sin(phi), cos_t], 1)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from nfp.noise import Capture, lognormal
+from nfp.noise import Capture, Position, ideal_position, lognormal
 from nfp.registry import register
 from nfp.render import colocated
 from nfp.svbrdf import SVBRDF
@@ -47,11 +47,16 @@ class HandheldNoise:
         self.sigma_std, self.sigma_max = sigma_std, sigma_max
         self.position_scale, self.snr_scale = position_scale, snr_scale
 
-    def positions(self, height: float, batch: int, generator: torch.Generator) -> Tensor:
-        """Offset flash/camera positions around (0, 0, height), ``(B, 3)``."""
+    def positions(self, ideal: Position, batch: int, generator: torch.Generator) -> Tensor:
+        """Offset flash/camera positions around the ideal one, ``(B, 3)``.
+
+        Args:
+            ideal: a height h (the point (0, 0, h)) or an (x, y, z) position.
+        """
+        base = ideal_position(ideal)
         std = torch.tensor([self.xy_std, self.xy_std, self.z_std]) * self.position_scale
-        pos = torch.randn(batch, 3, generator=generator) * std
-        pos[:, 2] = (pos[:, 2] + height).clamp_min(self.min_height * height)
+        pos = base + torch.randn(batch, 3, generator=generator) * std
+        pos[:, 2] = pos[:, 2].clamp_min(self.min_height * float(base[2]))
         return pos
 
     def sigmas(self, shot: str, batch: int, generator: torch.Generator) -> Tensor:
@@ -62,16 +67,17 @@ class HandheldNoise:
     def __call__(
         self,
         svbrdf: SVBRDF,
-        near: float,
-        far: float,
+        near: Position,
+        far: Position,
         lamp_intensity: float,
         generator: torch.Generator,
     ) -> Capture:
-        """Noisy clipped linear near/far captures of ``svbrdf`` ``(B, 3, H, W)``."""
+        """Noisy clipped linear captures ``(B, 3, H, W)`` of ``svbrdf`` around the ideal
+        near and far positions (heights or (x, y, z))."""
         b = svbrdf.batch_size
         shots = {}
-        for shot, height in (("near", near), ("far", far)):
-            pos = self.positions(height, b, generator).to(svbrdf.device, svbrdf.dtype)
+        for shot, ideal in (("near", near), ("far", far)):
+            pos = self.positions(ideal, b, generator).to(svbrdf.device, svbrdf.dtype)
             sigma = self.sigmas(shot, b, generator).to(svbrdf.device, svbrdf.dtype)
             img = colocated(svbrdf, pos, lamp_intensity)
             noise = torch.randn(img.shape, generator=generator).to(img) * sigma.view(-1, 1, 1, 1)

@@ -1,0 +1,17 @@
+# Training on seeded procedural materials; validation and test on fixed procedural sets.
+sources:  # weighted mix; kind: material (a material plugin) | folder (Deschaintre PNGs)
+  - {kind: material, name: procedural, seed: 0, kinds: null, metallic_fraction: 0.3, weight: 1.0}
+eval_sources:
+  - {kind: material, name: procedural, seed: 7919, kinds: null, metallic_fraction: 0.3, weight: 1.0}
+root: null  # a Deschaintre-format folder, for data=deschaintre
+seed: 0  # training sample i is drawn from (seed, i)
+val_seed: 1000
+test_seed: 2000
+val_size: 16
+test_size: 122  # the paper's 122 test scenes
+resolution: ${capture.resolution}  # sample size in pixels
+batch_size: 8
+num_workers: 0
+inputs: near_far  # near_far | near_near | far_far (Sec. 5.2.1)
+second_offset: 0.5  # x of the second shot in the single-distance input modes
+quantize_bits: 8  # LDR captures are 8-bit (0 keeps floats)

@@ -1,0 +1,7 @@
+# Our two-branch predictor (Sec. 3.2.2); sizes from the model preset (model=small | paper).
+name: two_branch
+width: ${model.width}
+enc_blocks: ${model.enc_blocks}
+middle_blocks: ${model.middle_blocks}
+dec_blocks: ${model.dec_blocks}
+normalised_relation: false  # true with relation=reference (maps already in [0, 1])

@@ -1,0 +1,2 @@
+# Train one stage (stage=denoiser | predictor | joint) and export an inference bundle.
+name: train

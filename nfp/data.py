@@ -1,0 +1,264 @@
+"""Training and evaluation data: materials rendered into capture pairs on the fly.
+
+Every sample is a pure function of (set seed, sample index): the index seeds its own
+``torch.Generator``, which picks the material, its crop and augmentation, and the
+hand-held noise. So DataLoader workers never duplicate samples, a resumed run sees the
+same data order, and validation/test sets are fixed.
+
+Input modes (Sec. 5.2.1): ``near_far`` (the method), ``near_near`` and ``far_far``. In
+the two single-distance modes the second image is taken from the same height with the
+co-located flash/camera moved sideways to (``second_offset``, 0, h) (default 0.5, a
+quarter of the sample width), so the pair still differs in lighting.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import Tensor
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from nfp import plugins, registry
+from nfp.errors import ConfigError, InputError
+from nfp.io import load_deschaintre
+from nfp.render import colocated
+from nfp.svbrdf import SVBRDF
+
+INPUT_MODES = ("near_far", "near_near", "far_far")
+IMAGE_SUFFIXES = (".png",)
+
+
+# ---- augmentation (consistent over all maps; normals rotate with the image) ------------
+def flip_x(m: SVBRDF) -> SVBRDF:
+    """Mirror left-right: x -> -x, so n_x changes sign."""
+    n = m.n.flip(-1) * torch.tensor([-1.0, 1, 1], dtype=m.dtype).view(1, 3, 1, 1)
+    return SVBRDF(n, m.d.flip(-1), m.r.flip(-1), m.s.flip(-1))
+
+
+def flip_y(m: SVBRDF) -> SVBRDF:
+    """Mirror top-bottom: y -> -y, so n_y changes sign."""
+    n = m.n.flip(-2) * torch.tensor([1.0, -1, 1], dtype=m.dtype).view(1, 3, 1, 1)
+    return SVBRDF(n, m.d.flip(-2), m.r.flip(-2), m.s.flip(-2))
+
+
+def rot90(m: SVBRDF, k: int = 1) -> SVBRDF:
+    """Rotate by k quarter turns counter-clockwise (as displayed); (n_x, n_y) turn too."""
+    k %= 4
+    rot = [t.rot90(k, dims=(-2, -1)) for t in (m.n, m.d, m.r, m.s)]
+    n = rot[0]
+    for _ in range(k):  # CCW quarter turn with y up: (x, y) -> (-y, x)
+        n = torch.stack([-n[:, 1], n[:, 0], n[:, 2]], dim=1)
+    return SVBRDF(n, *rot[1:])
+
+
+def augment(m: SVBRDF, gen: torch.Generator) -> SVBRDF:
+    """A random element of the 8 symmetries of the square."""
+    draws = torch.randint(0, 2, (2,), generator=gen).tolist()
+    k = int(torch.randint(0, 4, (1,), generator=gen))
+    if draws[0]:
+        m = flip_x(m)
+    if draws[1]:
+        m = flip_y(m)
+    return rot90(m, k)
+
+
+# ---- material sources ----------------------------------------------------------------
+class FolderSource:
+    """Deschaintre-format five-panel PNGs of a folder (random crops, or centre crops)."""
+
+    def __init__(self, root: str | Path, albedo_gamma: float = 1.0) -> None:
+        self.root = Path(root).expanduser()
+        if not self.root.is_dir():
+            raise InputError(self.root, "data folder not found")
+        self.files = sorted(p for p in self.root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not self.files:
+            raise InputError(self.root, "holds no .png material files")
+        self.albedo_gamma = albedo_gamma
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def get(self, index: int, resolution: int, gen: torch.Generator | None) -> SVBRDF:
+        """Material ``index`` (mod the file count): a random crop when ``gen`` is given,
+        the centre crop (the test protocol) otherwise."""
+        m = load_deschaintre(self.files[index % len(self.files)], self.albedo_gamma)
+        h, w = m.resolution
+        if min(h, w) < resolution:
+            raise InputError(self.files[index % len(self.files)],
+                             f"maps are {w}x{h}, smaller than the resolution {resolution}")
+        if gen is None:
+            return m.center_crop(resolution)
+        top = int(torch.randint(0, h - resolution + 1, (1,), generator=gen))
+        left = int(torch.randint(0, w - resolution + 1, (1,), generator=gen))
+        return m.crop(top, left, resolution)
+
+
+class ProceduralSource:
+    """A ``material`` plugin as a source (its index is the sample index)."""
+
+    def __init__(self, spec: dict[str, Any]) -> None:
+        plugins.discover()
+        self.material = registry.build("material", spec)
+
+    def get(self, index: int, resolution: int, gen: torch.Generator | None) -> SVBRDF:
+        return self.material(index, resolution)
+
+
+def build_source(spec: dict[str, Any], albedo_gamma: float) -> ProceduralSource | FolderSource:
+    spec = dict(spec)
+    kind = spec.pop("kind", None)
+    spec.pop("weight", None)
+    if kind == "folder":
+        if not spec.get("root"):
+            raise ConfigError("a folder data source needs 'root' (data.root=DIR)")
+        return FolderSource(spec["root"], albedo_gamma)
+    if kind == "material":
+        return ProceduralSource(spec)
+    raise ConfigError(f"data source kind must be 'material' or 'folder', got '{kind}'")
+
+
+# ---- samples -------------------------------------------------------------------------
+@dataclass
+class SampleSpec:
+    """How a material becomes a training sample."""
+
+    near: float
+    far: float
+    lamp_intensity: float
+    gamma: float
+    inputs: str = "near_far"
+    second_offset: float = 0.5
+    quantize_bits: int = 8  # 0 keeps float captures
+
+    def positions(self) -> tuple[Sequence[float], Sequence[float]]:
+        """Ideal positions of the two shots for the input mode."""
+        if self.inputs not in INPUT_MODES:
+            raise ConfigError(f"data.inputs must be one of {', '.join(INPUT_MODES)}, "
+                              f"got '{self.inputs}'")
+        h1, h2 = {"near_far": (self.near, self.far), "near_near": (self.near, self.near),
+                  "far_far": (self.far, self.far)}[self.inputs]
+        second_x = 0.0 if self.inputs == "near_far" else self.second_offset
+        return (0.0, 0.0, h1), (second_x, 0.0, h2)
+
+
+def quantize(linear: Tensor, gamma: float, bits: int) -> Tensor:
+    """Clip, gamma-encode, round to ``bits`` and decode back: an LDR camera file."""
+    x = linear.clamp(0, 1)
+    if bits <= 0:
+        return x
+    levels = 2**bits - 1
+    return (torch.round(x ** (1 / gamma) * levels) / levels) ** gamma
+
+
+def make_sample(m: SVBRDF, spec: SampleSpec, noise: Any, gen: torch.Generator) -> dict[str, Tensor]:
+    """Ideal and hand-held captures of one material ``(1, C, H, W)``, batch dim dropped."""
+    p1, p2 = spec.positions()
+    ideal = [colocated(m, p, spec.lamp_intensity) for p in (p1, p2)]
+    noisy = noise(m, p1, p2, spec.lamp_intensity, gen)
+    q = [quantize(t, spec.gamma, spec.quantize_bits)[0] for t in (*ideal, noisy.near, noisy.far)]
+    return {"maps": m.to_network()[0], "near": q[0], "far": q[1], "noisy_near": q[2],
+            "noisy_far": q[3]}
+
+
+class MaterialDataset(Dataset):
+    """Samples ``0 .. length-1`` of a weighted mix of material sources.
+
+    Args:
+        sources: material sources and their weights.
+        fixed: evaluation set (centre crops, no augmentation, source picked by index).
+    """
+
+    def __init__(self, sources: list[tuple[Any, float]], spec: SampleSpec, noise: Any,
+                 resolution: int, seed: int, length: int, fixed: bool = False) -> None:
+        if not sources:
+            raise ConfigError("data.sources is empty")
+        self.sources, self.spec, self.noise = sources, spec, noise
+        self.resolution, self.seed, self.length, self.fixed = resolution, seed, length, fixed
+        weights = torch.tensor([w for _, w in sources], dtype=torch.float64)
+        if (weights < 0).any() or weights.sum() <= 0:
+            raise ConfigError(f"data source weights must be >= 0 and not all 0, got "
+                              f"{weights.tolist()}")
+        self.weights = weights / weights.sum()
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: int) -> dict[str, Tensor]:
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + index)
+        pick = int(torch.multinomial(self.weights, 1, generator=gen))
+        source = self.sources[pick][0]
+        m = source.get(index, self.resolution, None if self.fixed else gen)
+        if not self.fixed:
+            m = augment(m, gen)
+        sample = make_sample(m, self.spec, self.noise, gen)
+        sample["index"] = torch.tensor(index)
+        return sample
+
+
+class OffsetSampler(Sampler[int]):
+    """Indices ``start .. length-1`` in order: training data continues where a resumed
+    run stopped."""
+
+    def __init__(self, length: int, start: int = 0) -> None:
+        self.length, self.start = length, start
+
+    def __iter__(self):
+        return iter(range(self.start, self.length))
+
+    def __len__(self) -> int:
+        return max(0, self.length - self.start)
+
+
+def _worker_init(_: int) -> None:
+    # Samples carry their own generators; one thread per worker avoids oversubscription.
+    torch.set_num_threads(1)
+
+
+class NfpDataModule(L.LightningDataModule):
+    """Train / validation / test loaders from the ``data`` and ``capture`` configs."""
+
+    def __init__(self, cfg: DictConfig, total_steps: int) -> None:
+        super().__init__()
+        self.cfg, self.total_steps = cfg, total_steps
+        d = cfg.data
+        self.batch_size, self.workers = int(d.batch_size), int(d.num_workers)
+        plugins.discover()
+        self.spec = SampleSpec(cfg.capture.near, cfg.capture.far, cfg.capture.lamp_intensity,
+                               cfg.capture.gamma, d.inputs, d.second_offset, d.quantize_bits)
+        self.noise = registry.build("noise", cfg.noise)
+        res = int(d.resolution)
+        gamma = float(cfg.albedo_gamma)
+        train_sources = [(build_source(s, gamma), float(s.get("weight", 1.0)))
+                         for s in OmegaConf.to_container(d.sources, resolve=True)]
+        eval_sources = [(build_source(s, gamma), float(s.get("weight", 1.0)))
+                        for s in OmegaConf.to_container(d.eval_sources, resolve=True)]
+        self.train_set = MaterialDataset(train_sources, self.spec, self.noise, res, d.seed,
+                                         self.total_steps * self.batch_size)
+        self.val_set = MaterialDataset(eval_sources, self.spec, self.noise, res, d.val_seed,
+                                       int(d.val_size), fixed=True)
+        test_len = int(d.test_size) if d.test_size else len(eval_sources[0][0])
+        self.test_set = MaterialDataset(eval_sources, self.spec, self.noise, res, d.test_seed,
+                                        test_len, fixed=True)
+
+    def _loader(self, ds: Dataset, sampler: Sampler | None = None) -> DataLoader:
+        return DataLoader(ds, batch_size=self.batch_size, sampler=sampler,
+                          num_workers=self.workers, worker_init_fn=_worker_init,
+                          persistent_workers=self.workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        start = 0
+        if self.trainer is not None:
+            start = int(self.trainer.global_step) * self.batch_size
+        return self._loader(self.train_set, OffsetSampler(len(self.train_set), start))
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self.test_set)

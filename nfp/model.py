@@ -1,0 +1,257 @@
+"""The whole estimator (denoiser -> relation -> predictor), its bundles and loaders.
+
+A *bundle* is a folder with ``weights.safetensors`` (keys ``denoiser.*``, ``predictor.*``)
+and ``config.json`` (the resolved ``denoiser``, ``predictor``, ``relation``, ``capture``
+and ``model`` configs plus training facts). It loads without Lightning or Hydra.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import Tensor, nn
+
+from nfp import plugins, registry
+from nfp.errors import ConfigError, InputError
+from nfp.io import atomic_write
+from nfp.nets.interfaces import PredictorInputs
+from nfp.relation import RelationResult
+from nfp.svbrdf import SVBRDF
+
+WEIGHTS_FILE = "weights.safetensors"
+CONFIG_FILE = "config.json"
+BUNDLE_KEYS = ("denoiser", "predictor", "relation", "capture", "model")
+# Wrappers and prefixes found in released / third-party checkpoints.
+STATE_WRAPPERS = ("params", "state_dict", "params_ema")
+STATE_PREFIXES = ("module.", "_orig_mod.")
+
+
+@dataclass
+class ModelOutput:
+    """Network-space SVBRDF ``(B, 10, H, W)`` and the intermediate results."""
+
+    svbrdf: Tensor
+    near: Tensor  # denoised near (B, 3, H, W)
+    far: Tensor
+    relation: RelationResult
+
+
+class MaterialModel(nn.Module):
+    """Denoiser, relation extractor and predictor, as a config names them.
+
+    Args:
+        denoiser, predictor: plugin modules.
+        relation: a relation extractor (not trainable).
+        capture: ``near``, ``far`` and ``exposure_ratio`` of the captures it expects.
+        config: the bundle config (kept for export).
+    """
+
+    def __init__(self, denoiser: nn.Module, predictor: nn.Module, relation: Any,
+                 capture: dict[str, float], config: dict[str, Any]) -> None:
+        super().__init__()
+        self.denoiser, self.predictor, self.relation = denoiser, predictor, relation
+        self.capture, self.config = dict(capture), config
+
+    def forward(self, near: Tensor, far: Tensor, raw_near: Tensor | None = None,
+                raw_far: Tensor | None = None, denoise: bool = True) -> ModelOutput:
+        """Estimate the maps from clipped linear captures ``(B, 3, H, W)``.
+
+        Args:
+            raw_near, raw_far: the non-denoised images given to the predictor (default:
+                the inputs themselves).
+            denoise: run the denoiser (stage-1 predictor training passes ideal images and
+                ``False``).
+        """
+        raw_near = near if raw_near is None else raw_near
+        raw_far = far if raw_far is None else raw_far
+        if denoise:
+            near, far = self.denoiser(near, far)
+        rel = self.relation(near, far, self.capture["near"], self.capture["far"],
+                            self.capture.get("exposure_ratio", 1.0))
+        out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
+        return ModelOutput(out, near, far, rel)
+
+    @torch.no_grad()
+    def predict(self, near: Tensor, far: Tensor) -> SVBRDF:
+        """Linear ``(B, 3, H, W)`` captures (clipped to [0, 1] here) -> SVBRDF."""
+        for name, t in (("near", near), ("far", far)):
+            if t.dim() != 4 or t.shape[1] != 3:
+                raise InputError(None, f"{name} must be (B, 3, H, W), got {tuple(t.shape)}")
+        was_training = self.training
+        self.eval()
+        device = next(self.parameters(), torch.empty(0)).device
+        out = self(near.to(device).clamp(0, 1), far.to(device).clamp(0, 1))
+        self.train(was_training)
+        return SVBRDF.from_network(out.svbrdf)
+
+
+def bundle_config(cfg: DictConfig | dict) -> dict[str, Any]:
+    """The part of a run config a bundle needs, resolved to plain containers."""
+    cfg = OmegaConf.create(cfg) if isinstance(cfg, dict) else cfg
+    out = {}
+    for key in BUNDLE_KEYS:
+        if key not in cfg:
+            raise ConfigError(f"cannot build a model: the config has no '{key}' section")
+        out[key] = OmegaConf.to_container(cfg[key], resolve=True)
+    return out
+
+
+def build_model(cfg: DictConfig | dict) -> MaterialModel:
+    """A :class:`MaterialModel` from a run config (or a bundle config)."""
+    plugins.discover()
+    conf = bundle_config(cfg)
+    return MaterialModel(
+        registry.build("denoiser", conf["denoiser"]),
+        registry.build("predictor", conf["predictor"]),
+        registry.build("relation", conf["relation"]),
+        conf["capture"],
+        conf,
+    )
+
+
+def save_bundle(model: MaterialModel, folder: str | Path, extra: dict[str, Any] | None = None
+                ) -> Path:
+    """Write ``weights.safetensors`` and ``config.json`` (atomically) into ``folder``."""
+    from safetensors.torch import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    with atomic_write(folder / WEIGHTS_FILE) as tmp:
+        save_file(state, str(tmp))
+    with atomic_write(folder / CONFIG_FILE) as tmp:
+        tmp.write_text(json.dumps({**model.config, **(extra or {})}, indent=2))
+    return folder
+
+
+def load_bundle(path: str | Path, device: str | torch.device = "cpu") -> MaterialModel:
+    """A model from a bundle folder (or its ``weights.safetensors`` / ``config.json``)."""
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    folder = path if path.is_dir() else path.parent
+    cfg_file, weights = folder / CONFIG_FILE, folder / WEIGHTS_FILE
+    for f in (cfg_file, weights):
+        if not f.is_file():
+            raise InputError(f, "bundle file not found (a bundle holds config.json and "
+                             "weights.safetensors)")
+    try:
+        conf = json.loads(cfg_file.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(cfg_file, f"not valid JSON: {exc}") from None
+    model = build_model(conf)
+    try:
+        state = load_file(str(weights))
+    except Exception as exc:  # safetensors raises its own error types
+        raise InputError(weights, f"not a readable safetensors file: {exc}") from None
+    load_state_strict(model, state, weights)
+    return model.to(device)
+
+
+def read_state_dict(path: str | Path) -> dict[str, Tensor]:
+    """A state dict from a ``.pth``/``.ckpt``/``.safetensors`` file, unwrapped.
+
+    Accepts a raw state dict, ``{"params": ...}``, ``{"state_dict": ...}`` (Lightning);
+    strips ``module.`` / ``_orig_mod.`` prefixes and drops ``step_counter`` entries.
+    Loading is ``weights_only`` (no code runs from the file).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "weights file not found")
+    if path.suffix == ".safetensors":
+        from safetensors.torch import load_file
+
+        state: Any = load_file(str(path))
+    else:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:
+            raise InputError(path, f"not a loadable torch checkpoint: {exc}") from None
+    if isinstance(state, dict):
+        for key in STATE_WRAPPERS:
+            if key in state and isinstance(state[key], dict):
+                state = state[key]
+                break
+    if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
+        raise InputError(path, "does not hold a state dict of tensors")
+    clean = {}
+    for key, value in state.items():
+        if "step_counter" in key:
+            continue
+        for prefix in STATE_PREFIXES:
+            key = key.replace(prefix, "")
+        clean[key] = value
+    return clean
+
+
+def load_state_strict(module: nn.Module, state: dict[str, Tensor], source: str | Path) -> None:
+    """``load_state_dict(strict=True)`` with an error naming the file and the key mismatch."""
+    own = module.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        parts = []
+        for label, keys in (("missing", missing), ("unexpected", unexpected),
+                            ("wrong shape", wrong)):
+            if keys:
+                shown = ", ".join(keys[:5]) + (f", ... ({len(keys)} in all)" if len(keys) > 5
+                                              else "")
+                parts.append(f"{label} keys: {shown}")
+        raise InputError(source, "weights do not match the network (" + "; ".join(parts) + ")")
+    module.load_state_dict(state, strict=True)
+
+
+def compose_config(overrides: list[str] | None = None) -> DictConfig:
+    """The default run config with Hydra overrides, outside a Hydra app."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from nfp._resources import CONF_DIR
+    from nfp.config import register_configs
+
+    register_configs()
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides or []))
+
+
+# Config overrides that make a predictor name loadable on its own.
+PRESETS: dict[str, list[str]] = {
+    "nfplight_reference": ["relation=reference", "model=paper", "denoiser=none"],
+}
+
+
+def load_model(spec: str | Path, weights: str | Path | None = None,
+               device: str | torch.device = "cpu") -> MaterialModel:
+    """A ready model: ``spec`` is a bundle path or a registered predictor name.
+
+    Args:
+        spec: a bundle folder/file, or a predictor name (built from the default config,
+            randomly initialised unless ``weights`` is given).
+        weights: one of our bundles, or a released ``.pth`` (raw, ``{"params"}``,
+            ``{"state_dict"}``) loaded strictly into the predictor network.
+    """
+    path = Path(spec)
+    if path.exists():
+        model = load_bundle(path, device)
+    else:
+        plugins.discover()
+        if spec not in registry.registry("predictor"):
+            registry.get("predictor", str(spec))  # raises, listing the known names
+        cfg = compose_config([f"predictor={spec}", *PRESETS.get(str(spec), [])])
+        model = build_model(cfg)
+    if weights is not None:
+        wpath = Path(weights)
+        if wpath.is_dir() or wpath.name in (WEIGHTS_FILE, CONFIG_FILE):
+            model.load_state_dict(load_bundle(wpath).state_dict())
+        else:
+            target = getattr(model.predictor, "net", model.predictor)
+            load_state_strict(target, read_state_dict(wpath), wpath)
+    return model.to(device)

@@ -1,0 +1,122 @@
+"""``task=train``: one training stage with Lightning, then an exported inference bundle."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger
+from omegaconf import DictConfig, OmegaConf
+
+from nfp.data import NfpDataModule
+from nfp.errors import ConfigError, InputError
+from nfp.io import atomic_write
+from nfp.model import (
+    CONFIG_FILE,
+    WEIGHTS_FILE,
+    MaterialModel,
+    build_model,
+    load_state_strict,
+    read_state_dict,
+    save_bundle,
+)
+from nfp.registry import register
+from nfp.training import NfpModule
+
+log = logging.getLogger("nfp.train")
+STAGE_LR = {"denoiser": 5e-4, "predictor": 5e-4, "joint": 1e-4}
+
+
+def component_state(path: str | Path, component: str) -> dict[str, torch.Tensor]:
+    """The ``denoiser`` or ``predictor`` weights of a bundle folder or a Lightning ``.ckpt``."""
+    path = Path(path).expanduser()
+    if path.is_dir():
+        path = path / WEIGHTS_FILE
+    if path.name == CONFIG_FILE:
+        path = path.with_name(WEIGHTS_FILE)
+    state = read_state_dict(path)
+    for prefix in (f"model.{component}.", f"{component}."):
+        picked = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+        if picked:
+            return picked
+    raise InputError(path, f"holds no {component} weights")
+
+
+def initialise(model: MaterialModel, init: DictConfig) -> list[str]:
+    """Load stage-1 weights named in ``train.init`` (explicitly, component by component)."""
+    loaded = []
+    for component in ("denoiser", "predictor"):
+        path = init.get(component)
+        if path:
+            target = getattr(model, component)
+            load_state_strict(target, component_state(path, component), path)
+            loaded.append(f"{component} <- {path}")
+    return loaded
+
+
+def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckpoint]:
+    ckpt = ModelCheckpoint(dirpath=out_dir / "checkpoints", save_last=True, save_top_k=-1,
+                           every_n_train_steps=int(cfg.train.ckpt_every),
+                           filename="step{step:07d}", auto_insert_metric_name=False)
+    options = OmegaConf.to_container(cfg.trainer, resolve=True)
+    loggers: list[Any] = [CSVLogger(out_dir, name="logs", version="")]
+    try:  # TensorBoard when it is installed
+        import tensorboard  # noqa: F401
+        from lightning.pytorch.loggers import TensorBoardLogger
+
+        loggers.append(TensorBoardLogger(out_dir, name="tensorboard", version=""))
+    except ImportError:
+        pass
+    trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=[ckpt], **options)
+    return trainer, ckpt
+
+
+@register("task", "train")
+def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
+    """Train ``cfg.stage``; write checkpoints/, logs/, val/ grids and bundle/."""
+    stage = cfg.stage
+    if stage == "joint" and not (cfg.train.init.denoiser or cfg.train.init.predictor):
+        log.warning("stage=joint without train.init.denoiser/predictor: starting from random "
+                    "weights (the paper fine-tunes the stage-1 networks)")
+    if stage == "denoiser" and cfg.denoiser.name == "none":
+        raise ConfigError("stage=denoiser needs a trainable denoiser (denoiser=nafnet)")
+    max_steps = int(cfg.train.max_steps)
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    model = build_model(cfg)
+    loaded = initialise(model, cfg.train.init)
+    for line in loaded:
+        log.info("initialised %s", line)
+    module = NfpModule(
+        model, stage, lr=float(cfg.train.lr or STAGE_LR[stage]), lr_min=float(cfg.train.lr_min),
+        max_steps=max_steps, render_weight=float(cfg.train.render_weight),
+        render_views=int(cfg.train.render_views), grid_dir=str(out_dir / "val"),
+        seed=int(cfg.seed),
+    )
+    data = NfpDataModule(cfg, max_steps)
+    trainer, ckpt = make_trainer(cfg, out_dir)
+    resume = "last" if cfg.train.resume else None
+    if resume and not (out_dir / "checkpoints" / "last.ckpt").is_file():
+        raise InputError(out_dir / "checkpoints" / "last.ckpt",
+                         "train.resume=true but there is no checkpoint to resume from "
+                         "(pass the interrupted run's hydra.run.dir)")
+    start = time.time()
+    trainer.fit(module, datamodule=data, ckpt_path=resume)
+    wall = time.time() - start
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    facts = {"stage": stage, "steps": int(trainer.global_step), "wall_time_s": round(wall, 1),
+             "initialised_from": loaded, "val_metrics": metrics}
+    save_bundle(model, out_dir / "bundle", extra={"training": facts})
+    with atomic_write(out_dir / "train_summary.json") as tmp:
+        tmp.write_text(json.dumps(facts, indent=2))
+    log.info("trained %s for %d steps in %.0f s; bundle: %s", stage, trainer.global_step, wall,
+             out_dir / "bundle")
+    print(f"nfp train: stage={stage} steps={trainer.global_step} "
+          + " ".join(f"{k}={v:.4f}" for k, v in sorted(metrics.items()) if k.startswith("val/")))
+    print(f"  bundle: {out_dir / 'bundle'}  checkpoints: {ckpt.dirpath}")
+    return facts

@@ -1,0 +1,156 @@
+"""Lightning modules of the two-stage training (paper Sec. 4.1).
+
+Stage 1 trains the denoiser (``stage=denoiser``: L1 to the clean captures) and the
+predictor (``stage=predictor``: L1 on the maps, ideal captures as inputs and as the
+non-denoised placeholders) separately. Stage 2 (``stage=joint``) fine-tunes both on
+hand-held captures with L1 on the maps plus a rendering loss.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from nfp.errors import ConfigError
+from nfp.io import write_png
+from nfp.model import MaterialModel
+from nfp.render import hemisphere_positions, render, to_ldr
+from nfp.svbrdf import SVBRDF
+from nfp.viz import contact_sheet
+
+STAGES = ("denoiser", "predictor", "joint")
+MAP_SLICES = {"N": slice(0, 3), "D": slice(3, 6), "R": slice(6, 7), "S": slice(7, 10)}
+
+
+def map_rmse(pred: Tensor, target: Tensor) -> dict[str, Tensor]:
+    """Per-map RMSE in [0, 1] space (CONVENTIONS section 6), mean over the batch.
+
+    Args:
+        pred, target: network-space SVBRDFs ``(B, 10, H, W)``.
+    """
+    p, t = SVBRDF.from_network(pred).to_network(), target  # renormalised normals
+    out = {}
+    for key, sl in MAP_SLICES.items():
+        err = ((p[:, sl] - t[:, sl]) / 2) ** 2  # network space is 2x the [0, 1] space
+        out[key] = err.flatten(1).mean(1).sqrt().mean()
+    return out
+
+
+def rendering_loss(pred: Tensor, target: Tensor, n_views: int, gen: torch.Generator) -> Tensor:
+    """L1 of log(x + 0.01) renders under random lights and views (Deschaintre et al. 2018).
+
+    Each of ``n_views`` configurations draws the light and the camera independently on
+    the upper hemisphere (polar angle up to 60 deg) at distance 2.414, per batch item.
+    """
+    a, b = SVBRDF.from_network(pred), SVBRDF.from_network(target)
+    bsz = pred.shape[0]
+    loss = pred.new_zeros(())
+    for _ in range(n_views):
+        light = hemisphere_positions(bsz, 2.414, 60.0, gen).to(pred)
+        cam = hemisphere_positions(bsz, 2.414, 60.0, gen).to(pred)
+        ra, rb = render(a, light, cam), render(b, light, cam)
+        loss = loss + (torch.log(ra + 0.01) - torch.log(rb + 0.01)).abs().mean()
+    return loss / n_views
+
+
+class NfpModule(L.LightningModule):
+    """One training stage of a :class:`MaterialModel`.
+
+    Args:
+        model: the estimator; only the parts of the stage are optimised.
+        stage: ``denoiser``, ``predictor`` or ``joint``.
+        lr, lr_min: cosine schedule from ``lr`` to ``lr_min`` over ``max_steps``.
+        render_weight, render_views: rendering-loss weight and views (joint stage).
+        grid_dir: where validation image grids are written.
+    """
+
+    def __init__(self, model: MaterialModel, stage: str, lr: float, lr_min: float,
+                 max_steps: int, render_weight: float = 1.0, render_views: int = 3,
+                 grid_dir: str | None = None, seed: int = 0) -> None:
+        super().__init__()
+        if stage not in STAGES:
+            raise ConfigError(f"stage must be one of {', '.join(STAGES)}, got '{stage}'")
+        self.save_hyperparameters(ignore=["model"])
+        self.model = model
+        self._render_gen = torch.Generator().manual_seed(seed)
+
+    # ---- optimisation ----------------------------------------------------------------
+    def trainable(self) -> list[torch.nn.Parameter]:
+        parts = {"denoiser": [self.model.denoiser], "predictor": [self.model.predictor],
+                 "joint": [self.model.denoiser, self.model.predictor]}[self.hparams.stage]
+        return [p for part in parts for p in part.parameters()]
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        params = self.trainable()
+        if not params:
+            raise ConfigError(f"stage={self.hparams.stage} has nothing to train "
+                              "(is the denoiser 'none'?)")
+        opt = torch.optim.Adam(params, lr=self.hparams.lr)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+            opt, T_max=max(1, self.hparams.max_steps), eta_min=self.hparams.lr_min)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # ---- steps -----------------------------------------------------------------------
+    def _forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        stage = self.hparams.stage
+        if stage == "denoiser":
+            near, far = self.model.denoiser(batch["noisy_near"], batch["noisy_far"])
+            loss = F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
+            return loss, {"near": near, "far": far}
+        if stage == "predictor":
+            out = self.model(batch["near"], batch["far"], denoise=False)
+        else:
+            out = self.model(batch["noisy_near"], batch["noisy_far"])
+        loss = F.l1_loss(out.svbrdf, batch["maps"])
+        extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
+        if stage == "joint" and self.hparams.render_weight > 0:
+            rl = rendering_loss(out.svbrdf, batch["maps"], self.hparams.render_views,
+                                self._render_gen)
+            extras["render_loss"] = rl
+            loss = loss + self.hparams.render_weight * rl
+        return loss, extras
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        loss, extras = self._forward(batch)
+        self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["maps"]))
+        if "render_loss" in extras:
+            self.log("train/render_loss", extras["render_loss"], batch_size=len(batch["maps"]))
+        return loss
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        loss, extras = self._forward(batch)
+        bsz = len(batch["maps"])
+        self.log("val/loss", loss, prog_bar=True, batch_size=bsz, sync_dist=True)
+        if "svbrdf" in extras:
+            for key, value in map_rmse(extras["svbrdf"], batch["maps"]).items():
+                self.log(f"val/rmse_{key}", value, batch_size=bsz, sync_dist=True)
+        else:
+            rmse = torch.sqrt(F.mse_loss(extras["near"], batch["near"]) / 2
+                              + F.mse_loss(extras["far"], batch["far"]) / 2)
+            self.log("val/denoise_rmse", rmse, batch_size=bsz, sync_dist=True)
+        if batch_idx == 0 and self.hparams.grid_dir and self.trainer.is_global_zero:
+            self._save_grid(batch, extras)
+
+    def _save_grid(self, batch: dict[str, Tensor], extras: dict[str, Tensor]) -> None:
+        rows = []
+        for i in range(min(4, len(batch["maps"]))):
+            gt = SVBRDF.from_network(batch["maps"][i : i + 1])
+            row = [("near in", to_ldr(batch["noisy_near"][i])), ("far in", to_ldr(batch["far"][i]))]
+            if "svbrdf" in extras:
+                est = SVBRDF.from_network(extras["svbrdf"][i : i + 1].detach().float())
+                for label, g, e in (("normal", (gt.n + 1) / 2, (est.n + 1) / 2),
+                                    ("diffuse", gt.d, est.d), ("roughness", gt.r, est.r),
+                                    ("specular", gt.s, est.s)):
+                    row += [(f"{label} GT", g), (f"{label} est.", e)]
+            else:
+                row += [("near denoised", to_ldr(extras["near"][i].detach().float())),
+                        ("far denoised", to_ldr(extras["far"][i].detach().float())),
+                        ("far clean", to_ldr(batch["far"][i]))]
+            rows.append(row)
+        path = Path(self.hparams.grid_dir) / f"val_step{self.global_step:07d}.png"
+        write_png(path, contact_sheet(rows, tile=128), bits=8)

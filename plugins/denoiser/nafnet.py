@@ -1,0 +1,40 @@
+"""NAFNet denoiser (Sec. 3.2.4): near, far and their log-flattened copies in (12 channels),
+denoised near and far out (6), clipped to [0, 1]."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+from nfp.features import denoiser_input
+from nfp.nets.interfaces import Denoiser
+from nfp.nets.nafnet import NAFUNet
+from nfp.registry import register
+
+
+@register("denoiser", "nafnet")
+class NAFNetDenoiser(Denoiser):
+    """Args: U-Net sizes; ``residual`` adds the network output to the noisy input, so an
+    untrained network starts as the identity."""
+
+    def __init__(
+        self,
+        width: int = 32,
+        enc_blocks: Sequence[int] = (2, 2, 4, 8),
+        middle_blocks: int = 12,
+        dec_blocks: Sequence[int] = (2, 2, 2, 2),
+        residual: bool = True,
+    ) -> None:
+        super().__init__()
+        self.net = NAFUNet(12, 6, width, enc_blocks, middle_blocks, dec_blocks)
+        self.residual = residual
+
+    def forward(self, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
+        out = self.net(denoiser_input(near, far))
+        if self.residual:
+            out = out + torch.cat([near, far], dim=1)
+        out = out.clamp(0, 1)
+        return out[:, :3], out[:, 3:]
+

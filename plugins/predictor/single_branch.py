@@ -1,0 +1,34 @@
+"""Single-branch predictor (the paper's "w/o TBNet"): one NAFNet U-Net sees every feature
+of the two-branch model (33 channels) and outputs all four maps."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import Tensor
+
+from nfp.features import predictor_channels
+from nfp.nets.interfaces import Predictor, PredictorInputs
+from nfp.nets.nafnet import NAFUNet
+from nfp.registry import register
+
+IN_CHANNELS = 33
+
+
+@register("predictor", "single_branch")
+class SingleBranchPredictor(Predictor):
+    def __init__(
+        self,
+        width: int = 32,
+        enc_blocks: Sequence[int] = (2, 2, 4, 8),
+        middle_blocks: int = 12,
+        dec_blocks: Sequence[int] = (2, 2, 2, 2),
+        normalised_relation: bool = False,
+    ) -> None:
+        super().__init__()
+        self.net = NAFUNet(IN_CHANNELS, 10, width, enc_blocks, middle_blocks, dec_blocks,
+                           activation="tanh")
+        self.normalised_relation = normalised_relation
+
+    def forward(self, inputs: PredictorInputs) -> Tensor:
+        return self.net(predictor_channels(inputs, self.normalised_relation))
