@@ -41,6 +41,15 @@ def map_rmse(pred: Tensor, target: Tensor) -> dict[str, Tensor]:
     return out
 
 
+@torch.no_grad()
+def mean_baseline(train_set: Any, val_set: Any, n_train: int = 64) -> dict[str, float]:
+    """Per-map RMSE on ``val_set`` of predicting the mean maps of ``n_train`` training samples."""
+    n_train = min(n_train, len(train_set))
+    mean = torch.stack([train_set[i]["maps"] for i in range(n_train)]).mean(0, keepdim=True)
+    target = torch.stack([val_set[i]["maps"] for i in range(len(val_set))])
+    return {k: float(v) for k, v in map_rmse(mean.expand_as(target), target).items()}
+
+
 def rendering_loss(pred: Tensor, target: Tensor, n_views: int, gen: torch.Generator) -> Tensor:
     """L1 of log(x + 0.01) renders under random lights and views (Deschaintre et al. 2018).
 

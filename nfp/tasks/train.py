@@ -27,7 +27,7 @@ from nfp.model import (
     save_bundle,
 )
 from nfp.registry import register
-from nfp.training import NfpModule
+from nfp.training import NfpModule, mean_baseline
 
 log = logging.getLogger("nfp.train")
 STAGE_LR = {"denoiser": 5e-4, "predictor": 5e-4, "joint": 1e-4}
@@ -111,6 +111,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     facts = {"stage": stage, "steps": int(trainer.global_step), "wall_time_s": round(wall, 1),
              "initialised_from": loaded, "val_metrics": metrics}
+    if stage != "denoiser":
+        facts["val_mean_baseline"] = mean_baseline(data.train_set, data.val_set)
     save_bundle(model, out_dir / "bundle", extra={"training": facts})
     with atomic_write(out_dir / "train_summary.json") as tmp:
         tmp.write_text(json.dumps(facts, indent=2))
@@ -118,5 +120,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
              out_dir / "bundle")
     print(f"nfp train: stage={stage} steps={trainer.global_step} "
           + " ".join(f"{k}={v:.4f}" for k, v in sorted(metrics.items()) if k.startswith("val/")))
+    if "val_mean_baseline" in facts:
+        print("  predict-the-mean baseline: " + " ".join(
+            f"val/rmse_{k}={v:.4f}" for k, v in facts["val_mean_baseline"].items()))
     print(f"  bundle: {out_dir / 'bundle'}  checkpoints: {ckpt.dirpath}")
     return facts

@@ -1,0 +1,146 @@
+"""Networks: shapes, sizes, a gradient step each, and the released-checkpoint loader."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from nfp import registry
+from nfp.errors import InputError
+from nfp.model import load_model, load_state_strict, read_state_dict, save_bundle
+from nfp.nets.interfaces import PredictorInputs
+from nfp.nets.nafnet import NAFUNet, TwoBranchNet
+from nfp.nets.profile import count_macs, count_parameters
+from nfp.plugins import discover
+
+discover()
+SMALL = {"width": 8, "enc_blocks": [1, 1, 1, 1], "middle_blocks": 1, "dec_blocks": [1, 1, 1, 1]}
+
+
+def inputs(b: int = 2, h: int = 24, w: int = 40, seed: int = 0, relation: str = "exact"
+           ) -> PredictorInputs:
+    g = torch.Generator().manual_seed(seed)
+    near, far = torch.rand(b, 3, h, w, generator=g), torch.rand(b, 3, h, w, generator=g) * 0.1
+    rel = registry.build("relation", {"name": relation})(near, far, 2.414, 10.0)
+    return PredictorInputs(near, far, near, far, rel)
+
+
+def test_unet_pads_any_size_and_crops_back():
+    net = NAFUNet(5, 7, **SMALL)
+    for h, w in [(16, 16), (17, 33), (5, 3)]:
+        assert net(torch.rand(1, 5, h, w)).shape == (1, 7, h, w)
+    with pytest.raises(ValueError, match="expected 5 input channels"):
+        net(torch.rand(1, 4, 16, 16))
+
+
+def test_reference_network_size_and_macs():
+    net = TwoBranchNet()  # the release: width 32, enc [2,2,4,8], middle 12, dec [2,2,2,2]
+    assert count_parameters(net) == pytest.approx(64.1e6, rel=0.005)
+    macs = count_macs(net, torch.zeros(1, 21, 256, 256))
+    assert macs == pytest.approx(44e9, rel=0.02)
+
+
+def test_reference_module_names():
+    keys = set(TwoBranchNet().state_dict())
+    for key in ["intro_albedo.weight", "intro_specular.weight", "albedoMap.0.weight",
+                "specularMap.0.weight", "encoders_albedo.3.7.beta", "downs_specular.0.weight",
+                "middle_blks_albedo.11.conv5.bias", "ups_specular.3.0.weight",
+                "decoders_albedo.0.1.norm2.weight", "middle_blks_specular.0.sca.1.weight"]:
+        assert key in keys, key
+    assert "ups_albedo.0.0.bias" not in keys  # 1x1 up-convolutions have no bias
+    net = TwoBranchNet()
+    assert net.specularMap[0].in_channels == 64 and net.albedoMap[0].out_channels == 6
+    assert net.ups_specular[0][0].in_channels == 1024  # two 512-channel bottlenecks
+
+
+@pytest.mark.parametrize("name, params, channels", [
+    ("two_branch", SMALL, None),
+    ("single_branch", SMALL, None),
+    ("nfplight_reference", {"variant": "syn", **SMALL}, 21),
+    ("nfplight_reference", {"variant": "real", **SMALL}, 33),
+])
+def test_predictors_shape_range_and_gradient_step(name, params, channels):
+    net = registry.build("predictor", {"name": name, **params})
+    x = inputs(relation="reference" if name == "nfplight_reference" else "exact")
+    if channels:
+        assert net.features(x).shape[1] == channels
+        assert net.features(x).abs().max() <= 1
+    out = net(x)
+    assert out.shape == (2, 10, 24, 40) and out.abs().max() <= 1
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    before = [p.detach().clone() for p in net.parameters()]
+    loss = (out - torch.zeros_like(out)).abs().mean()
+    loss.backward()
+    opt.step()
+    assert torch.isfinite(loss)
+    assert any(not torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
+
+
+def test_denoisers():
+    x = inputs()
+    nn_den = registry.build("denoiser", {"name": "nafnet", **SMALL})
+    near, far = nn_den(x.near, x.far)
+    assert near.shape == far.shape == (2, 3, 24, 40)
+    # Zero-initialised residual blocks: an untrained residual denoiser starts near identity.
+    assert (near - x.near).abs().mean() < 0.2
+    loss = near.mean() + far.mean()
+    loss.backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in nn_den.parameters())
+    ident = registry.build("denoiser", {"name": "none"})
+    assert ident(x.near, x.far)[0] is x.near
+
+
+@pytest.mark.parametrize("wrap", ["raw", "params", "state_dict", "module", "orig_mod"])
+def test_released_checkpoint_forms_load_strictly(wrap, tmp_path):
+    src = TwoBranchNet(**SMALL)
+    state = src.state_dict()
+    if wrap in ("module", "orig_mod"):
+        prefix = "module." if wrap == "module" else "_orig_mod."
+        state = {prefix + k: v for k, v in state.items()}
+        state["step_counter"] = torch.tensor(3)
+    blob = {"raw": state, "params": {"params": state}, "state_dict": {"state_dict": state},
+            "module": {"params": state}, "orig_mod": state}[wrap]
+    path = tmp_path / "net.pth"
+    torch.save(blob, path)
+    dst = TwoBranchNet(**SMALL)
+    load_state_strict(dst, read_state_dict(path), path)
+    for (k, a), b in zip(src.state_dict().items(), dst.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+
+
+def test_loader_reports_mismatches_clearly(tmp_path):
+    path = tmp_path / "net.pth"
+    state = TwoBranchNet(**SMALL).state_dict()
+    state.pop("intro_albedo.weight")
+    state["extra.weight"] = torch.zeros(1)
+    torch.save({"params": state}, path)
+    with pytest.raises(InputError, match=r"missing keys: intro_albedo.weight; unexpected keys: "
+                                         r"extra.weight") as info:
+        load_state_strict(TwoBranchNet(**SMALL), read_state_dict(path), path)
+    assert str(path) in str(info.value)
+    with pytest.raises(InputError, match="weights file not found"):
+        read_state_dict(tmp_path / "absent.pth")
+    (tmp_path / "junk.pth").write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="not a loadable torch checkpoint"):
+        read_state_dict(tmp_path / "junk.pth")
+
+
+def test_load_model_by_name_released_weights_and_bundle(tmp_path):
+    ref = load_model("nfplight_reference")
+    assert count_parameters(ref.predictor) == pytest.approx(64.1e6, rel=0.005)
+    pth = tmp_path / "net_g_syn.pth"
+    torch.save({"params": {f"module.{k}": v for k, v in ref.predictor.net.state_dict().items()}},
+               pth)
+    again = load_model("nfplight_reference", weights=pth)
+    torch.testing.assert_close(again.predictor.net.intro_albedo.weight,
+                               ref.predictor.net.intro_albedo.weight)
+    small = load_model("two_branch")
+    svbrdf = small.predict(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32) * 0.1)
+    assert svbrdf.shape == (1, 32, 32)
+    svbrdf.validate("prediction")
+    bundle = save_bundle(small, tmp_path / "bundle")
+    loaded = load_model(bundle)
+    for a, b in zip(small.state_dict().values(), loaded.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(KeyError, match="known predictor plugins"):
+        load_model("no_such_predictor")
