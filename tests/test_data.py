@@ -1,0 +1,109 @@
+"""Data pipeline: augmentation physics, determinism, workers, resume order, input modes."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from nfp import registry
+from nfp.data import (
+    FolderSource,
+    MaterialDataset,
+    OffsetSampler,
+    ProceduralSource,
+    SampleSpec,
+    flip_x,
+    flip_y,
+    quantize,
+    rot90,
+)
+from nfp.errors import ConfigError
+from nfp.plugins import discover
+from nfp.render import capture, render
+
+discover()
+SPEC = SampleSpec(near=2.414, far=10.0, lamp_intensity=16.0, gamma=2.2)
+
+
+def procedural(index: int = 0, res: int = 33):
+    return registry.build("material", {"name": "procedural", "seed": 4})(index, res)
+
+
+@pytest.mark.parametrize("op, image_op", [
+    (flip_x, lambda t: t.flip(-1)),
+    (flip_y, lambda t: t.flip(-2)),
+    (lambda m: rot90(m, 1), lambda t: t.rot90(1, dims=(-2, -1))),
+    (lambda m: rot90(m, 3), lambda t: t.rot90(3, dims=(-2, -1))),
+])
+def test_augmentations_commute_with_rendering(op, image_op):
+    """Transforming the maps (normals included) == transforming the photo of the sample
+    under the centred flash, which every symmetry of the square leaves in place."""
+    m = procedural()
+    torch.testing.assert_close(capture(op(m), 2.414), image_op(capture(m, 2.414)),
+                               rtol=1e-4, atol=1e-5)
+
+
+def test_rot90_moves_an_offset_light_with_the_sample():
+    m = procedural(2)
+    light = torch.tensor([0.7, 0.2, 2.5])
+    # CCW quarter turn of the sample (y up) maps the point (x, y) to (-y, x).
+    turned = torch.tensor([-0.2, 0.7, 2.5])
+    torch.testing.assert_close(render(rot90(m, 1), turned, turned),
+                               render(m, light, light).rot90(1, dims=(-2, -1)),
+                               rtol=1e-4, atol=1e-5)
+
+
+def test_dataset_is_a_pure_function_of_the_index():
+    noise = registry.build("noise", {"name": "handheld"})
+    ds = MaterialDataset([(ProceduralSource({"name": "procedural", "seed": 0}), 1.0)], SPEC,
+                         noise, 32, seed=3, length=8)
+    a, b, c = ds[5], ds[5], ds[6]
+    for key in ("maps", "near", "far", "noisy_near", "noisy_far"):
+        assert torch.equal(a[key], b[key]), key
+    assert not torch.equal(a["noisy_far"], c["noisy_far"])
+    assert a["near"].shape == (3, 32, 32) and a["maps"].shape == (10, 32, 32)
+    assert a["near"].max() <= 1 and a["near"].min() >= 0
+
+
+def test_workers_do_not_duplicate_samples():
+    noise = registry.build("noise", {"name": "handheld"})
+    ds = MaterialDataset([(ProceduralSource({"name": "procedural", "seed": 0}), 1.0)], SPEC,
+                         noise, 16, seed=0, length=8)
+    serial = [b["noisy_far"] for b in DataLoader(ds, batch_size=2)]
+    parallel = [b["noisy_far"] for b in DataLoader(ds, batch_size=2, num_workers=2)]
+    for s, p in zip(serial, parallel, strict=True):
+        assert torch.equal(s, p)
+    flat = torch.cat(serial).flatten(1)
+    assert len({tuple(row[:16].tolist()) for row in flat}) == 8
+
+
+def test_offset_sampler_resumes_in_order():
+    assert list(OffsetSampler(10, 4)) == [4, 5, 6, 7, 8, 9] and len(OffsetSampler(10, 4)) == 6
+
+
+def test_input_modes():
+    assert SampleSpec(2.414, 10.0, 16, 2.2).positions() == ((0, 0, 2.414), (0.0, 0, 10.0))
+    assert SampleSpec(2.414, 10.0, 16, 2.2, inputs="near_near").positions()[1] == (0.5, 0, 2.414)
+    assert SampleSpec(2.414, 10.0, 16, 2.2, inputs="far_far").positions()[0] == (0, 0, 10.0)
+    with pytest.raises(ConfigError, match="near_far, near_near, far_far"):
+        SampleSpec(2.414, 10.0, 16, 2.2, inputs="both").positions()
+
+
+def test_quantize_is_an_8bit_camera():
+    x = torch.linspace(0, 1.5, 1000)
+    q = quantize(x, 2.2, 8)
+    codes = torch.round(q ** (1 / 2.2) * 255)
+    torch.testing.assert_close(codes, torch.round(codes))
+    assert len(torch.unique(codes)) <= 256 and q.max() == 1
+    assert torch.equal(quantize(x, 2.2, 0), x.clamp(0, 1))
+
+
+def test_folder_source_crops(deschaintre_files):
+    src = FolderSource(deschaintre_files[0].parent)
+    assert len(src) == len(deschaintre_files)
+    gen = torch.Generator().manual_seed(0)
+    crop = src.get(0, 256, gen)
+    centre = src.get(0, 256, None)
+    assert crop.shape == centre.shape == (1, 256, 256)
+    crop.validate("crop")
