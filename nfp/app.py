@@ -49,6 +49,8 @@ def run(cfg: DictConfig, out_dir: str | Path) -> Any:
     saves and logs the resolved config, then calls the task function
     ``task(cfg, out_dir) -> result``.
     """
+    from nfp import tasks  # noqa: F401  (registers the built-in tasks; imports this module)
+
     out_dir = Path(out_dir)
     plugins.discover(cfg.plugin_dirs)
     task = registry.get("task", cfg.task.name)

@@ -87,6 +87,11 @@ class NfpModule(L.LightningModule):
         self.save_hyperparameters(ignore=["model"])
         self.model = model
         self._render_gen = torch.Generator().manual_seed(seed)
+        # Freeze what the stage does not train (DDP requires every trainable parameter
+        # to receive a gradient).
+        trainable = {id(p) for p in self.trainable()}
+        for p in self.model.parameters():
+            p.requires_grad_(id(p) in trainable)
 
     # ---- optimisation ----------------------------------------------------------------
     def trainable(self) -> list[torch.nn.Parameter]:

@@ -60,6 +60,12 @@ def initialise(model: MaterialModel, init: DictConfig) -> list[str]:
     return loaded
 
 
+def fingerprint(model: torch.nn.Module) -> list[float]:
+    """Sum and absolute sum of all weights (float64): equal weights, equal fingerprints."""
+    flat = torch.cat([p.detach().double().flatten() for p in model.parameters()])
+    return [float(flat.sum()), float(flat.abs().sum())]
+
+
 def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckpoint]:
     ckpt = ModelCheckpoint(dirpath=out_dir / "checkpoints", save_last=True, save_top_k=-1,
                            every_n_train_steps=int(cfg.train.ckpt_every),
@@ -111,6 +117,13 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     facts = {"stage": stage, "steps": int(trainer.global_step), "wall_time_s": round(wall, 1),
              "initialised_from": loaded, "val_metrics": metrics}
+    # Every rank records a fingerprint of its weights (distributed runs must agree);
+    # only rank 0 writes the shared outputs.
+    with atomic_write(out_dir / "ranks" / f"rank{trainer.global_rank}.json") as tmp:
+        tmp.write_text(json.dumps({"rank": trainer.global_rank, "steps": trainer.global_step,
+                                   "weights_fingerprint": fingerprint(model)}))
+    if not trainer.is_global_zero:
+        return facts
     if stage != "denoiser":
         facts["val_mean_baseline"] = mean_baseline(data.train_set, data.val_set)
     save_bundle(model, out_dir / "bundle", extra={"training": facts})

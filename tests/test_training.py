@@ -1,0 +1,96 @@
+"""Training: a smoke run per stage, joint initialisation, resume, DDP on 2 CPU processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from nfp import app
+from nfp.errors import InputError
+from nfp.model import compose_config, load_bundle
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["model.width=4", "data.resolution=16", "data.batch_size=2", "data.val_size=2",
+        "trainer.enable_progress_bar=false", "trainer.accelerator=cpu"]
+
+
+def train(tmp: Path, stage: str, steps: int, *extra: str) -> dict:
+    cfg = compose_config(["task=train", f"stage={stage}", f"train.steps.{stage}={steps}",
+                          f"train.val_every={steps}", f"train.ckpt_every={max(1, steps // 2)}",
+                          *TINY, *extra])
+    return app.run(cfg, tmp)
+
+
+@pytest.mark.parametrize("stage", ["denoiser", "predictor", "joint"])
+def test_two_step_smoke_run_per_stage(stage, tmp_path):
+    facts = train(tmp_path, stage, 2)
+    assert facts["steps"] == 2
+    assert (tmp_path / "checkpoints" / "last.ckpt").is_file()
+    assert (tmp_path / "logs" / "metrics.csv").is_file()
+    assert list((tmp_path / "val").glob("val_step*.png"))
+    model = load_bundle(tmp_path / "bundle")
+    assert json.loads((tmp_path / "bundle" / "config.json").read_text())["training"]["stage"] \
+        == stage
+    svbrdf = model.predict(torch.rand(1, 3, 16, 16), torch.rand(1, 3, 16, 16) * 0.1)
+    assert svbrdf.shape == (1, 16, 16)
+    key = "val/denoise_rmse" if stage == "denoiser" else "val/rmse_R"
+    assert key in facts["val_metrics"]
+
+
+def test_joint_stage_starts_from_stage_one_weights(tmp_path):
+    train(tmp_path / "den", "denoiser", 2)
+    train(tmp_path / "pred", "predictor", 2)
+    den = load_bundle(tmp_path / "den" / "bundle").denoiser.state_dict()
+    pred = load_bundle(tmp_path / "pred" / "bundle").predictor.state_dict()
+    facts = train(tmp_path / "joint", "joint", 1,
+                  f"train.init.denoiser={tmp_path / 'den' / 'bundle'}",
+                  f"train.init.predictor={tmp_path / 'pred' / 'checkpoints' / 'last.ckpt'}",
+                  "train.lr=1e-12", "train.lr_min=1e-12")
+    assert len(facts["initialised_from"]) == 2
+    joint = load_bundle(tmp_path / "joint" / "bundle")
+    for a, b in zip(den.values(), joint.denoiser.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
+    for a, b in zip(pred.values(), joint.predictor.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
+
+
+def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
+    """Stop a 6-step run after 3 steps, resume it: same step count and the same weights as
+    an uninterrupted run (same data order, optimiser and schedule state)."""
+    full = train(tmp_path / "full", "predictor", 6, "train.ckpt_every=3")
+    train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "trainer.max_steps=3")
+    assert torch.load(tmp_path / "cut" / "checkpoints" / "last.ckpt",
+                      weights_only=False)["global_step"] == 3
+    resumed = train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "train.resume=true")
+    assert resumed["steps"] == full["steps"] == 6
+    a = load_bundle(tmp_path / "full" / "bundle").state_dict()
+    b = load_bundle(tmp_path / "cut" / "bundle").state_dict()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6, msg=key)
+
+
+def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(InputError, match="no checkpoint to resume from"):
+        train(tmp_path, "predictor", 2, "train.resume=true")
+
+
+def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run(
+        [sys.executable, "-m", "nfp", "task=train", "stage=predictor", "trainer=ddp",
+         "trainer.devices=2", "trainer.accelerator=cpu",  # CPU DDP uses gloo
+         "train.steps.predictor=3", "train.val_every=3", "train.ckpt_every=3", *TINY,
+         f"hydra.run.dir={tmp_path}"],
+        capture_output=True, text=True, env=env, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stderr[-3000:]
+    ranks = [json.loads((tmp_path / "ranks" / f"rank{r}.json").read_text()) for r in (0, 1)]
+    assert ranks[0]["steps"] == ranks[1]["steps"] == 3
+    assert ranks[0]["weights_fingerprint"] == pytest.approx(ranks[1]["weights_fingerprint"],
+                                                            rel=1e-9)
+    assert (tmp_path / "bundle" / "weights.safetensors").is_file()
