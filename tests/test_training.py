@@ -66,7 +66,7 @@ def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
     full = train(tmp_path / "full", "predictor", 6, "train.ckpt_every=3")
     train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "trainer.max_steps=3")
     assert torch.load(tmp_path / "cut" / "checkpoints" / "last.ckpt",
-                      weights_only=False)["global_step"] == 3
+                      weights_only=True)["global_step"] == 3
     resumed = train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "train.resume=true")
     assert resumed["steps"] == full["steps"] == 6
     a = load_bundle(tmp_path / "full" / "bundle").state_dict()

@@ -3,9 +3,9 @@
 defaults:
   - override /model: small
 train:
-  steps: {denoiser: 300, predictor: 300, joint: 100}
-  val_every: 100
-  ckpt_every: 100
+  steps: {denoiser: 500, predictor: 1000, joint: 300}  # about 5-10 minutes each on 2 cores
+  val_every: 250
+  ckpt_every: 250
 data:
   batch_size: 4
   val_size: 16
