@@ -71,6 +71,10 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
                            every_n_train_steps=int(cfg.train.ckpt_every),
                            filename="step{step:07d}", auto_insert_metric_name=False)
     options = OmegaConf.to_container(cfg.trainer, resolve=True)
+    # Lightning rejects a validation interval longer than the (single) training epoch.
+    if isinstance(options.get("val_check_interval"), int):
+        options["val_check_interval"] = min(options["val_check_interval"],
+                                            int(cfg.train.max_steps))
     loggers: list[Any] = [CSVLogger(out_dir, name="logs", version="")]
     try:  # TensorBoard when it is installed
         import tensorboard  # noqa: F401
