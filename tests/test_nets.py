@@ -26,7 +26,7 @@ def inputs(b: int = 2, h: int = 24, w: int = 40, seed: int = 0, relation: str = 
 
 
 def test_unet_pads_any_size_and_crops_back():
-    net = NAFUNet(5, 7, **SMALL)
+    net = NAFUNet(5, 7, SMALL)
     for h, w in [(16, 16), (17, 33), (5, 3)]:
         assert net(torch.rand(1, 5, h, w)).shape == (1, 7, h, w)
     with pytest.raises(ValueError, match="expected 5 input channels"):
@@ -54,10 +54,10 @@ def test_reference_module_names():
 
 
 @pytest.mark.parametrize("name, params, channels", [
-    ("two_branch", SMALL, None),
-    ("single_branch", SMALL, None),
-    ("nfplight_reference", {"variant": "syn", **SMALL}, 21),
-    ("nfplight_reference", {"variant": "real", **SMALL}, 33),
+    ("two_branch", {"sizes": SMALL}, None),
+    ("single_branch", {"sizes": SMALL}, None),
+    ("nfplight_reference", {"variant": "syn", "sizes": SMALL}, 21),
+    ("nfplight_reference", {"variant": "real", "sizes": SMALL}, 33),
 ])
 def test_predictors_shape_range_and_gradient_step(name, params, channels):
     net = registry.build("predictor", {"name": name, **params})
@@ -78,7 +78,7 @@ def test_predictors_shape_range_and_gradient_step(name, params, channels):
 
 def test_denoisers():
     x = inputs()
-    nn_den = registry.build("denoiser", {"name": "nafnet", **SMALL})
+    nn_den = registry.build("denoiser", {"name": "nafnet", "sizes": SMALL})
     near, far = nn_den(x.near, x.far)
     assert near.shape == far.shape == (2, 3, 24, 40)
     # Zero-initialised residual blocks: an untrained residual denoiser starts near identity.
@@ -92,7 +92,7 @@ def test_denoisers():
 
 @pytest.mark.parametrize("wrap", ["raw", "params", "state_dict", "module", "orig_mod"])
 def test_released_checkpoint_forms_load_strictly(wrap, tmp_path):
-    src = TwoBranchNet(**SMALL)
+    src = TwoBranchNet(sizes=SMALL)
     state = src.state_dict()
     if wrap in ("module", "orig_mod"):
         prefix = "module." if wrap == "module" else "_orig_mod."
@@ -102,7 +102,7 @@ def test_released_checkpoint_forms_load_strictly(wrap, tmp_path):
             "module": {"params": state}, "orig_mod": state}[wrap]
     path = tmp_path / "net.pth"
     torch.save(blob, path)
-    dst = TwoBranchNet(**SMALL)
+    dst = TwoBranchNet(sizes=SMALL)
     load_state_strict(dst, read_state_dict(path), path)
     for (k, a), b in zip(src.state_dict().items(), dst.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
@@ -110,13 +110,13 @@ def test_released_checkpoint_forms_load_strictly(wrap, tmp_path):
 
 def test_loader_reports_mismatches_clearly(tmp_path):
     path = tmp_path / "net.pth"
-    state = TwoBranchNet(**SMALL).state_dict()
+    state = TwoBranchNet(sizes=SMALL).state_dict()
     state.pop("intro_albedo.weight")
     state["extra.weight"] = torch.zeros(1)
     torch.save({"params": state}, path)
     with pytest.raises(InputError, match=r"missing keys: intro_albedo.weight; unexpected keys: "
                                          r"extra.weight") as info:
-        load_state_strict(TwoBranchNet(**SMALL), read_state_dict(path), path)
+        load_state_strict(TwoBranchNet(sizes=SMALL), read_state_dict(path), path)
     assert str(path) in str(info.value)
     with pytest.raises(InputError, match="weights file not found"):
         read_state_dict(tmp_path / "absent.pth")

@@ -1,7 +1,4 @@
 # NAFNet denoiser (Sec. 3.2.4); sizes from the model preset.
 name: nafnet
-width: ${model.width}
-enc_blocks: ${model.enc_blocks}
-middle_blocks: ${model.middle_blocks}
-dec_blocks: ${model.dec_blocks}
+sizes: ${model}  # U-Net sizes of the model preset
 residual: true  # predict a correction of the noisy input

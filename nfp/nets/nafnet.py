@@ -9,11 +9,38 @@ output is cropped back.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+@dataclass(frozen=True)
+class NetSizes:
+    """U-Net sizes: channels at the finest level (doubling per level), NAFBlocks per
+    encoder level, at the bottleneck and per decoder level. Defaults: the release."""
+
+    width: int = 32
+    enc_blocks: tuple[int, ...] = (2, 2, 4, 8)
+    middle_blocks: int = 12
+    dec_blocks: tuple[int, ...] = (2, 2, 2, 2)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "enc_blocks", tuple(self.enc_blocks))
+        object.__setattr__(self, "dec_blocks", tuple(self.dec_blocks))
+        if len(self.enc_blocks) != len(self.dec_blocks):
+            raise ValueError(f"enc_blocks {self.enc_blocks} and dec_blocks {self.dec_blocks} "
+                             "have different numbers of levels")
+
+    @classmethod
+    def of(cls, sizes: NetSizes | Mapping[str, Any] | None) -> NetSizes:
+        """Sizes from a config mapping (``model=small|paper``), or the defaults."""
+        if sizes is None or isinstance(sizes, NetSizes):
+            return sizes or cls()
+        return cls(**dict(sizes))
 
 
 class LayerNorm2d(nn.Module):
@@ -127,34 +154,24 @@ class NAFUNet(nn.Module):
 
     Args:
         in_channels, out_channels: channel counts.
-        width: channels at the finest level (doubling per level).
-        enc_blocks, dec_blocks: NAFBlocks per encoder / decoder level (same length).
-        middle_blocks: NAFBlocks at the bottleneck.
+        sizes: U-Net sizes (:class:`NetSizes` or a mapping of its fields).
         activation: ``tanh`` to bound the output to [-1, 1], or ``none``.
     """
 
-    def __init__(
-        self,
-        in_channels: int,
-        out_channels: int,
-        width: int = 32,
-        enc_blocks: Sequence[int] = (2, 2, 4, 8),
-        middle_blocks: int = 12,
-        dec_blocks: Sequence[int] = (2, 2, 2, 2),
-        activation: str = "none",
-    ) -> None:
+    def __init__(self, in_channels: int, out_channels: int,
+                 sizes: NetSizes | Mapping[str, Any] | None = None,
+                 activation: str = "none") -> None:
         super().__init__()
-        if len(enc_blocks) != len(dec_blocks):
-            raise ValueError(f"enc_blocks {enc_blocks} and dec_blocks {dec_blocks} differ")
+        sz = NetSizes.of(sizes)
         self.in_channels, self.out_channels = in_channels, out_channels
-        self.intro = nn.Conv2d(in_channels, width, 3, padding=1)
+        self.intro = nn.Conv2d(in_channels, sz.width, 3, padding=1)
         self.encoders, self.downs, self.middle_blks, chan = build_encoder(
-            width, enc_blocks, middle_blocks
+            sz.width, sz.enc_blocks, sz.middle_blocks
         )
-        self.ups, self.decoders = build_decoder(chan, dec_blocks)
-        self.ending = nn.Conv2d(width, out_channels, 3, padding=1)
+        self.ups, self.decoders = build_decoder(chan, sz.dec_blocks)
+        self.ending = nn.Conv2d(sz.width, out_channels, 3, padding=1)
         self.activation = nn.Tanh() if activation == "tanh" else nn.Identity()
-        self.padder_size = 2 ** len(enc_blocks)
+        self.padder_size = 2 ** len(sz.enc_blocks)
 
     def forward(self, inp: Tensor) -> Tensor:
         h, w = inp.shape[-2:]
@@ -176,32 +193,24 @@ class TwoBranchNet(nn.Module):
     order n d r s.
     """
 
-    def __init__(
-        self,
-        in_albedo: int = 18,
-        in_specular: int = 3,
-        width: int = 32,
-        enc_blocks: Sequence[int] = (2, 2, 4, 8),
-        middle_blocks: int = 12,
-        dec_blocks: Sequence[int] = (2, 2, 2, 2),
-    ) -> None:
+    def __init__(self, in_albedo: int = 18, in_specular: int = 3,
+                 sizes: NetSizes | Mapping[str, Any] | None = None) -> None:
         super().__init__()
-        if len(enc_blocks) != len(dec_blocks):
-            raise ValueError(f"enc_blocks {enc_blocks} and dec_blocks {dec_blocks} differ")
+        sz = NetSizes.of(sizes)
         self.in_albedo, self.in_specular = in_albedo, in_specular
-        self.intro_albedo = nn.Conv2d(in_albedo, width, 3, padding=1)
-        self.intro_specular = nn.Conv2d(in_specular, width, 3, padding=1)
-        self.albedoMap = nn.Sequential(nn.Conv2d(width, 6, 3, padding=1), nn.Tanh())
-        self.specularMap = nn.Sequential(nn.Conv2d(2 * width, 4, 3, padding=1), nn.Tanh())
+        self.intro_albedo = nn.Conv2d(in_albedo, sz.width, 3, padding=1)
+        self.intro_specular = nn.Conv2d(in_specular, sz.width, 3, padding=1)
+        self.albedoMap = nn.Sequential(nn.Conv2d(sz.width, 6, 3, padding=1), nn.Tanh())
+        self.specularMap = nn.Sequential(nn.Conv2d(2 * sz.width, 4, 3, padding=1), nn.Tanh())
         self.encoders_albedo, self.downs_albedo, self.middle_blks_albedo, chan = build_encoder(
-            width, enc_blocks, middle_blocks
+            sz.width, sz.enc_blocks, sz.middle_blocks
         )
         self.encoders_specular, self.downs_specular, self.middle_blks_specular, _ = (
-            build_encoder(width, enc_blocks, middle_blocks)
+            build_encoder(sz.width, sz.enc_blocks, sz.middle_blocks)
         )
-        self.ups_albedo, self.decoders_albedo = build_decoder(chan, dec_blocks)
-        self.ups_specular, self.decoders_specular = build_decoder(2 * chan, dec_blocks)
-        self.padder_size = 2 ** len(enc_blocks)
+        self.ups_albedo, self.decoders_albedo = build_decoder(chan, sz.dec_blocks)
+        self.ups_specular, self.decoders_specular = build_decoder(2 * chan, sz.dec_blocks)
+        self.padder_size = 2 ** len(sz.enc_blocks)
 
     def forward(self, inp: Tensor) -> Tensor:
         h, w = inp.shape[-2:]

@@ -3,7 +3,8 @@ denoised near and far out (6), clipped to [0, 1]."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -21,14 +22,11 @@ class NAFNetDenoiser(Denoiser):
 
     def __init__(
         self,
-        width: int = 32,
-        enc_blocks: Sequence[int] = (2, 2, 4, 8),
-        middle_blocks: int = 12,
-        dec_blocks: Sequence[int] = (2, 2, 2, 2),
+        sizes: Mapping[str, Any] | None = None,
         residual: bool = True,
     ) -> None:
         super().__init__()
-        self.net = NAFUNet(12, 6, width, enc_blocks, middle_blocks, dec_blocks)
+        self.net = NAFUNet(12, 6, sizes)
         self.residual = residual
 
     def forward(self, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:

@@ -4,7 +4,8 @@ strict key matching. Use it with ``relation=reference``; the sizes are ``model=p
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -27,17 +28,13 @@ class NFPLightReference(Predictor):
     def __init__(
         self,
         variant: str = "syn",
-        width: int = 32,
-        enc_blocks: Sequence[int] = (2, 2, 4, 8),
-        middle_blocks: int = 12,
-        dec_blocks: Sequence[int] = (2, 2, 2, 2),
+        sizes: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         if variant not in ALBEDO_CHANNELS:
             raise ConfigError(f"predictor.variant must be syn or real, got '{variant}'")
         self.variant = variant
-        self.net = TwoBranchNet(ALBEDO_CHANNELS[variant], 3, width, enc_blocks, middle_blocks,
-                                dec_blocks)
+        self.net = TwoBranchNet(ALBEDO_CHANNELS[variant], 3, sizes)
 
     def features(self, x: PredictorInputs) -> Tensor:
         """The release's network input, ``(B, 21 | 33, H, W)`` in [-1, 1]."""

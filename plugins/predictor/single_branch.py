@@ -3,7 +3,8 @@ of the two-branch model (33 channels) and outputs all four maps."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping
+from typing import Any
 
 from torch import Tensor
 
@@ -19,15 +20,11 @@ IN_CHANNELS = 33
 class SingleBranchPredictor(Predictor):
     def __init__(
         self,
-        width: int = 32,
-        enc_blocks: Sequence[int] = (2, 2, 4, 8),
-        middle_blocks: int = 12,
-        dec_blocks: Sequence[int] = (2, 2, 2, 2),
+        sizes: Mapping[str, Any] | None = None,
         normalised_relation: bool = False,
     ) -> None:
         super().__init__()
-        self.net = NAFUNet(IN_CHANNELS, 10, width, enc_blocks, middle_blocks, dec_blocks,
-                           activation="tanh")
+        self.net = NAFUNet(IN_CHANNELS, 10, sizes, activation="tanh")
         self.normalised_relation = normalised_relation
 
     def forward(self, inputs: PredictorInputs) -> Tensor:

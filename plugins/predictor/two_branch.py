@@ -9,7 +9,8 @@ gives d and s. Encoder 2 takes the relation map, its log and the trusted-pixel m
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping
+from typing import Any
 
 from torch import Tensor
 
@@ -29,15 +30,11 @@ class TwoBranchPredictor(Predictor):
 
     def __init__(
         self,
-        width: int = 32,
-        enc_blocks: Sequence[int] = (2, 2, 4, 8),
-        middle_blocks: int = 12,
-        dec_blocks: Sequence[int] = (2, 2, 2, 2),
+        sizes: Mapping[str, Any] | None = None,
         normalised_relation: bool = False,
     ) -> None:
         super().__init__()
-        self.net = TwoBranchNet(IMAGE_CHANNELS, RELATION_CHANNELS, width, enc_blocks,
-                                middle_blocks, dec_blocks)
+        self.net = TwoBranchNet(IMAGE_CHANNELS, RELATION_CHANNELS, sizes)
         self.normalised_relation = normalised_relation
 
     def forward(self, inputs: PredictorInputs) -> Tensor:
