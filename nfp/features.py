@@ -7,12 +7,15 @@ release. Images are clipped linear captures in [0, 1].
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
-from nfp.nets.interfaces import PredictorInputs
 from nfp.relation import RelationResult, log_flatten
+
+if TYPE_CHECKING:
+    from nfp.nets.interfaces import PredictorInputs
 
 # log1p(R_M) is divided by this so that the paper/exact maps (R_M up to ~1e4) land in [0, 1].
 RELATION_LOG_SCALE = math.log1p(1e4)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from torch import Tensor, nn
 
+from nfp.features import predictor_channels
 from nfp.relation import RelationResult
 
 
@@ -39,3 +42,26 @@ class Predictor(nn.Module):
 
     def forward(self, inputs: PredictorInputs) -> Tensor:
         raise NotImplementedError
+
+
+class FeaturePredictor(Predictor):
+    """A predictor fed :func:`nfp.features.predictor_channels` (30 image + 3 relation
+    channels); subclasses choose the network.
+
+    Args:
+        sizes: U-Net sizes (``model=small|paper``).
+        normalised_relation: the relation plugin already outputs maps in [0, 1]
+            (``reference``).
+    """
+
+    def __init__(self, sizes: Mapping[str, Any] | None = None,
+                 normalised_relation: bool = False) -> None:
+        super().__init__()
+        self.net = self.make_net(sizes)
+        self.normalised_relation = normalised_relation
+
+    def make_net(self, sizes: Mapping[str, Any] | None) -> nn.Module:
+        raise NotImplementedError
+
+    def forward(self, inputs: PredictorInputs) -> Tensor:
+        return self.net(predictor_channels(inputs, self.normalised_relation))

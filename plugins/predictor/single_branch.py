@@ -6,10 +6,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from torch import Tensor
+from torch import nn
 
-from nfp.features import predictor_channels
-from nfp.nets.interfaces import Predictor, PredictorInputs
+from nfp.nets.interfaces import FeaturePredictor
 from nfp.nets.nafnet import NAFUNet
 from nfp.registry import register
 
@@ -17,15 +16,6 @@ IN_CHANNELS = 33
 
 
 @register("predictor", "single_branch")
-class SingleBranchPredictor(Predictor):
-    def __init__(
-        self,
-        sizes: Mapping[str, Any] | None = None,
-        normalised_relation: bool = False,
-    ) -> None:
-        super().__init__()
-        self.net = NAFUNet(IN_CHANNELS, 10, sizes, activation="tanh")
-        self.normalised_relation = normalised_relation
-
-    def forward(self, inputs: PredictorInputs) -> Tensor:
-        return self.net(predictor_channels(inputs, self.normalised_relation))
+class SingleBranchPredictor(FeaturePredictor):
+    def make_net(self, sizes: Mapping[str, Any] | None) -> nn.Module:
+        return NAFUNet(IN_CHANNELS, 10, sizes, activation="tanh")

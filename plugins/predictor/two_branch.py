@@ -12,10 +12,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from torch import Tensor
+from torch import nn
 
-from nfp.features import predictor_channels
-from nfp.nets.interfaces import Predictor, PredictorInputs
+from nfp.nets.interfaces import FeaturePredictor
 from nfp.nets.nafnet import TwoBranchNet
 from nfp.registry import register
 
@@ -24,18 +23,6 @@ RELATION_CHANNELS = 3
 
 
 @register("predictor", "two_branch")
-class TwoBranchPredictor(Predictor):
-    """Args: U-Net sizes of both branches; ``normalised_relation`` when the relation
-    plugin already outputs maps in [0, 1] (``reference``)."""
-
-    def __init__(
-        self,
-        sizes: Mapping[str, Any] | None = None,
-        normalised_relation: bool = False,
-    ) -> None:
-        super().__init__()
-        self.net = TwoBranchNet(IMAGE_CHANNELS, RELATION_CHANNELS, sizes)
-        self.normalised_relation = normalised_relation
-
-    def forward(self, inputs: PredictorInputs) -> Tensor:
-        return self.net(predictor_channels(inputs, self.normalised_relation))
+class TwoBranchPredictor(FeaturePredictor):
+    def make_net(self, sizes: Mapping[str, Any] | None) -> nn.Module:
+        return TwoBranchNet(IMAGE_CHANNELS, RELATION_CHANNELS, sizes)
