@@ -13,6 +13,8 @@ defaults:
   - model: small
   - data: procedural
   - trainer: default
+  - metrics: default
+  - baseline: null  # task=eval: baseline=mean | optim instead of a checkpoint
   - scale: cpu
 
 seed: 0
@@ -20,6 +22,12 @@ device: cpu
 albedo_gamma: 1.0
 plugin_dirs: []
 stage: predictor  # training stage: denoiser | predictor | joint
+
+checkpoint: null  # task=eval: a bundle folder to evaluate (or use baseline=NAME)
+eval:
+  resolution: 256  # test crops (the protocol's 256)
+  inputs: ideal  # ideal | handheld: the captures the methods receive
+  grid_rows: 6  # materials shown in grid.png
 
 train:
   steps: {denoiser: 300, predictor: 300, joint: 100}  # per stage; set by scale=

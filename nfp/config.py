@@ -50,6 +50,10 @@ class NfpConfig:
     stage: str = "predictor"  # training stage: denoiser | predictor | joint
     train: Any = field(default_factory=dict)  # optimisation, checkpoints, initialisation
     trainer: Any = field(default_factory=dict)  # passed to lightning.Trainer
+    checkpoint: str | None = None  # a bundle (or released weights) to evaluate / run
+    baseline: Any = None  # a baseline plugin to evaluate instead of a checkpoint
+    metrics: Any = field(default_factory=dict)  # metric plugins and their parameters
+    eval: Any = field(default_factory=dict)  # evaluation set-up
     seed: int = 0  # seeds python, numpy and torch for the run
     device: str = "cpu"  # cpu | cuda | auto
     albedo_gamma: float = 1.0  # decode stored diffuse/specular with x^gamma at load time

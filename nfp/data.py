@@ -84,6 +84,9 @@ class FolderSource:
     def __len__(self) -> int:
         return len(self.files)
 
+    def describe(self, index: int) -> str:
+        return self.files[index % len(self.files)].name
+
     def get(self, index: int, resolution: int, gen: torch.Generator | None) -> SVBRDF:
         """Material ``index`` (mod the file count): a random crop when ``gen`` is given,
         the centre crop (the test protocol) otherwise."""
@@ -105,6 +108,10 @@ class ProceduralSource:
     def __init__(self, spec: dict[str, Any]) -> None:
         plugins.discover()
         self.material = registry.build("material", spec)
+        self.label = f"{spec.get('name')} (seed {spec.get('seed')})"
+
+    def describe(self, index: int) -> str:
+        return f"{self.label} #{index}"
 
     def get(self, index: int, resolution: int, gen: torch.Generator | None) -> SVBRDF:
         return self.material(index, resolution)
@@ -189,10 +196,17 @@ class MaterialDataset(Dataset):
     def __len__(self) -> int:
         return self.length
 
-    def __getitem__(self, index: int) -> dict[str, Tensor]:
+    def _pick(self, index: int) -> tuple[Any, torch.Generator]:
+        """The source of sample ``index`` and the generator that continues its draws."""
         gen = torch.Generator().manual_seed(self.seed * 1_000_003 + index)
         pick = int(torch.multinomial(self.weights, 1, generator=gen))
-        source = self.sources[pick][0]
+        return self.sources[pick][0], gen
+
+    def describe(self, index: int) -> str:
+        return self._pick(index)[0].describe(index)
+
+    def __getitem__(self, index: int) -> dict[str, Tensor]:
+        source, gen = self._pick(index)
         m = source.get(index, self.resolution, None if self.fixed else gen)
         if not self.fixed:
             m = augment(m, gen)
@@ -220,6 +234,33 @@ def _worker_init(_: int) -> None:
     torch.set_num_threads(1)
 
 
+def sample_spec(cfg: DictConfig) -> SampleSpec:
+    c, d = cfg.capture, cfg.data
+    return SampleSpec(c.near, c.far, c.lamp_intensity, c.gamma, d.inputs, d.second_offset,
+                      d.quantize_bits)
+
+
+def dataset(cfg: DictConfig, split: str, resolution: int, length: int | None = None
+            ) -> MaterialDataset:
+    """The ``train``, ``val`` or ``test`` set of a run config at ``resolution``.
+
+    Training draws from ``data.sources`` (random crops, augmentation); validation and test
+    are fixed sets of ``data.eval_sources`` (centre crops) of ``data.val_size`` and
+    ``data.test_size`` materials (``null``: every file of the first folder source).
+    """
+    plugins.discover()
+    d = cfg.data
+    key = "sources" if split == "train" else "eval_sources"
+    sources = [(build_source(s, float(cfg.albedo_gamma)), float(s.get("weight", 1.0)))
+               for s in OmegaConf.to_container(d[key], resolve=True)]
+    seed = {"train": d.seed, "val": d.val_seed, "test": d.test_seed}[split]
+    if length is None:
+        size = d.val_size if split == "val" else d.test_size
+        length = int(size) if size else len(sources[0][0])
+    return MaterialDataset(sources, sample_spec(cfg), registry.build("noise", cfg.noise),
+                           resolution, int(seed), length, fixed=split != "train")
+
+
 class NfpDataModule(L.LightningDataModule):
     """Train / validation / test loaders from the ``data`` and ``capture`` configs."""
 
@@ -228,23 +269,10 @@ class NfpDataModule(L.LightningDataModule):
         self.cfg, self.total_steps = cfg, total_steps
         d = cfg.data
         self.batch_size, self.workers = int(d.batch_size), int(d.num_workers)
-        plugins.discover()
-        self.spec = SampleSpec(cfg.capture.near, cfg.capture.far, cfg.capture.lamp_intensity,
-                               cfg.capture.gamma, d.inputs, d.second_offset, d.quantize_bits)
-        self.noise = registry.build("noise", cfg.noise)
         res = int(d.resolution)
-        gamma = float(cfg.albedo_gamma)
-        train_sources = [(build_source(s, gamma), float(s.get("weight", 1.0)))
-                         for s in OmegaConf.to_container(d.sources, resolve=True)]
-        eval_sources = [(build_source(s, gamma), float(s.get("weight", 1.0)))
-                        for s in OmegaConf.to_container(d.eval_sources, resolve=True)]
-        self.train_set = MaterialDataset(train_sources, self.spec, self.noise, res, d.seed,
-                                         self.total_steps * self.batch_size)
-        self.val_set = MaterialDataset(eval_sources, self.spec, self.noise, res, d.val_seed,
-                                       int(d.val_size), fixed=True)
-        test_len = int(d.test_size) if d.test_size else len(eval_sources[0][0])
-        self.test_set = MaterialDataset(eval_sources, self.spec, self.noise, res, d.test_seed,
-                                        test_len, fixed=True)
+        self.train_set = dataset(cfg, "train", res, self.total_steps * self.batch_size)
+        self.val_set = dataset(cfg, "val", res)
+        self.test_set = dataset(cfg, "test", res)
 
     def _loader(self, ds: Dataset, sampler: Sampler | None = None) -> DataLoader:
         return DataLoader(ds, batch_size=self.batch_size, sampler=sampler,

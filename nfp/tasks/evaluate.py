@@ -1,0 +1,102 @@
+"""``task=eval``: metrics of a trained bundle or a baseline on a fixed test set."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from nfp import registry
+from nfp.app import resolve_device
+from nfp.data import dataset
+from nfp.errors import ConfigError, NfpError
+from nfp.evaluation import (
+    Method,
+    ModelMethod,
+    Scene,
+    as_material,
+    first_view,
+    grid_row,
+    markdown_table,
+    summarise,
+)
+from nfp.io import write_png
+from nfp.metrics import render_configs
+from nfp.model import load_model
+from nfp.outputs import StagedOutputs
+from nfp.registry import register
+from nfp.viz import contact_sheet
+
+log = logging.getLogger("nfp.eval")
+KEYS = ["N", "D", "R", "S", "render_rmse", "lpips"]
+
+
+def build_method(cfg: DictConfig) -> tuple[Method, str]:
+    """The method ``cfg`` names: ``baseline=NAME`` or ``checkpoint=BUNDLE``."""
+    if cfg.get("baseline"):
+        return registry.build("baseline", cfg.baseline), f"baseline={cfg.baseline.name}"
+    if cfg.get("checkpoint"):
+        model = load_model(cfg.checkpoint, device=resolve_device(cfg.device))
+        return ModelMethod(model), str(cfg.checkpoint)
+    raise ConfigError("task=eval needs checkpoint=BUNDLE or baseline=NAME "
+                      f"(baselines: {', '.join(registry.registry('baseline').names())})")
+
+
+def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any], list]:
+    """Run ``method`` on the test set; returns the metrics record and the grid rows."""
+    ev = cfg.eval
+    if ev.inputs not in ("ideal", "handheld"):
+        raise ConfigError(f"eval.inputs must be ideal or handheld, got '{ev.inputs}'")
+    ds = dataset(cfg, "test", int(ev.resolution))
+    metrics = [registry.build("metric", {"name": name, **params})
+               for name, params in OmegaConf.to_container(cfg.metrics, resolve=True).items()]
+    render_seed = int(cfg.metrics.get("render_rmse", {}).get("seed", 0))
+    rows, failures, grid = [], [], []
+    for i in tqdm(range(len(ds)), desc=f"eval {label}", unit="material"):
+        sample = ds[i]
+        gt = as_material(sample["maps"])
+        near, far = ((sample["near"], sample["far"]) if ev.inputs == "ideal"
+                     else (sample["noisy_near"], sample["noisy_far"]))
+        scene = Scene(i, near[None], far[None], cfg.capture.near, cfg.capture.far,
+                      cfg.capture.lamp_intensity, _material=gt)
+        try:
+            est = method(scene).validate(f"{label}: estimate of {ds.describe(i)}")
+        except NfpError as exc:  # one failing material does not lose the others
+            failures.append({"index": i, "material": ds.describe(i), "error": str(exc)})
+            log.error("material %d (%s) failed: %s", i, ds.describe(i), exc)
+            continue
+        row: dict[str, Any] = {"index": i, "material": ds.describe(i)}
+        for metric in metrics:
+            row.update(metric(est, gt, i))
+        rows.append(row)
+        if len(grid) < int(ev.grid_rows):
+            configs = render_configs(1, render_seed, i)
+            grid.append(grid_row(scene.near, scene.far, gt, est,
+                                 (first_view(gt, configs), first_view(est, configs)),
+                                 cfg.capture.gamma))
+    record = {"method": label, "count": len(rows), "mean": summarise(rows, KEYS),
+              "per_material": rows, "failures": failures}
+    return record, grid
+
+
+@register("task", "eval")
+def eval_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
+    """Write ``metrics.json``, ``table.md`` and ``grid.png``."""
+    method, label = build_method(cfg)
+    record, grid = evaluate(method, label, cfg)
+    table = markdown_table(["method", "materials", *KEYS],
+                           [[label, record["count"], *(record["mean"][k] for k in KEYS)]])
+    with StagedOutputs(out_dir) as out:
+        out.path("metrics.json").write_text(json.dumps(record, indent=2))
+        out.path("table.md").write_text(table)
+        if grid:
+            write_png(out.path("grid.png"), contact_sheet(grid, tile=128), bits=8)
+    print(table, end="")
+    if record["failures"]:
+        print(f"{len(record['failures'])} materials failed; see metrics.json")
+    print(f"outputs: {out_dir}")
+    return record

@@ -1,0 +1,90 @@
+"""Per-pixel inverse rendering: Adam on the four maps to reproduce the input photos.
+
+Maps live in an unconstrained space that keeps them valid: normal = normalize(u, v, 1)
+from two free slopes, d, r, s = sigmoid(logits). The loss is L1 between
+log(x + 0.01) of the clipped renders and of the inputs, plus ``smoothness`` times the
+total variation of the maps. Inputs: the near/far pair (``inputs=near_far``) or ``n``
+near-field shots with the co-located flash/camera at random positions on the cap of
+polar angle up to 30 deg at distance h_N (``inputs=near_n``, the paper's "challenging
+comparison"). Start: constant maps, or a bundle's prediction (``init=BUNDLE``, the way
+DIR and MaterialGAN start from a feed-forward estimate).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from nfp.errors import ConfigError
+from nfp.evaluation import Scene
+from nfp.registry import register
+from nfp.render import colocated, hemisphere_positions
+from nfp.svbrdf import SVBRDF, normalize
+
+INPUTS = ("near_far", "near_n")
+
+
+def _logit(x: Tensor) -> Tensor:
+    x = x.clamp(1e-3, 1 - 1e-3)
+    return torch.log(x / (1 - x))
+
+
+def total_variation(t: Tensor) -> Tensor:
+    return (t[..., 1:, :] - t[..., :-1, :]).abs().mean() + (t[..., 1:] - t[..., :-1]).abs().mean()
+
+
+@register("baseline", "optim")
+class OptimBaseline:
+    def __init__(self, inputs: str = "near_far", n: int = 20, iterations: int = 300,
+                 lr: float = 0.05, smoothness: float = 0.01, init: str | None = None,
+                 seed: int = 0) -> None:
+        if inputs not in INPUTS:
+            raise ConfigError(f"baseline.inputs must be one of {', '.join(INPUTS)}, got "
+                              f"'{inputs}'")
+        self.inputs, self.n, self.iterations = inputs, n, iterations
+        self.lr, self.smoothness, self.seed = lr, smoothness, seed
+        self.init_model = None
+        if init:
+            from nfp.model import load_model
+
+            self.init_model = load_model(init)
+
+    def targets(self, scene: Scene) -> tuple[Tensor, Tensor]:
+        """Input images ``(k, 3, H, W)`` and their flash positions ``(k, 3)``."""
+        if self.inputs == "near_far":
+            pos = torch.tensor([[0.0, 0.0, scene.h_near], [0.0, 0.0, scene.h_far]])
+            return torch.cat([scene.near, scene.far]), pos
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + scene.index)
+        pos = hemisphere_positions(self.n, scene.h_near, 30.0, gen)
+        return scene.shots(pos), pos
+
+    def start(self, scene: Scene) -> SVBRDF:
+        if self.init_model is not None:
+            return self.init_model.predict(scene.near, scene.far).to("cpu")
+        return SVBRDF.constant(0.5, 0.5, 0.04, scene.near.shape[-1])
+
+    def __call__(self, scene: Scene) -> SVBRDF:
+        images, pos = self.targets(scene)
+        m0 = self.start(scene)
+        slopes = (m0.n[:, :2] / m0.n[:, 2:].clamp_min(1e-3)).clone().requires_grad_(True)
+        logits = [_logit(t).clone().requires_grad_(True) for t in (m0.d, m0.r, m0.s)]
+        opt = torch.optim.Adam([slopes, *logits], lr=self.lr)
+        target = torch.log(images + 0.01)
+        k = len(images)
+        for _ in range(self.iterations):
+            m = self.maps(slopes, logits)
+            many = SVBRDF(*(t.expand(k, -1, -1, -1) for t in (m.n, m.d, m.r, m.s)))
+            img = colocated(many, pos, scene.lamp_intensity).clamp(0, 1)
+            loss = (torch.log(img + 0.01) - target).abs().mean()
+            loss = loss + self.smoothness * sum(total_variation(t) for t in (m.n, m.d, m.r, m.s))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            return self.maps(slopes, logits)
+
+    @staticmethod
+    def maps(slopes: Tensor, logits: list[Tensor]) -> SVBRDF:
+        n = normalize(torch.cat([slopes, torch.ones_like(slopes[:, :1])], dim=1))
+        d, r, s = (torch.sigmoid(t) for t in logits)
+        return SVBRDF(n, d, r, s)
