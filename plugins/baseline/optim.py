@@ -3,7 +3,9 @@
 Maps live in an unconstrained space that keeps them valid: normal = normalize(u, v, 1)
 from two free slopes, d, r, s = sigmoid(logits). The loss is L1 between
 log(x + 0.01) of the clipped renders and of the inputs, plus ``smoothness`` times the
-total variation of the maps. Inputs: the near/far pair (``inputs=near_far``) or ``n``
+total variation of the maps and ``normal_prior`` times the mean squared slope (with two
+co-located shots, tilting the normals explains shading as well as the albedo does; the
+prior prefers flat). Inputs: the near/far pair (``inputs=near_far``) or ``n``
 near-field shots with the co-located flash/camera at random positions on the cap of
 polar angle up to 30 deg at distance h_N (``inputs=near_n``, the paper's "challenging
 comparison"). Start: constant maps, or a bundle's prediction (``init=BUNDLE``, the way
@@ -36,13 +38,13 @@ def total_variation(t: Tensor) -> Tensor:
 @register("baseline", "optim")
 class OptimBaseline:
     def __init__(self, inputs: str = "near_far", n: int = 20, iterations: int = 300,
-                 lr: float = 0.05, smoothness: float = 0.01, init: str | None = None,
-                 seed: int = 0) -> None:
+                 lr: float = 0.02, smoothness: float = 0.1, normal_prior: float = 0.1,
+                 init: str | None = None, seed: int = 0) -> None:
         if inputs not in INPUTS:
             raise ConfigError(f"baseline.inputs must be one of {', '.join(INPUTS)}, got "
                               f"'{inputs}'")
         self.inputs, self.n, self.iterations = inputs, n, iterations
-        self.lr, self.smoothness, self.seed = lr, smoothness, seed
+        self.lr, self.smoothness, self.normal_prior, self.seed = lr, smoothness, normal_prior, seed
         self.init_model = None
         if init:
             from nfp.model import load_model
@@ -69,19 +71,23 @@ class OptimBaseline:
         slopes = (m0.n[:, :2] / m0.n[:, 2:].clamp_min(1e-3)).clone().requires_grad_(True)
         logits = [_logit(t).clone().requires_grad_(True) for t in (m0.d, m0.r, m0.s)]
         opt = torch.optim.Adam([slopes, *logits], lr=self.lr)
-        target = torch.log(images + 0.01)
-        k = len(images)
         for _ in range(self.iterations):
             m = self.maps(slopes, logits)
-            many = SVBRDF(*(t.expand(k, -1, -1, -1) for t in (m.n, m.d, m.r, m.s)))
-            img = colocated(many, pos, scene.lamp_intensity).clamp(0, 1)
-            loss = (torch.log(img + 0.01) - target).abs().mean()
-            loss = loss + self.smoothness * sum(total_variation(t) for t in (m.n, m.d, m.r, m.s))
+            loss = (self.fit_error(m, images, pos, scene.lamp_intensity)
+                    + self.smoothness * sum(total_variation(t) for t in (m.n, m.d, m.r, m.s))
+                    + self.normal_prior * slopes.pow(2).mean())
             opt.zero_grad()
             loss.backward()
             opt.step()
         with torch.no_grad():
             return self.maps(slopes, logits)
+
+    @staticmethod
+    def fit_error(m: SVBRDF, images: Tensor, pos: Tensor, lamp_intensity: float) -> Tensor:
+        """Mean L1 of log(x + 0.01) between renders of ``m`` and the input ``images``."""
+        many = SVBRDF(*(t.expand(len(images), -1, -1, -1) for t in (m.n, m.d, m.r, m.s)))
+        img = colocated(many, pos, lamp_intensity).clamp(0, 1)
+        return (torch.log(img + 0.01) - torch.log(images + 0.01)).abs().mean()
 
     @staticmethod
     def maps(slopes: Tensor, logits: list[Tensor]) -> SVBRDF:
