@@ -56,6 +56,7 @@ def test_reference_module_names():
 @pytest.mark.parametrize("name, params, channels", [
     ("two_branch", {"sizes": SMALL}, None),
     ("single_branch", {"sizes": SMALL}, None),
+    ("single_image", {"sizes": SMALL}, None),
     ("nfplight_reference", {"variant": "syn", "sizes": SMALL}, 21),
     ("nfplight_reference", {"variant": "real", "sizes": SMALL}, 33),
 ])
