@@ -52,8 +52,8 @@ def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any
     if ev.inputs not in ("ideal", "handheld"):
         raise ConfigError(f"eval.inputs must be ideal or handheld, got '{ev.inputs}'")
     ds = dataset(cfg, "test", int(ev.resolution))
-    metrics = [registry.build("metric", {"name": name, **params})
-               for name, params in OmegaConf.to_container(cfg.metrics, resolve=True).items()]
+    metrics = [registry.build("metric", node)
+               for node in OmegaConf.to_container(cfg.metrics, resolve=True).values()]
     render_seed = int(cfg.metrics.get("render_rmse", {}).get("seed", 0))
     rows, failures, grid = [], [], []
     for i in tqdm(range(len(ds)), desc=f"eval {label}", unit="material"):
