@@ -54,6 +54,7 @@ class NfpConfig:
     baseline: Any = None  # a baseline plugin to evaluate instead of a checkpoint
     metrics: Any = field(default_factory=dict)  # metric plugins and their parameters
     eval: Any = field(default_factory=dict)  # evaluation set-up
+    study: Any = None  # task=experiment: the variants of +experiment=NAME
     seed: int = 0  # seeds python, numpy and torch for the run
     device: str = "cpu"  # cpu | cuda | auto
     albedo_gamma: float = 1.0  # decode stored diffuse/specular with x^gamma at load time

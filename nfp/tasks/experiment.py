@@ -1,0 +1,100 @@
+"""``task=experiment`` (selected by ``+experiment=NAME``): train and evaluate variants.
+
+An experiment file lists ``study.variants`` (name -> config overrides) and
+``study.stages`` (what each variant trains, in order; the joint stage starts from the
+variant's stage-1 bundles). Each variant runs in ``OUT/variants/<name>/`` and is marked
+done by ``done.json``: re-running with the same ``hydra.run.dir`` skips finished
+variants. Variants share the test set, seeds and metrics. Results: ``results.csv``,
+``results.md`` and ``results.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from nfp.errors import ConfigError
+from nfp.evaluation import markdown_table
+from nfp.io import atomic_write
+from nfp.plots import bar_chart
+from nfp.registry import register
+from nfp.tasks.evaluate import KEYS, build_method, evaluate
+from nfp.tasks.train import train_task
+
+log = logging.getLogger("nfp.experiment")
+DONE = "done.json"
+
+
+def base_overrides(cfg: DictConfig) -> list[str]:
+    """The overrides this run was started with (command line, or ``study.overrides``)."""
+    if HydraConfig.initialized():
+        given = list(HydraConfig.get().overrides.task)
+    else:
+        given = list(cfg.study.get("overrides") or [])
+    return [o for o in given if not o.startswith(("hydra.", "task=", "study."))]
+
+
+def run_variant(cfg: DictConfig, name: str, overrides: list[str], vdir: Path) -> dict[str, Any]:
+    """Evaluate the variant's baseline, or train its stages and evaluate the final bundle."""
+    from nfp.model import compose_config
+
+    base = [*base_overrides(cfg), *overrides]
+    ecfg = compose_config([*base, "task=eval"])
+    if not ecfg.get("baseline"):
+        bundles: dict[str, Path] = {}
+        for stage in cfg.study.stages:
+            init = [f"train.init.{c}={bundles[c]}" for c in ("denoiser", "predictor")
+                    if stage == "joint" and c in bundles]
+            sdir = vdir / stage
+            if not (sdir / "bundle" / "config.json").is_file():
+                train_task(compose_config([*base, "task=train", f"stage={stage}", *init]), sdir)
+            bundles["denoiser" if stage == "denoiser" else "predictor"] = sdir / "bundle"
+            ecfg.checkpoint = str(sdir / "bundle")
+        if not ecfg.checkpoint:
+            raise ConfigError(f"experiment variant {name} trains nothing and names no baseline")
+    method, label = build_method(ecfg)
+    record, _ = evaluate(method, f"{name} ({label})", ecfg)
+    return record
+
+
+@register("task", "experiment")
+def experiment_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
+    """Run every variant of ``cfg.study`` (skipping finished ones) and tabulate them."""
+    study = cfg.study
+    variants: dict[str, list[str]] = OmegaConf.to_container(study.variants, resolve=True)
+    results = {}
+    for name, overrides in variants.items():
+        vdir = out_dir / "variants" / name
+        done = vdir / DONE
+        if done.is_file():
+            log.info("variant %s already finished: %s", name, done)
+            results[name] = json.loads(done.read_text())
+            continue
+        log.info("variant %s: %s", name, " ".join(overrides) or "(defaults)")
+        record = run_variant(cfg, name, list(overrides), vdir)
+        with atomic_write(done) as tmp:
+            tmp.write_text(json.dumps(record, indent=2))
+        results[name] = record
+    names = list(results)
+    with atomic_write(out_dir / "results.csv") as tmp, tmp.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["variant", "materials", *KEYS])
+        for n in names:
+            writer.writerow([n, results[n]["count"], *(results[n]["mean"][k] for k in KEYS)])
+    table = markdown_table(["variant", "materials", *KEYS],
+                           [[n, results[n]["count"], *(results[n]["mean"][k] for k in KEYS)]
+                            for n in names])
+    with atomic_write(out_dir / "results.md") as tmp:
+        tmp.write_text(f"# {study.name}\n\n{table}")
+    shown = [k for k in KEYS if any(results[n]["mean"][k] is not None for n in names)]
+    bar_chart(names, {k: [results[n]["mean"][k] for n in names] for k in shown},
+              out_dir / "results.png", str(study.name))
+    print(table, end="")
+    print(f"outputs: {out_dir}")
+    return {"study": str(study.name), "results": {n: results[n]["mean"] for n in names}}
