@@ -33,6 +33,7 @@ class InputConfig:
 
     maps: str | None = None  # five-panel PNG or folder of maps
     resize: bool = False  # resample maps smaller than capture.resolution instead of failing
+    sweep: str | None = None  # task=aggregate: a multirun folder
 
 
 @dataclass

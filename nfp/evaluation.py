@@ -62,6 +62,13 @@ class ModelMethod:
     def __call__(self, scene: Scene) -> SVBRDF:
         return self.model.predict(scene.near, scene.far).to("cpu")
 
+    @torch.no_grad()
+    def denoise(self, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
+        """The model's denoised captures ``(1, 3, H, W)`` each."""
+        dev = next(self.model.parameters()).device
+        out = self.model.denoiser(near.to(dev), far.to(dev))
+        return out[0].cpu(), out[1].cpu()
+
 
 def summarise(rows: list[dict[str, Any]], keys: list[str]) -> dict[str, float | None]:
     """Mean of each key over the materials that have a value for it (``None`` if none)."""

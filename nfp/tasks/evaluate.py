@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
@@ -32,7 +33,7 @@ from nfp.registry import register
 from nfp.viz import contact_sheet
 
 log = logging.getLogger("nfp.eval")
-KEYS = ["N", "D", "R", "S", "render_rmse", "lpips"]
+KEYS = ["N", "D", "R", "S", "render_rmse", "lpips", "denoise_rmse"]
 
 
 def build_method(cfg: DictConfig) -> tuple[Method, str]:
@@ -72,6 +73,10 @@ def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any
         row: dict[str, Any] = {"index": i, "material": ds.describe(i)}
         for metric in metrics:
             row.update(metric(est, gt, i))
+        if hasattr(method, "denoise"):  # RMSE of the denoised captures to the ideal ones
+            dn, df = method.denoise(scene.near, scene.far)
+            clean = torch.cat([sample["near"], sample["far"]])[None]
+            row["denoise_rmse"] = float(torch.sqrt(((torch.cat([dn, df], 1) - clean) ** 2).mean()))
         rows.append(row)
         if len(grid) < int(ev.grid_rows):
             configs = render_configs(1, render_seed, i)

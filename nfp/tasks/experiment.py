@@ -2,10 +2,12 @@
 
 An experiment file lists ``study.variants`` (name -> config overrides) and
 ``study.stages`` (what each variant trains, in order; the joint stage starts from the
-variant's stage-1 bundles). Each variant runs in ``OUT/variants/<name>/`` and is marked
-done by ``done.json``: re-running with the same ``hydra.run.dir`` skips finished
-variants. Variants share the test set, seeds and metrics. Results: ``results.csv``,
-``results.md`` and ``results.png``.
+variant's stage-1 bundles); with ``study.train_once`` the stages are trained once in
+``OUT/shared/`` and the variants differ only in how they are evaluated. Each variant
+runs in ``OUT/variants/<name>/`` and is marked done by ``done.json``: re-running with
+the same ``hydra.run.dir`` skips finished variants (and finished training stages).
+Variants share the test set, seeds and metrics. Results: ``results.csv``, ``results.md``
+and ``results.png``.
 """
 
 from __future__ import annotations
@@ -40,24 +42,35 @@ def base_overrides(cfg: DictConfig) -> list[str]:
     return [o for o in given if not o.startswith(("hydra.", "task=", "study."))]
 
 
-def run_variant(cfg: DictConfig, name: str, overrides: list[str], vdir: Path) -> dict[str, Any]:
-    """Evaluate the variant's baseline, or train its stages and evaluate the final bundle."""
+def train_stages(cfg: DictConfig, base: list[str], root: Path) -> Path:
+    """Train ``study.stages`` in order under ``root`` (finished stages are kept); the joint
+    stage starts from the stage-1 bundles. Returns the last bundle."""
+    from nfp.model import compose_config
+
+    bundles: dict[str, Path] = {}
+    last = None
+    for stage in cfg.study.stages:
+        init = [f"train.init.{c}={bundles[c]}" for c in ("denoiser", "predictor")
+                if stage == "joint" and c in bundles]
+        sdir = root / stage
+        if not (sdir / "bundle" / "config.json").is_file():
+            train_task(compose_config([*base, "task=train", f"stage={stage}", *init]), sdir)
+        bundles["denoiser" if stage == "denoiser" else "predictor"] = last = sdir / "bundle"
+    if last is None:
+        raise ConfigError("study.stages is empty and the variant names no baseline")
+    return last
+
+
+def run_variant(cfg: DictConfig, name: str, overrides: list[str], vdir: Path,
+                shared: Path | None) -> dict[str, Any]:
+    """Evaluate the variant's baseline, or its trained bundle (``shared``: trained once
+    for all variants, which then differ only in evaluation)."""
     from nfp.model import compose_config
 
     base = [*base_overrides(cfg), *overrides]
     ecfg = compose_config([*base, "task=eval"])
     if not ecfg.get("baseline"):
-        bundles: dict[str, Path] = {}
-        for stage in cfg.study.stages:
-            init = [f"train.init.{c}={bundles[c]}" for c in ("denoiser", "predictor")
-                    if stage == "joint" and c in bundles]
-            sdir = vdir / stage
-            if not (sdir / "bundle" / "config.json").is_file():
-                train_task(compose_config([*base, "task=train", f"stage={stage}", *init]), sdir)
-            bundles["denoiser" if stage == "denoiser" else "predictor"] = sdir / "bundle"
-            ecfg.checkpoint = str(sdir / "bundle")
-        if not ecfg.checkpoint:
-            raise ConfigError(f"experiment variant {name} trains nothing and names no baseline")
+        ecfg.checkpoint = str(shared or train_stages(cfg, base, vdir))
     method, label = build_method(ecfg)
     record, _ = evaluate(method, f"{name} ({label})", ecfg)
     return record
@@ -68,6 +81,9 @@ def experiment_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """Run every variant of ``cfg.study`` (skipping finished ones) and tabulate them."""
     study = cfg.study
     variants: dict[str, list[str]] = OmegaConf.to_container(study.variants, resolve=True)
+    shared = None
+    if study.get("train_once"):
+        shared = train_stages(cfg, base_overrides(cfg), out_dir / "shared")
     results = {}
     for name, overrides in variants.items():
         vdir = out_dir / "variants" / name
@@ -77,7 +93,7 @@ def experiment_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
             results[name] = json.loads(done.read_text())
             continue
         log.info("variant %s: %s", name, " ".join(overrides) or "(defaults)")
-        record = run_variant(cfg, name, list(overrides), vdir)
+        record = run_variant(cfg, name, list(overrides), vdir, shared)
         with atomic_write(done) as tmp:
             tmp.write_text(json.dumps(record, indent=2))
         results[name] = record

@@ -14,6 +14,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger
 from omegaconf import DictConfig, OmegaConf
 
+from nfp import registry
 from nfp.data import NfpDataModule
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write
@@ -58,6 +59,13 @@ def initialise(model: MaterialModel, init: DictConfig) -> list[str]:
             load_state_strict(target, component_state(path, component), path)
             loaded.append(f"{component} <- {path}")
     return loaded
+
+
+def without_untrained_denoiser(model: MaterialModel) -> None:
+    """A predictor-stage bundle runs no denoiser: its denoiser was never trained (stage 1
+    feeds ideal captures), and a random one would only corrupt the inputs."""
+    model.denoiser = registry.build("denoiser", {"name": "none"})
+    model.config = {**model.config, "denoiser": {"name": "none"}}
 
 
 def fingerprint(model: torch.nn.Module) -> list[float]:
@@ -130,6 +138,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         return facts
     if stage != "denoiser":
         facts["val_mean_baseline"] = mean_baseline(data.train_set, data.val_set)
+    if stage == "predictor" and not cfg.train.init.denoiser:
+        without_untrained_denoiser(model)
     save_bundle(model, out_dir / "bundle", extra={"training": facts})
     with atomic_write(out_dir / "train_summary.json") as tmp:
         tmp.write_text(json.dumps(facts, indent=2))
