@@ -6,7 +6,6 @@ import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig
 
 from nfp import app, plugins, tasks  # noqa: F401  (tasks registers the built-in tasks)
@@ -22,20 +21,10 @@ def _hydra_main(cfg: DictConfig) -> None:
     app.run_cli(cfg, HydraConfig.get().runtime.output_dir)
 
 
-def cli_plugin_dirs(argv: list[str]) -> list[str]:
-    """``plugin_dirs`` given as a command-line override (needed before Hydra composes)."""
-    candidates = [a for a in argv if a.lstrip("+~").startswith("plugin_dirs=")]
-    if not candidates:
-        return []
-    parsed = OverridesParser.create().parse_overrides(candidates)[-1]
-    value = parsed.value()
-    return [str(v) for v in value] if isinstance(value, list) else [str(value)]
-
-
 def main() -> None:
     argv = sys.argv[1:]
     try:
-        config_dirs = plugins.discover(cli_plugin_dirs(argv))
+        config_dirs = plugins.discover(plugins.override_plugin_dirs(argv))
     except NfpError as exc:
         print(f"nfp: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

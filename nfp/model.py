@@ -216,10 +216,13 @@ def compose_config(overrides: list[str] | None = None) -> DictConfig:
     from nfp.config import register_configs
 
     register_configs()
+    overrides = list(overrides or [])
+    search = plugins.search_path_override(
+        plugins.discover(plugins.override_plugin_dirs(overrides)))
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose("config", overrides=list(overrides or []))
+        return compose("config", overrides=[*overrides, *([search] if search else [])])
 
 
 # Config overrides that make a predictor name loadable on its own.

@@ -87,6 +87,18 @@ def search_path_override(config_dirs: Sequence[Path]) -> str | None:
     return f"hydra.searchpath=[{items}]"
 
 
+def override_plugin_dirs(overrides: Sequence[str]) -> list[str]:
+    """``plugin_dirs`` given as an override (needed before Hydra composes)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    candidates = [a for a in overrides if a.lstrip("+~").startswith("plugin_dirs=")]
+    if not candidates:
+        return []
+    parsed = OverridesParser.create().parse_overrides(candidates)[-1]
+    value = parsed.value()
+    return [str(v) for v in value] if isinstance(value, list) else [str(value)]
+
+
 def builtin_config_dir() -> Path:
     return CONF_DIR
 
