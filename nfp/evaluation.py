@@ -16,6 +16,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from nfp.metrics import RenderConfigs, rerender
 from nfp.model import MaterialModel
 from nfp.render import colocated, to_ldr
 from nfp.svbrdf import SVBRDF
@@ -109,9 +110,6 @@ def as_material(maps: Tensor) -> SVBRDF:
 
 
 @torch.no_grad()
-def first_view(m: SVBRDF, configs: Any) -> Tensor:
+def first_view(m: SVBRDF, configs: RenderConfigs) -> Tensor:
     """The first re-rendering configuration's image ``(3, H, W)`` (for grids)."""
-    from nfp.metrics import rerender
-
-    one = type(configs)(configs.lights[:1], configs.cameras[:1])
-    return rerender(m, one)[0]
+    return rerender(m, RenderConfigs(configs.lights[:1], configs.cameras[:1]))[0]

@@ -21,9 +21,11 @@ from typing import Any
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from nfp.app import save_resolved_config
 from nfp.errors import ConfigError
 from nfp.evaluation import markdown_table
 from nfp.io import atomic_write
+from nfp.model import compose_config
 from nfp.plots import bar_chart
 from nfp.registry import register
 from nfp.tasks.evaluate import KEYS, build_method, evaluate
@@ -45,8 +47,6 @@ def base_overrides(cfg: DictConfig) -> list[str]:
 def train_stages(cfg: DictConfig, base: list[str], root: Path) -> Path:
     """Train ``study.stages`` in order under ``root`` (finished stages are kept); the joint
     stage starts from the stage-1 bundles. Returns the last bundle."""
-    from nfp.model import compose_config
-
     bundles: dict[str, Path] = {}
     last = None
     for stage in cfg.study.stages:
@@ -54,7 +54,9 @@ def train_stages(cfg: DictConfig, base: list[str], root: Path) -> Path:
                 if stage == "joint" and c in bundles]
         sdir = root / stage
         if not (sdir / "bundle" / "config.json").is_file():
-            train_task(compose_config([*base, "task=train", f"stage={stage}", *init]), sdir)
+            tcfg = compose_config([*base, "task=train", f"stage={stage}", *init])
+            save_resolved_config(tcfg, sdir)
+            train_task(tcfg, sdir)
         bundles["denoiser" if stage == "denoiser" else "predictor"] = last = sdir / "bundle"
     if last is None:
         raise ConfigError("study.stages is empty and the variant names no baseline")
@@ -65,8 +67,6 @@ def run_variant(cfg: DictConfig, name: str, overrides: list[str], vdir: Path,
                 shared: Path | None) -> dict[str, Any]:
     """Evaluate the variant's baseline, or its trained bundle (``shared``: trained once
     for all variants, which then differ only in evaluation)."""
-    from nfp.model import compose_config
-
     base = [*base_overrides(cfg), *overrides]
     ecfg = compose_config([*base, "task=eval"])
     if not ecfg.get("baseline"):
