@@ -33,7 +33,8 @@ from nfp.registry import register
 from nfp.viz import contact_sheet
 
 log = logging.getLogger("nfp.eval")
-KEYS = ["N", "D", "R", "S", "render_rmse", "lpips", "denoise_rmse"]
+KEYS = ["N", "D", "R", "S", "render_rmse", "lpips"]
+DENOISE_KEY = "denoise_rmse"  # only for methods with a denoiser
 
 
 def build_method(cfg: DictConfig) -> tuple[Method, str]:
@@ -76,14 +77,15 @@ def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any
         if hasattr(method, "denoise"):  # RMSE of the denoised captures to the ideal ones
             dn, df = method.denoise(scene.near, scene.far)
             clean = torch.cat([sample["near"], sample["far"]])[None]
-            row["denoise_rmse"] = float(torch.sqrt(((torch.cat([dn, df], 1) - clean) ** 2).mean()))
+            row[DENOISE_KEY] = float(torch.sqrt(((torch.cat([dn, df], 1) - clean) ** 2).mean()))
         rows.append(row)
         if len(grid) < int(ev.grid_rows):
             configs = render_configs(1, render_seed, i)
             grid.append(grid_row(scene.near, scene.far, gt, est,
                                  (first_view(gt, configs), first_view(est, configs)),
                                  cfg.capture.gamma))
-    record = {"method": label, "count": len(rows), "mean": summarise(rows, KEYS),
+    keys = KEYS + ([DENOISE_KEY] if any(DENOISE_KEY in r for r in rows) else [])
+    record = {"method": label, "count": len(rows), "mean": summarise(rows, keys),
               "per_material": rows, "failures": failures}
     return record, grid
 
@@ -93,8 +95,9 @@ def eval_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """Write ``metrics.json``, ``table.md`` and ``grid.png``."""
     method, label = build_method(cfg)
     record, grid = evaluate(method, label, cfg)
-    table = markdown_table(["method", "materials", *KEYS],
-                           [[label, record["count"], *(record["mean"][k] for k in KEYS)]])
+    keys = list(record["mean"])
+    table = markdown_table(["method", "materials", *keys],
+                           [[label, record["count"], *(record["mean"][k] for k in keys)]])
     with StagedOutputs(out_dir) as out:
         out.path("metrics.json").write_text(json.dumps(record, indent=2))
         out.path("table.md").write_text(table)

@@ -28,7 +28,7 @@ from nfp.io import atomic_write
 from nfp.model import compose_config
 from nfp.plots import bar_chart
 from nfp.registry import register
-from nfp.tasks.evaluate import KEYS, build_method, evaluate
+from nfp.tasks.evaluate import DENOISE_KEY, KEYS, build_method, evaluate
 from nfp.tasks.train import train_task
 
 log = logging.getLogger("nfp.experiment")
@@ -98,18 +98,19 @@ def experiment_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
             tmp.write_text(json.dumps(record, indent=2))
         results[name] = record
     names = list(results)
+    keys = KEYS + ([DENOISE_KEY] if any(DENOISE_KEY in results[n]["mean"] for n in names) else [])
     with atomic_write(out_dir / "results.csv") as tmp, tmp.open("w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["variant", "materials", *KEYS])
+        writer.writerow(["variant", "materials", *keys])
         for n in names:
-            writer.writerow([n, results[n]["count"], *(results[n]["mean"][k] for k in KEYS)])
-    table = markdown_table(["variant", "materials", *KEYS],
-                           [[n, results[n]["count"], *(results[n]["mean"][k] for k in KEYS)]
+            writer.writerow([n, results[n]["count"], *(results[n]["mean"].get(k) for k in keys)])
+    table = markdown_table(["variant", "materials", *keys],
+                           [[n, results[n]["count"], *(results[n]["mean"].get(k) for k in keys)]
                             for n in names])
     with atomic_write(out_dir / "results.md") as tmp:
         tmp.write_text(f"# {study.name}\n\n{table}")
-    shown = [k for k in KEYS if any(results[n]["mean"][k] is not None for n in names)]
-    bar_chart(names, {k: [results[n]["mean"][k] for n in names] for k in shown},
+    shown = [k for k in keys if any(results[n]["mean"].get(k) is not None for n in names)]
+    bar_chart(names, {k: [results[n]["mean"].get(k) for n in names] for k in shown},
               out_dir / "results.png", str(study.name))
     print(table, end="")
     print(f"outputs: {out_dir}")
