@@ -190,9 +190,3 @@ def _load_entry_point(ep: md.EntryPoint) -> None:
             raise PluginError(f"entry point {label}: NFP_CONFIG_DIR {conf} is not a folder")
         _add_config_dir(conf)
     _state.entry_points.add(label)
-
-
-def _reset_for_tests() -> None:
-    """Forget loaded files and entry points (the registries are left alone)."""
-    global _state
-    _state = _State()
