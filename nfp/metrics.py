@@ -20,7 +20,6 @@ from nfp.render import hemisphere_positions, render, to_ldr
 from nfp.svbrdf import SVBRDF
 
 log = logging.getLogger("nfp.metrics")
-MAP_KEYS = ("N", "D", "R", "S")
 RENDER_DISTANCE = 2.414
 RENDER_MAX_POLAR = 60.0
 ALEXNET_FILE = "alexnet-owt-7be5be79.pth"  # torchvision's AlexNet weights, as LPIPS uses
