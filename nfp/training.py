@@ -154,7 +154,9 @@ class NfpModule(L.LightningModule):
         rows = []
         for i in range(min(4, len(batch["maps"]))):
             gt = SVBRDF.from_network(batch["maps"][i : i + 1])
-            row = [("near in", to_ldr(batch["noisy_near"][i])), ("far in", to_ldr(batch["far"][i]))]
+            shown = "" if self.hparams.stage == "predictor" else "noisy_"  # what the stage feeds
+            row = [("near in", to_ldr(batch[f"{shown}near"][i])),
+                   ("far in", to_ldr(batch[f"{shown}far"][i]))]
             if "svbrdf" in extras:
                 est = SVBRDF.from_network(extras["svbrdf"][i : i + 1].detach().float())
                 for label, g, e in (("normal", (gt.n + 1) / 2, (est.n + 1) / 2),
