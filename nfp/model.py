@@ -247,6 +247,10 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
     else:
         plugins.discover()
         if spec not in registry.registry("predictor"):
+            known = ", ".join(registry.registry("predictor").names())
+            if "/" in str(spec) or path.suffix:
+                raise InputError(path, f"checkpoint not found (expected a bundle folder, or a "
+                                 f"predictor name: {known})")
             registry.get("predictor", str(spec))  # raises, listing the known names
         cfg = compose_config([f"predictor={spec}", *PRESETS.get(str(spec), [])])
         model = build_model(cfg)

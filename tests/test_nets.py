@@ -145,3 +145,5 @@ def test_load_model_by_name_released_weights_and_bundle(tmp_path):
         assert torch.equal(a, b)
     with pytest.raises(KeyError, match="known predictor plugins"):
         load_model("no_such_predictor")
+    with pytest.raises(InputError, match="checkpoint not found"):
+        load_model(tmp_path / "missing" / "bundle")
