@@ -8,7 +8,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from nfp import app, plugins, tasks  # noqa: F401  (tasks registers the built-in tasks)
+from nfp import app, plugins
 from nfp._resources import CONF_DIR
 from nfp.config import register_configs
 from nfp.errors import NfpError
