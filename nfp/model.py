@@ -129,12 +129,23 @@ def save_bundle(model: MaterialModel, folder: str | Path, extra: dict[str, Any] 
     return folder
 
 
+def is_bundle(path: str | Path) -> bool:
+    """``path`` names a bundle: its folder, or its weights or config file."""
+    path = Path(path)
+    return path.is_dir() or path.name in (WEIGHTS_FILE, CONFIG_FILE)
+
+
+def bundle_folder(path: str | Path) -> Path:
+    """The folder of a bundle given as the folder itself or one of its files."""
+    path = Path(path).expanduser()
+    return path if path.is_dir() else path.parent
+
+
 def load_bundle(path: str | Path, device: str | torch.device = "cpu") -> MaterialModel:
     """A model from a bundle folder (or its ``weights.safetensors`` / ``config.json``)."""
     from safetensors.torch import load_file
 
-    path = Path(path)
-    folder = path if path.is_dir() else path.parent
+    folder = bundle_folder(path)
     cfg_file, weights = folder / CONFIG_FILE, folder / WEIGHTS_FILE
     for f in (cfg_file, weights):
         if not f.is_file():
@@ -256,7 +267,7 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
         model = build_model(cfg)
     if weights is not None:
         wpath = Path(weights)
-        if wpath.is_dir() or wpath.name in (WEIGHTS_FILE, CONFIG_FILE):
+        if is_bundle(wpath):
             model.load_state_dict(load_bundle(wpath).state_dict())
         else:
             target = getattr(model.predictor, "net", model.predictor)

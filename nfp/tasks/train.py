@@ -19,10 +19,11 @@ from nfp.data import NfpDataModule
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write
 from nfp.model import (
-    CONFIG_FILE,
     WEIGHTS_FILE,
     MaterialModel,
     build_model,
+    bundle_folder,
+    is_bundle,
     load_state_strict,
     read_state_dict,
     save_bundle,
@@ -37,10 +38,8 @@ STAGE_LR = {"denoiser": 5e-4, "predictor": 5e-4, "joint": 1e-4}
 def component_state(path: str | Path, component: str) -> dict[str, torch.Tensor]:
     """The ``denoiser`` or ``predictor`` weights of a bundle folder or a Lightning ``.ckpt``."""
     path = Path(path).expanduser()
-    if path.is_dir():
-        path = path / WEIGHTS_FILE
-    if path.name == CONFIG_FILE:
-        path = path.with_name(WEIGHTS_FILE)
+    if is_bundle(path):
+        path = bundle_folder(path) / WEIGHTS_FILE
     state = read_state_dict(path)
     for prefix in (f"model.{component}.", f"{component}."):
         picked = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
