@@ -69,16 +69,38 @@ def augment(m: SVBRDF, gen: torch.Generator) -> SVBRDF:
 
 
 # ---- material sources ----------------------------------------------------------------
+FOLDER_PARTS = ("all", "train", "test")
+
+
+def split_files(files: list[Path], part: str, test_every: int) -> list[Path]:
+    """A fixed train/test split of sorted files: every ``test_every``-th file (the last of
+    each group) is held out for testing, so a model never trains on its test materials."""
+    if part not in FOLDER_PARTS:
+        raise ConfigError(f"a folder source's part must be one of {', '.join(FOLDER_PARTS)}, "
+                          f"got '{part}'")
+    if part != "all" and int(test_every) < 2:
+        raise ConfigError(f"test_every must be >= 2 to split a folder, got {test_every}")
+    if part == "all":
+        return list(files)
+    held = [i % int(test_every) == int(test_every) - 1 for i in range(len(files))]
+    return [f for f, h in zip(files, held, strict=True) if h == (part == "test")]
+
+
 class FolderSource:
     """Deschaintre-format five-panel PNGs of a folder (random crops, or centre crops)."""
 
-    def __init__(self, root: str | Path, albedo_gamma: float = 1.0) -> None:
+    def __init__(self, root: str | Path, albedo_gamma: float = 1.0, part: str = "all",
+                 test_every: int = 4) -> None:
         self.root = Path(root).expanduser()
         if not self.root.is_dir():
             raise InputError(self.root, "data folder not found")
-        self.files = sorted(p for p in self.root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not self.files:
+        files = sorted(p for p in self.root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
             raise InputError(self.root, "holds no .png material files")
+        self.files = split_files(files, part, test_every)
+        if not self.files:
+            raise InputError(self.root, f"holds no files for part={part} "
+                                        f"(test_every={test_every}, {len(files)} files)")
         self.albedo_gamma = albedo_gamma
 
     def __len__(self) -> int:
@@ -124,7 +146,8 @@ def build_source(spec: dict[str, Any], albedo_gamma: float) -> ProceduralSource 
     if kind == "folder":
         if not spec.get("root"):
             raise ConfigError("a folder data source needs 'root' (data.root=DIR)")
-        return FolderSource(spec["root"], albedo_gamma)
+        return FolderSource(spec["root"], albedo_gamma, spec.get("part", "all"),
+                            int(spec.get("test_every", 4)))
     if kind == "material":
         return ProceduralSource(spec)
     raise ConfigError(f"data source kind must be 'material' or 'folder', got '{kind}'")

@@ -17,6 +17,7 @@ from nfp.data import (
     flip_y,
     quantize,
     rot90,
+    split_files,
 )
 from nfp.errors import ConfigError
 from nfp.plugins import discover
@@ -107,3 +108,15 @@ def test_folder_source_crops(deschaintre_files):
     centre = src.get(0, 256, None)
     assert crop.shape == centre.shape == (1, 256, 256)
     crop.validate("crop")
+
+
+def test_folder_split_is_disjoint_and_complete(tmp_path):
+    files = [tmp_path / f"m{i:02d}.png" for i in range(10)]
+    train, test = split_files(files, "train", 4), split_files(files, "test", 4)
+    assert [f.name for f in test] == ["m03.png", "m07.png"]
+    assert sorted(train + test) == files and not set(train) & set(test)
+    assert split_files(files, "all", 4) == files
+    with pytest.raises(ConfigError, match="part must be one of"):
+        split_files(files, "val", 4)
+    with pytest.raises(ConfigError, match="test_every must be >= 2"):
+        split_files(files, "train", 1)
