@@ -8,6 +8,7 @@ defaults:
   - material: procedural
   - relation: exact
   - noise: handheld
+  - registration: sift  # real photos: far -> near frame
   - denoiser: nafnet
   - predictor: two_branch
   - model: small

@@ -34,6 +34,9 @@ class InputConfig:
     maps: str | None = None  # five-panel PNG or folder of maps
     resize: bool = False  # resample maps smaller than capture.resolution instead of failing
     sweep: str | None = None  # task=aggregate: a multirun folder
+    near: str | None = None  # task=register / task=infer: the near-field photo
+    far: str | None = None  # ... and the far-field photo
+    dir: str | None = None  # task=infer: a folder of pairs, one sub-folder each
 
 
 @dataclass
@@ -51,6 +54,10 @@ class NfpConfig:
     stage: str = "predictor"  # training stage: denoiser | predictor | joint
     train: Any = field(default_factory=dict)  # optimisation, checkpoints, initialisation
     trainer: Any = field(default_factory=dict)  # passed to lightning.Trainer
+    registration: Any = field(default_factory=lambda: {"name": "sift"})  # far -> near
+    quality: Any = field(default_factory=dict)  # capture quality check thresholds
+    infer: Any = field(default_factory=dict)  # task=infer: resolution, tiling, outputs
+    camera: Any = field(default_factory=dict)  # task=plan: the phone camera
     checkpoint: str | None = None  # a bundle (or released weights) to evaluate / run
     baseline: Any = None  # a baseline plugin to evaluate instead of a checkpoint
     metrics: Any = field(default_factory=dict)  # metric plugins and their parameters

@@ -1,0 +1,2 @@
+# OpenCV SIFT + ratio test + MAGSAC homography (offline; the default).
+name: sift
