@@ -25,6 +25,19 @@ plugin_dirs: []
 stage: predictor  # training stage: denoiser | predictor | joint
 
 checkpoint: null  # task=eval: a bundle folder to evaluate (or use baseline=NAME)
+infer:
+  resolution: 256  # working resolution; above `tile` the model runs on overlapping tiles
+  tile: 256  # tile size of tiled inference (the network's native size)
+  overlap: 32  # overlap of neighbouring tiles, blended with a raised cosine
+  strict: false  # refuse photos declared at other capture distances than the model's
+  exporters: [gltf, viewer]  # exporter plugins run after the maps are written
+camera:  # task=plan: camera.fov (diagonal, degrees) or camera.focal_mm + camera.sensor_mm
+  fov: null
+  aspect: 1.3333  # photo aspect ratio (4:3 phones)
+  focal_mm: null
+  sensor_mm: null  # the sensor's short side
+  sample_cm: 10.0  # side of the sample square
+quality: {}  # capture check thresholds (nfp.quality.QualityConfig), e.g. quality.min_inliers=60
 eval:
   resolution: 256  # test crops (the protocol's 256)
   inputs: ideal  # ideal | handheld: the captures the methods receive

@@ -23,6 +23,8 @@ from nfp.nets.interfaces import PredictorInputs
 from nfp.relation import RelationResult
 from nfp.svbrdf import SVBRDF
 
+# The shipped default model (MODEL_CARD.md), inside the package so wheels carry it.
+DEFAULT_MODEL = Path(__file__).parent / "models" / "default"
 WEIGHTS_FILE = "weights.safetensors"
 CONFIG_FILE = "config.json"
 BUNDLE_KEYS = ("denoiser", "predictor", "relation", "capture", "model")

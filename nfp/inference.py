@@ -1,0 +1,111 @@
+"""Running a :class:`~nfp.model.MaterialModel` on captures of any size.
+
+Up to ``tile`` pixels the model runs on the whole image. Larger captures are split into
+overlapping tiles whose outputs are blended with a smooth window (a raised cosine over
+the overlap), so no seams show and peak memory is set by the tile, not the image. The
+relation map, K_L and the K_theta geometry are computed once on the full-resolution
+images: every tile sees the lighting geometry of where it sits on the sample.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from nfp.errors import ConfigError
+from nfp.model import MaterialModel
+from nfp.nets.interfaces import PredictorInputs
+from nfp.relation import RelationResult
+from nfp.svbrdf import SVBRDF
+
+
+@dataclass
+class Estimate:
+    """The maps and the intermediate images of one run."""
+
+    svbrdf: SVBRDF
+    near: Tensor  # denoised near (1, 3, H, W)
+    far: Tensor
+    relation: RelationResult
+
+
+def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
+    """Start offsets of tiles of ``tile`` px covering ``size`` px with >= ``overlap`` px
+    overlap (the last tile ends at the border)."""
+    if size <= tile:
+        return [0]
+    stride = tile - overlap
+    count = math.ceil((size - tile) / stride) + 1
+    # Spread the tiles evenly so every overlap is at least `overlap` wide.
+    return [round(i * (size - tile) / (count - 1)) for i in range(count)]
+
+
+def blend_window(tile: int, overlap: int, device: torch.device | None = None) -> Tensor:
+    """``(tile, tile)`` weights: 1 inside, a raised cosine down to ~0 over ``overlap``."""
+    ramp = torch.ones(tile, device=device)
+    if overlap > 0:
+        t = (torch.arange(overlap, device=device, dtype=torch.float32) + 0.5) / overlap
+        edge = 0.5 - 0.5 * torch.cos(math.pi * t)
+        ramp[:overlap], ramp[-overlap:] = edge, edge.flip(0)
+    return ramp[:, None] * ramp[None, :]
+
+
+def tiled(fn: Callable[[slice, slice], Tensor], height: int, width: int, tile: int,
+          overlap: int) -> Tensor:
+    """Blend ``fn(rows, cols) -> (B, C, h, w)`` over overlapping tiles into ``(B, C, H, W)``."""
+    if overlap < 0 or overlap * 2 >= tile:
+        raise ConfigError(f"infer.overlap must be in [0, tile/2), got {overlap} for tile {tile}")
+    out = weight = None
+    for top in tile_starts(height, tile, overlap):
+        for left in tile_starts(width, tile, overlap):
+            rows = slice(top, min(top + tile, height))
+            cols = slice(left, min(left + tile, width))
+            y = fn(rows, cols)
+            if out is None:
+                out = y.new_zeros(y.shape[0], y.shape[1], height, width)
+                weight = y.new_zeros(1, 1, height, width)
+            w = blend_window(tile, overlap, y.device)[: y.shape[-2], : y.shape[-1]] + 1e-4
+            out[..., rows, cols] += y * w
+            weight[..., rows, cols] += w
+    return out / weight
+
+
+def crop_relation(rel: RelationResult, rows: slice, cols: slice) -> RelationResult:
+    """The relation result of one tile (per-image K_L stays as it is)."""
+    return RelationResult(rel.relation[..., rows, cols], rel.relation_log[..., rows, cols],
+                          rel.mask[..., rows, cols], rel.k_l, rel.k_theta[..., rows, cols],
+                          rel.gain[..., rows, cols])
+
+
+@torch.no_grad()
+def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
+             exposure_ratio: float = 1.0, tile: int = 256, overlap: int = 32) -> Estimate:
+    """Maps of registered captures ``(1, 3, H, W)`` (linear, clipped to [0, 1] here).
+
+    Args:
+        h_near, h_far: capture distances of these photos.
+        exposure_ratio: near exposure / far exposure (for K_L).
+        tile, overlap: tiling of captures larger than ``tile`` px.
+    """
+    model.eval()
+    near, far = near.clamp(0, 1), far.clamp(0, 1)
+    _, _, h, w = near.shape
+
+    def denoise(rows: slice, cols: slice) -> Tensor:
+        return torch.cat(model.denoiser(near[..., rows, cols], far[..., rows, cols]), 1)
+
+    both = tiled(denoise, h, w, tile, overlap).clamp(0, 1)
+    dn, df = both[:, :3], both[:, 3:]
+    rel = model.relation(dn, df, h_near, h_far, exposure_ratio)
+
+    def predict(rows: slice, cols: slice) -> Tensor:
+        part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols], near[..., rows, cols],
+                               far[..., rows, cols], crop_relation(rel, rows, cols))
+        return model.predictor(part)
+
+    out = tiled(predict, h, w, tile, overlap)
+    return Estimate(SVBRDF.from_network(out.clamp(-1, 1)), dn, df, rel)

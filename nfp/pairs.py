@@ -1,0 +1,145 @@
+"""From two photos to a registered capture pair at the network's working resolution.
+
+The whole near photo is the material area (Sec. 3.2.3). The far photo is registered
+onto it (a ``registration`` plugin), then both are cut to the largest square centred on
+the near photo that the registered far photo covers, and resampled to ``resolution``
+pixels: pixel (i, j) of both images then sees the same point of the sample square.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from nfp import quality as qc
+from nfp.errors import InputError
+from nfp.photos import Photo
+from nfp.registration import Registration, RegistrationError, warp_to_near
+
+# The material square must keep at least this share of the near photo's short side.
+MIN_COVERAGE = 0.5
+
+
+@dataclass
+class AlignedPair:
+    """A registered near/far pair and what was measured on the way.
+
+    Attributes:
+        near, far: linear captures ``(1, 3, N, N)``, N = the working resolution.
+        registration: far -> near homography and its fit.
+        far_registered: the far photo in the near photo's frame ``(H, W, 3)``.
+        square: ``(x0, y0, side)`` of the material square in near-photo pixels.
+        checks: quality checks so far.
+    """
+
+    near: Tensor
+    far: Tensor
+    registration: Registration
+    far_registered: np.ndarray
+    square: tuple[int, int, int]
+    checks: list[qc.Check] = field(default_factory=list)
+
+    def report(self) -> dict[str, Any]:
+        x0, y0, side = self.square
+        return {"registration": self.registration.to_json(),
+                "material_square_px": {"x0": x0, "y0": y0, "side": side}}
+
+
+def photo_checks(near: Photo, far: Photo, q: qc.QualityConfig) -> list[qc.Check]:
+    """Checks on each photo alone (exposure, blur, highlight position)."""
+    checks = []
+    for name, photo in (("near", near), ("far", far)):
+        checks += [qc.saturation(name, photo.linear, q), qc.darkness(name, photo.linear, q),
+                   qc.sharpness(name, photo.linear, q)]
+    checks.append(qc.highlight_offset(near.linear, q))
+    return checks
+
+
+def material_square(valid: np.ndarray) -> tuple[int, int, int]:
+    """``(x0, y0, side)`` of the largest square centred on ``valid`` ``(H, W)`` that lies
+    wholly where ``valid`` is true (binary search on a summed-area table)."""
+    h, w = valid.shape
+    table = cv2.integral(valid.astype(np.uint8))
+
+    def square(side: int) -> tuple[int, int, int]:
+        return (w - side) // 2, (h - side) // 2, side
+
+    def covered(side: int) -> bool:
+        x0, y0, s = square(side)
+        total = table[y0 + s, x0 + s] - table[y0, x0 + s] - table[y0 + s, x0] + table[y0, x0]
+        return int(total) == s * s
+
+    lo, hi = 0, min(h, w)
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if covered(mid):
+            lo = mid
+        else:
+            hi = mid - 1
+    return square(lo)
+
+
+def _resample(image: np.ndarray, square: tuple[int, int, int], resolution: int) -> Tensor:
+    x0, y0, side = square
+    crop = image[y0 : y0 + side, x0 : x0 + side]
+    interp = cv2.INTER_AREA if side >= resolution else cv2.INTER_CUBIC
+    out = cv2.resize(crop, (resolution, resolution), interpolation=interp)
+    return torch.from_numpy(np.clip(out, 0, None)).permute(2, 0, 1)[None].float()
+
+
+def align(near: Photo, far: Photo, registrar: Any, resolution: int,
+          q: qc.QualityConfig) -> AlignedPair:
+    """Register ``far`` onto ``near``, cut the material square, resample both.
+
+    Raises:
+        InputError: registration failed (each tried method's reason), the photos do not
+            show the same material, or they overlap too little.
+    """
+    try:
+        reg = registrar(near.linear, far.linear)
+    except RegistrationError as e:
+        raise InputError(far.path, f"cannot be registered onto {near.path.name}: {e}") from None
+    warped, valid = warp_to_near(far.linear, reg.H, near.linear.shape[:2])
+    checks = [qc.registration_inliers(reg.inliers, q),
+              qc.similarity(near.linear, warped, valid, q)]
+    qc.raise_on_errors(checks, str(far.path))
+    square = material_square(valid)
+    short = min(near.linear.shape[:2])
+    if square[2] < MIN_COVERAGE * short:
+        raise InputError(far.path, f"the registered far photo covers only a {square[2]} px "
+                         f"square of the near photo ({square[2] / short:.0%} of its short "
+                         "side): frame the same area in both shots")
+    return AlignedPair(_resample(near.linear, square, resolution),
+                       _resample(warped, square, resolution), reg, warped, square, checks)
+
+
+def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor, clip_level: float = 0.98
+                ) -> float:
+    """K_L from the pair itself: the median over well-exposed pixels of
+    I_N / (K_theta^3 I_F), exact for a flat diffuse sample (CONVENTIONS section 4)."""
+    n, f = near.mean(1), far.mean(1)
+    ok = (near.amax(1) < clip_level) & (far.amax(1) < clip_level) & (f > 0.01)
+    if int(ok.sum()) < 16:
+        return float("nan")
+    ratio = n / (f * k_theta[:, 0] ** 3).clamp_min(1e-6)
+    return float(ratio[ok].median())
+
+
+def overlay(near: np.ndarray, far_registered: np.ndarray, gamma: float = 2.2,
+            squares: int = 8) -> np.ndarray:
+    """A checkerboard of the near photo and the registered far photo ``(H, W, 3)``, each
+    brightness-matched, for checking registration by eye (edges must line up)."""
+    def norm(img: np.ndarray) -> np.ndarray:
+        enc = np.clip(img, 0, 1) ** (1 / gamma)
+        return enc / max(float(np.percentile(enc, 99)), 1e-6)
+    a, b = norm(near), norm(far_registered)
+    h, w = a.shape[:2]
+    cell = max(1, min(h, w) // squares)
+    yy, xx = np.mgrid[0:h, 0:w]
+    board = ((yy // cell + xx // cell) % 2 == 0)[..., None]
+    return np.clip(np.where(board, a, b), 0, 1).astype(np.float32)

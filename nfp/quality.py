@@ -1,0 +1,169 @@
+"""Capture quality checks: warnings a practitioner can act on before trusting the maps.
+
+Each check returns a :class:`Check` with a level: ``ok``, ``warn`` (the maps are made,
+the report says what to improve) or ``error`` (the result would be meaningless: the
+run stops and the message says what to re-shoot). Thresholds are the ``quality``
+config section; the defaults below are documented in ``conf/quality/default.yaml``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from nfp.errors import InputError
+
+LEVELS = ("ok", "warn", "error")
+
+
+@dataclass
+class Check:
+    """One quality check: its name, level, measured value, threshold and advice."""
+
+    name: str
+    level: str
+    value: float | None
+    threshold: float | None
+    message: str
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class QualityConfig:
+    """Thresholds (fractions of pixels, encoded levels in [0, 1], pixels)."""
+
+    saturated_warn: float = 0.02  # fraction of clipped pixels that earns a warning
+    saturated_error: float = 0.6  # ... that makes the photo unusable
+    clip_level: float = 0.98  # linear value counted as clipped
+    dark_warn: float = 0.04  # median encoded level of the far photo below this: low SNR
+    dark_error: float = 0.004  # 99th-percentile encoded level below this: a black photo
+    highlight_offset: float = 0.25  # flash highlight farther than this from the centre
+    kl_tolerance: float = 2.0  # measured K_L off the expected one by more than this factor
+    blur_warn: float = 0.05  # sharpness (Laplacian over gradient energy, ~1/blur px at 512 px)
+    min_inliers: int = 40  # registration inliers below this
+    similarity_error: float = 0.15  # structure correlation of the registered pair below this
+    gamma: float = 2.2  # display encoding used for the level checks
+
+
+def _encoded(linear: np.ndarray, gamma: float) -> np.ndarray:
+    return np.clip(linear, 0, 1) ** (1.0 / gamma)
+
+
+def _gray(linear: np.ndarray, gamma: float, size: int = 512) -> np.ndarray:
+    """Encoded luminance ``(h, w)`` at most ``size`` pixels on the long side."""
+    g = _encoded(linear, gamma) @ np.array([0.299, 0.587, 0.114], np.float32)
+    scale = size / max(g.shape)
+    if scale < 1:
+        g = cv2.resize(g, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return g.astype(np.float32)
+
+
+def saturation(name: str, linear: np.ndarray, q: QualityConfig) -> Check:
+    frac = float((linear.max(axis=2) >= q.clip_level).mean())
+    if frac >= q.saturated_error:
+        return Check(f"saturated_{name}", "error", frac, q.saturated_error,
+                     f"{frac:.0%} of the {name} photo is over-exposed: re-shoot it with a "
+                     "shorter exposure or lower ISO (the flash highlight must not burn out)")
+    level = "warn" if frac >= q.saturated_warn else "ok"
+    msg = (f"{frac:.1%} of the {name} photo is over-exposed; those pixels carry no "
+           "reflectance (a shorter exposure helps)") if level == "warn" else "ok"
+    return Check(f"saturated_{name}", level, frac, q.saturated_warn, msg)
+
+
+def darkness(name: str, linear: np.ndarray, q: QualityConfig) -> Check:
+    enc = _encoded(linear, q.gamma)
+    top, median = float(np.percentile(enc, 99)), float(np.median(enc))
+    if top < q.dark_error:
+        return Check(f"dark_{name}", "error", top, q.dark_error,
+                     f"the {name} photo is black: re-shoot it with the flash on and a "
+                     "longer exposure")
+    if name == "far" and median < q.dark_warn:
+        return Check(f"dark_{name}", "warn", median, q.dark_warn,
+                     f"the far photo is dark (median level {median:.3f}): low SNR; raise "
+                     "the exposure or ISO of the far shot (and record it in EXIF)")
+    return Check(f"dark_{name}", "ok", median, q.dark_warn, "ok")
+
+
+def highlight_offset(near: np.ndarray, q: QualityConfig) -> Check:
+    """Distance of the near photo's flash highlight from the image centre (in half-sizes)."""
+    g = cv2.GaussianBlur(_gray(near, q.gamma, 256), (0, 0), 6)
+    y, x = np.unravel_index(int(np.argmax(g)), g.shape)
+    h, w = g.shape
+    off = math.hypot((x - (w - 1) / 2) / (w / 2), (y - (h - 1) / 2) / (h / 2))
+    if off > q.highlight_offset:
+        return Check("highlight_centre", "warn", off, q.highlight_offset,
+                     f"the flash highlight is {off:.2f} half-widths from the centre of the "
+                     "near photo: hold the phone straight above the sample's centre")
+    return Check("highlight_centre", "ok", off, q.highlight_offset, "ok")
+
+
+def kl_consistency(measured: float, expected: float, q: QualityConfig) -> Check:
+    """K_L measured on the pair against (h_F/h_N)^2 times the exposure ratio."""
+    factor = max(measured, 1e-12) / expected
+    off = max(factor, 1 / factor)
+    if off > q.kl_tolerance:
+        return Check("kl", "warn", measured, expected,
+                     f"the measured near/far brightness ratio K_L={measured:.2f} is {off:.1f}x "
+                     f"off the expected {expected:.2f}: check the capture distances "
+                     "(capture.near / capture.far) and the exposure ratio")
+    return Check("kl", "ok", measured, expected, "ok")
+
+
+def sharpness(name: str, linear: np.ndarray, q: QualityConfig) -> Check:
+    """Laplacian energy over gradient energy: scale-free, low for blurred photos."""
+    g = _gray(linear, q.gamma)
+    lap = cv2.Laplacian(g, cv2.CV_32F)
+    gx, gy = cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1)
+    value = float(np.sqrt((lap**2).mean() / max(float((gx**2 + gy**2).mean()), 1e-12)))
+    if value < q.blur_warn:
+        return Check(f"blur_{name}", "warn", value, q.blur_warn,
+                     f"the {name} photo looks blurred: hold the phone still or brace it")
+    return Check(f"blur_{name}", "ok", value, q.blur_warn, "ok")
+
+
+def registration_inliers(inliers: int, q: QualityConfig) -> Check:
+    if inliers < q.min_inliers:
+        return Check("registration_inliers", "warn", inliers, q.min_inliers,
+                     f"registration used only {inliers} correspondences: check the overlay "
+                     "image (more texture in view, or markers around the sample, help)")
+    return Check("registration_inliers", "ok", inliers, q.min_inliers, "ok")
+
+
+def similarity(near: np.ndarray, far_registered: np.ndarray, valid: np.ndarray,
+               q: QualityConfig) -> Check:
+    """Correlation of the band-passed structure of the registered pair: the same material
+    correlates even under different lighting; different materials do not."""
+    def band(img: np.ndarray) -> np.ndarray:
+        g = np.log(_gray(img, 1.0) + 1e-3)  # log: lighting becomes an additive trend
+        return cv2.GaussianBlur(g, (0, 0), 1.0) - cv2.GaussianBlur(g, (0, 0), 8.0)
+    a, b = band(near), band(far_registered)
+    m = cv2.resize(valid.astype(np.float32), a.shape[::-1], interpolation=cv2.INTER_AREA) > 0.99
+    if m.sum() < 100:
+        return Check("same_material", "error", 0.0, q.similarity_error,
+                     "the registered far photo hardly overlaps the near photo")
+    a, b = a[m] - a[m].mean(), b[m] - b[m].mean()
+    corr = float((a * b).sum() / max(math.sqrt(float((a**2).sum() * (b**2).sum())), 1e-12))
+    if corr < q.similarity_error:
+        return Check("same_material", "error", corr, q.similarity_error,
+                     f"the near and far photos do not seem to show the same material "
+                     f"(structure correlation {corr:.2f} after registration): re-shoot the pair")
+    return Check("same_material", "ok", corr, q.similarity_error, "ok")
+
+
+def raise_on_errors(checks: list[Check], context: str) -> None:
+    """Stop with one line per failed check (what to re-shoot)."""
+    errors = [c for c in checks if c.level == "error"]
+    if errors:
+        raise InputError(context, "; ".join(c.message for c in errors))
+
+
+def summary(checks: list[Check]) -> str:
+    """``"3 ok, 1 warning"``-style summary."""
+    warn = sum(c.level == "warn" for c in checks)
+    return f"{len(checks) - warn} ok, {warn} warning{'s' * (warn != 1)}"

@@ -1,0 +1,98 @@
+"""Tiled inference: coverage, seamless blending, full-resolution relation geometry; plan."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from torch import nn
+
+from nfp.errors import ConfigError
+from nfp.inference import blend_window, estimate, tile_starts, tiled
+from nfp.model import MaterialModel, build_model, compose_config
+from nfp.nets.interfaces import PredictorInputs
+from nfp.render import capture_pair
+from nfp.svbrdf import SVBRDF
+from nfp.tasks.plan import plan
+
+
+@pytest.mark.parametrize("size, tile, overlap", [(256, 256, 32), (600, 256, 32), (1000, 128, 16)])
+def test_tiles_cover_with_the_overlap(size, tile, overlap):
+    starts = tile_starts(size, tile, overlap)
+    assert starts[0] == 0 and starts[-1] + min(tile, size) == size
+    assert all(b - a <= tile - overlap for a, b in itertools.pairwise(starts))
+
+
+def test_blending_reproduces_a_smooth_image_exactly():
+    y, x = torch.meshgrid(torch.linspace(0, 1, 300), torch.linspace(0, 1, 470), indexing="ij")
+    image = torch.stack([torch.sin(7 * x) * torch.cos(5 * y), x * y])[None]
+    out = tiled(lambda r, c: image[..., r, c], 300, 470, 128, 24)
+    torch.testing.assert_close(out, image, atol=1e-6, rtol=1e-6)
+    w = blend_window(64, 16)
+    assert w[32, 32] == 1 and w[0, 0] < 1e-2 and torch.allclose(w, w.flip(0))
+
+
+def test_overlap_must_fit_the_tile():
+    with pytest.raises(ConfigError, match="overlap"):
+        tiled(lambda r, c: torch.zeros(1, 1, 1, 1), 10, 10, 8, 4)
+
+
+class PointwisePredictor(nn.Module):
+    """A 1x1 map of the relation features: tiling must not change its output at all."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.mix = nn.Conv2d(9, 10, 1)
+
+    def forward(self, inputs: PredictorInputs) -> torch.Tensor:
+        rel = inputs.relation
+        feats = torch.cat([inputs.near, inputs.far, rel.relation_log, rel.gain / 20,
+                           rel.k_theta.expand_as(rel.gain)], 1)
+        return torch.tanh(self.mix(feats))
+
+
+def test_tiled_estimate_equals_whole_image_for_a_pointwise_network():
+    cfg = compose_config(["denoiser=none"])
+    base = build_model(cfg)
+    torch.manual_seed(0)
+    model = MaterialModel(base.denoiser, PointwisePredictor(), base.relation, base.capture,
+                          base.config)
+    m = SVBRDF.constant(d=0.4, r=0.4, s=0.05, size=200)
+    near, far = capture_pair(m, 2.414, 10.0, 16.0)
+    whole = estimate(model, near, far, 2.414, 10.0, tile=256, overlap=32)
+    parts = estimate(model, near, far, 2.414, 10.0, tile=64, overlap=16)
+    for a, b in zip(whole.svbrdf.maps().values(), parts.svbrdf.maps().values(), strict=True):
+        torch.testing.assert_close(a, b, atol=2e-4, rtol=1e-4)
+
+
+def test_tiled_network_output_has_no_seams():
+    """The real (small) network on tiles: the tiled result stays close to the whole-image
+    one, and is no rougher across tile borders than elsewhere."""
+    torch.manual_seed(0)
+    model = build_model(compose_config(["denoiser=none"]))
+    m = SVBRDF.constant(d=0.5, r=0.5, s=0.04, size=192)
+    near, far = capture_pair(m, 2.414, 10.0, 16.0)
+    whole = estimate(model, near, far, 2.414, 10.0, tile=256).svbrdf.d
+    tiles = estimate(model, near, far, 2.414, 10.0, tile=96, overlap=24).svbrdf.d
+    assert (whole - tiles).abs().mean() < 0.05
+    step = (tiles[..., :, 1:] - tiles[..., :, :-1]).abs().mean((0, 1, 2))
+    border = [s + 95 for s in tile_starts(192, 96, 24)[:-1]]  # last column of each tile
+    assert step[border].max() < 4 * step.median() + 1e-3
+
+
+def test_plan_follows_the_papers_geometry():
+    cam = OmegaConf.create({"fov": None, "focal_mm": 4.0, "sensor_mm": 4.0 * 2 / 2.414})
+    p = plan(cam, 2.414, 10.0, 10.0)
+    assert p["closest_framing_h"] == pytest.approx(2.414, rel=1e-6)
+    assert p["near_cm"] == pytest.approx(12.07, rel=1e-3)
+    assert p["far_cm"] == pytest.approx(50.0) and p["zoom_far"] == pytest.approx(10 / 2.414)
+    assert p["feasible"] and p["settings"] == "capture.near=2.414 capture.far=10"
+    narrow = plan(OmegaConf.create({"fov": 30.0, "aspect": 1.0}), 2.414, 10.0, 10.0)
+    assert not narrow["feasible"]
+    expected = 1 / (math.tan(math.radians(15)) / math.sqrt(2))
+    assert narrow["closest_framing_h"] == pytest.approx(expected)
+    with pytest.raises(ConfigError, match=r"camera\.fov"):
+        plan(OmegaConf.create({}), 2.414, 10.0, 10.0)

@@ -1,0 +1,154 @@
+"""Real-capture photos: decoding, EXIF orientation and exposure, quality checks, squares."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image, ImageOps
+
+from nfp import quality as qc
+from nfp.errors import InputError
+from nfp.io import write_exr, write_png
+from nfp.pairs import material_square, measured_kl
+from nfp.photos import Photo, apply_orientation, exposure_ratio, load_photo
+from nfp.relation import flat_cosines
+
+
+def gradient(h: int = 6, w: int = 9) -> np.ndarray:
+    """An asymmetric test image ``(h, w, 3)`` uint8: every orientation looks different."""
+    y, x = np.mgrid[0:h, 0:w]
+    return np.stack([x * 255 // (w - 1), y * 255 // (h - 1), (x * y) % 256], -1).astype(np.uint8)
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_exif_orientation_matches_pillow(tmp_path, orientation):
+    img = Image.fromarray(gradient())
+    exif = Image.Exif()
+    exif[274] = orientation
+    path = tmp_path / f"o{orientation}.jpg"
+    img.save(path, exif=exif.tobytes(), quality=100, subsampling=0)
+    with Image.open(path) as im:
+        expected = np.asarray(ImageOps.exif_transpose(im)).astype(np.float32) / 255
+    photo = load_photo(path, gamma=1.0)
+    assert photo.linear.shape == expected.shape
+    np.testing.assert_allclose(photo.linear, expected, atol=1e-6)
+    assert (orientation != 1) == any("orientation" in n for n in photo.notes)
+
+
+def test_apply_orientation_shapes():
+    a = gradient()
+    for o in (5, 6, 7, 8):
+        assert apply_orientation(a, o).shape == (9, 6, 3)
+    assert np.array_equal(apply_orientation(apply_orientation(a, 6), 8), a)
+
+
+def test_srgb_files_are_decoded_and_exr_is_linear(tmp_path):
+    level = np.full((4, 4, 3), 0.5, np.float32)
+    write_png(tmp_path / "p.png", level, bits=16)
+    write_exr(tmp_path / "p.exr", level)
+    assert load_photo(tmp_path / "p.png").linear[0, 0, 0] == pytest.approx(0.5**2.2, rel=1e-4)
+    assert load_photo(tmp_path / "p.exr").linear[0, 0, 0] == pytest.approx(0.5)
+
+
+def test_grayscale_and_alpha_become_rgb(tmp_path):
+    write_png(tmp_path / "g.png", np.full((4, 5), 0.25, np.float32), bits=8)
+    rgba = np.concatenate([np.full((4, 5, 3), 0.5), np.full((4, 5, 1), 0.5)], -1)
+    write_png(tmp_path / "a.png", rgba.astype(np.float32), bits=8)
+    g, a = load_photo(tmp_path / "g.png"), load_photo(tmp_path / "a.png")
+    assert g.linear.shape == a.linear.shape == (4, 5, 3)
+    assert any("grayscale" in n for n in g.notes) and any("alpha" in n for n in a.notes)
+
+
+def test_exposure_ratio_from_exif(tmp_path):
+    def shot(name: str, t: float, iso: int) -> Photo:
+        exif = Image.Exif()
+        sub = exif.get_ifd(0x8769)
+        sub[33434], sub[33437], sub[34855] = t, 2.0, iso
+        path = tmp_path / name
+        Image.fromarray(gradient()).save(path, exif=exif.tobytes())
+        return load_photo(path)
+    near, far = shot("n.jpg", 1 / 100, 100), shot("f.jpg", 1 / 50, 400)
+    ratio, source = exposure_ratio(near, far)
+    assert ratio == pytest.approx((1 / 100 * 100) / (1 / 50 * 400))
+    assert "EXIF" in source
+    bare = load_photo(tmp_path / "n.jpg")
+    bare.exif.pop("iso")
+    ratio, source = exposure_ratio(bare, far, 3.0)
+    assert ratio == 3.0 and "configuration" in source
+
+
+def test_bad_photo_files_name_the_file(tmp_path):
+    with pytest.raises(InputError, match="file not found"):
+        load_photo(tmp_path / "missing.jpg")
+    bad = tmp_path / "cut.jpg"
+    bad.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
+    with pytest.raises(InputError, match=r"cut\.jpg"):
+        load_photo(bad)
+
+
+Q = qc.QualityConfig()
+
+
+def test_saturation_and_darkness_levels():
+    burnt = np.ones((32, 32, 3), np.float32)
+    assert qc.saturation("near", burnt, Q).level == "error"
+    some = np.full((32, 32, 3), 0.3, np.float32)
+    some[:8, :8] = 1.0
+    assert qc.saturation("near", some, Q).level == "warn"
+    assert qc.saturation("near", np.full((32, 32, 3), 0.3, np.float32), Q).level == "ok"
+    assert qc.darkness("far", np.zeros((32, 32, 3), np.float32), Q).level == "error"
+    assert qc.darkness("far", np.full((32, 32, 3), 1e-4, np.float32), Q).level == "warn"
+    with pytest.raises(InputError, match="re-shoot"):
+        qc.raise_on_errors([qc.saturation("near", burnt, Q)], "pair")
+
+
+def test_highlight_and_blur_checks():
+    y, x = np.mgrid[0:128, 0:128] / 127.0
+    centred = np.exp(-((x - 0.5) ** 2 + (y - 0.5) ** 2) * 40)[..., None].repeat(3, -1)
+    corner = np.exp(-((x - 0.9) ** 2 + (y - 0.9) ** 2) * 40)[..., None].repeat(3, -1)
+    assert qc.highlight_offset(centred.astype(np.float32), Q).level == "ok"
+    assert qc.highlight_offset(corner.astype(np.float32), Q).level == "warn"
+    rng = np.random.default_rng(0)
+    sharp = rng.random((256, 256, 3)).astype(np.float32)
+    import cv2
+    blurred = cv2.GaussianBlur(sharp, (0, 0), 8)
+    assert qc.sharpness("near", sharp, Q).value > 5 * qc.sharpness("near", blurred, Q).value
+    assert qc.sharpness("near", blurred, Q).level == "warn"
+
+
+def test_similarity_tells_materials_apart():
+    rng = np.random.default_rng(1)
+    import cv2
+    tex = cv2.GaussianBlur(rng.random((256, 256)).astype(np.float32), (0, 0), 2)[..., None]
+    a = np.repeat(0.2 + tex, 3, -1)
+    lit = a * np.linspace(0.5, 1.5, 256, dtype=np.float32)[None, :, None]  # other lighting
+    other = np.repeat(0.2 + cv2.GaussianBlur(rng.random((256, 256)).astype(np.float32),
+                                             (0, 0), 2)[..., None], 3, -1)
+    valid = np.ones((256, 256), bool)
+    assert qc.similarity(a, lit, valid, Q).level == "ok"
+    assert qc.similarity(a, other, valid, Q).level == "error"
+
+
+def test_kl_check_against_expected():
+    assert qc.kl_consistency(17.0, 17.2, Q).level == "ok"
+    assert qc.kl_consistency(5.0, 17.2, Q).level == "warn"
+
+
+def test_measured_kl_is_exact_on_a_flat_diffuse_pair():
+    from nfp.render import capture_pair
+    from nfp.svbrdf import SVBRDF
+    m = SVBRDF.constant(d=0.3, r=0.9, s=0.0, size=64)
+    near, far = capture_pair(m, 3.0, 9.0, 16.0)
+    cos_n, cos_f, _ = flat_cosines(64, 64, 3.0, 9.0)
+    kl = measured_kl(near, far, cos_n / cos_f)
+    assert kl == pytest.approx((9.0 / 3.0) ** 2, rel=2e-3)
+
+
+def test_material_square_is_centred_and_valid():
+    valid = np.zeros((100, 160), bool)
+    valid[10:95, 30:150] = True
+    x0, y0, side = material_square(valid)
+    assert valid[y0:y0 + side, x0:x0 + side].all()
+    assert abs((x0 + side / 2) - 80) <= 1 and abs((y0 + side / 2) - 50) <= 1
+    assert side == 80  # limited by the top edge: rows 10..89 around the centre row 50
+    assert material_square(np.ones((40, 60), bool)) == (10, 0, 40)
