@@ -10,7 +10,7 @@ data:
   root: ../shared/data/deschaintre2018
   batch_size: 8
 train:
-  steps: {denoiser: 1500, predictor: 5000, joint: 600}
+  steps: {denoiser: 1500, predictor: 3000, joint: 600}
   val_every: 500
   ckpt_every: 500
 study:
