@@ -5,7 +5,10 @@ from nfp.tasks import (  # noqa: F401
     demo,
     evaluate,
     experiment,
+    infer,
     list_plugins,
+    plan,
+    register,
     render,
     train,
 )
