@@ -51,8 +51,9 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     views = render_configs(3, 0, 0)
     relit = [rerender(m, views) for m in (truth, maps)]
     sheet = contact_sheet([
-        [("near (hand-held)", to_ldr(near, cap.gamma)), ("far (hand-held)", to_ldr(far, cap.gamma)),
-         ("denoised near", to_ldr(est.near, cap.gamma)), ("denoised far", to_ldr(est.far, cap.gamma))],
+        [(label, to_ldr(img, cap.gamma)) for label, img in (
+            ("near (hand-held)", near), ("far (hand-held)", far), ("denoised near", est.near),
+            ("denoised far", est.far))],
         *[[(f"{label} normal", (m.n + 1) / 2), (f"{label} diffuse", m.d),
            (f"{label} roughness", m.r), (f"{label} specular", m.s)]
           for label, m in (("true", truth), ("estimated", maps))],

@@ -1,0 +1,476 @@
+"""Registration of the far photo onto the near photo's pixel grid.
+
+A ``registration`` plugin is a callable ``(near, far) -> Registration``: both photos are
+float32 ``(H, W, 3)`` linear RGB in [0, 1], of any sizes and aspect ratios; the whole
+near photo is the material area, the far photo (usually a zoomed shot) frames about the
+same area with some table around it. The result's homography ``H`` maps FAR pixel
+coordinates to NEAR pixel coordinates (OpenCV convention: x right, y down, pixel
+centres at integer coordinates), so ``warp_to_near(far, H, near.shape)`` resamples the
+far photo onto the near photo's pixels.
+
+This module holds what the plugins share: the result and error types, grey-level
+conversion, detection at a bounded size (:func:`downscale` and the scaling matrices that
+bring a homography back to full resolution), robust fitting of matched points
+(:func:`fit_matches`), sanity checks of a homography, warping, and synthetic pairs with a
+known homography for tests and benchmarks (:func:`synthetic_pair`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+
+from nfp.errors import InputError, NfpError
+
+Shape = tuple[int, ...]  # (h, w) or (h, w, c): only the first two entries are used
+
+# Linear scale change between the photos beyond which a homography is implausible.
+MAX_SCALE = 8.0
+# Share of the near image's outline (mapped into the far photo) that must lie inside it.
+MIN_OVERLAP = 0.5
+_REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
+_RESERVED = ("H", "method", "inliers", "rmse_px")
+
+
+# ---- result, error, protocol ------------------------------------------------------
+@dataclass
+class Registration:
+    """A far -> near homography and how well it fits.
+
+    Attributes:
+        H: ``(3, 3)`` float64, maps far pixel coordinates to near pixel coordinates.
+        method: the plugin that produced it (for ``auto``: the one that succeeded).
+        inliers: correspondences consistent with ``H``.
+        rmse_px: reprojection RMSE of the inliers, in near pixels.
+        details: JSON-serialisable extras (match counts, timings, what ``auto`` tried).
+    """
+
+    H: np.ndarray
+    method: str
+    inliers: int
+    rmse_px: float
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.H = np.asarray(self.H, np.float64).reshape(3, 3)
+        clash = [k for k in _RESERVED if k in self.details]
+        if clash:
+            raise ValueError(f"Registration.details may not use the keys {clash}")
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"H": 3x3 nested list, "method", "inliers", "rmse_px", **details}``."""
+        return {"H": self.H.tolist(), "method": self.method, "inliers": int(self.inliers),
+                "rmse_px": float(self.rmse_px), **self.details}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Registration:
+        """The inverse of :meth:`to_json`."""
+        rest = {k: v for k, v in data.items() if k not in _RESERVED}
+        return cls(np.array(data["H"], np.float64), str(data["method"]), int(data["inliers"]),
+                   float(data["rmse_px"]), rest)
+
+
+class RegistrationError(NfpError):
+    """A photo pair a method cannot register; the message says why.
+
+    Attributes:
+        method: the plugin that failed.
+        reason: why, as one phrase (the message is ``"<method>: <reason>"``).
+    """
+
+    def __init__(self, method: str, reason: str) -> None:
+        self.method, self.reason = method, reason
+        super().__init__(f"{method}: {reason}")
+
+
+class Registrar(Protocol):
+    def __call__(self, near: np.ndarray, far: np.ndarray) -> Registration: ...
+
+
+# ---- images and coordinates -------------------------------------------------------
+def to_gray8(img: np.ndarray) -> np.ndarray:
+    """Gamma-2.2 encoded Rec. 709 luminance of a linear ``(H, W, 3)`` image, ``(H, W)`` uint8.
+
+    Detectors are tuned on display-referred images, whose steps are perceptually even.
+
+    Raises:
+        InputError: not an ``(H, W, 3)`` array.
+    """
+    img = np.asarray(img)
+    if img.ndim != 3 or img.shape[2] != 3 or min(img.shape[:2]) < 2:
+        raise InputError(None, f"expected a linear (H, W, 3) RGB image, got shape {img.shape}")
+    lum = np.clip(img.astype(np.float32, copy=False), 0.0, 1.0) @ _REC709
+    return np.round(255.0 * np.clip(lum, 0.0, 1.0) ** (1 / 2.2)).astype(np.uint8)
+
+
+def apply_homography(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` points mapped by ``H`` (with the perspective division)."""
+    pts = np.asarray(pts, np.float64).reshape(-1, 2)
+    return cv2.perspectiveTransform(pts[None], np.asarray(H, np.float64))[0]
+
+
+def scale_matrix(from_shape: Shape, to_shape: Shape) -> np.ndarray:
+    """The ``(3, 3)`` map from pixel coordinates of an image to those of its resize.
+
+    ``cv2.resize`` aligns pixel edges, not centres: ``x' = (x + 0.5) * s - 0.5``.
+    """
+    sx, sy = to_shape[1] / from_shape[1], to_shape[0] / from_shape[0]
+    return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+
+
+def downscale(img: np.ndarray, max_side: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """``img`` resized (area average) so that its long side is at most ``max_side``.
+
+    Returns:
+        the resized image and the ``(3, 3)`` matrix mapping full-resolution pixel
+        coordinates to its pixel coordinates (identity when no resize was needed).
+    """
+    h, w = img.shape[:2]
+    if max_side is None or max(h, w) <= max_side:
+        return img, np.eye(3)
+    f = max_side / max(h, w)
+    size = (max(1, round(w * f)), max(1, round(h * f)))
+    small = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+    return small, scale_matrix(img.shape, small.shape)
+
+
+def outline(shape: Shape) -> np.ndarray:
+    """The corners TL, TR, BR, BL of an image's area, ``(4, 2)``: (-0.5, -0.5) to
+    (w - 0.5, h - 0.5), the outer edges of its corner pixels."""
+    h, w = shape[:2]
+    return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+
+
+def warp_to_near(far: np.ndarray, H: np.ndarray, near_shape: Shape
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The far photo resampled onto the near photo's pixels (bilinear).
+
+    Args:
+        far: ``(h, w, C)`` image.
+        H: far -> near homography.
+        near_shape: ``(H, W)`` (or ``(H, W, C)``) of the near photo.
+
+    Returns:
+        the warped image ``(H, W, C)`` float32 (0 where the far photo has no data) and
+        the ``(H, W)`` bool mask of pixels whose source lies inside the far photo.
+    """
+    h, w = near_shape[:2]
+    fh, fw = far.shape[:2]
+    H = np.asarray(H, np.float64)
+    warped = cv2.warpPerspective(np.asarray(far, np.float32), H, (w, h),
+                                 flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    # The source of each near pixel, tested directly (warping a mask of ones would blur
+    # the border and depend on the interpolation).
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    src = np.stack([xs, ys, np.ones_like(xs)], -1) @ np.linalg.inv(H).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sx, sy = src[..., 0] / src[..., 2], src[..., 1] / src[..., 2]
+    valid = (src[..., 2] > 0) & (sx >= 0) & (sx <= fw - 1) & (sy >= 0) & (sy <= fh - 1)
+    return warped, valid
+
+
+def reprojection_rmse(src_pts: np.ndarray, dst_pts: np.ndarray, H: np.ndarray) -> float:
+    """RMSE (px, in ``dst``'s frame) of ``H`` mapping ``src_pts`` ``(N, 2)`` onto ``dst_pts``."""
+    dst = np.asarray(dst_pts, np.float64).reshape(-1, 2)
+    if len(dst) == 0:
+        return float("nan")
+    d = apply_homography(H, src_pts) - dst
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def corner_error(H_est: np.ndarray, H_true: np.ndarray, shape: Shape) -> float:
+    """Mean distance (px) between the 4 corners of an image of ``shape`` mapped by both."""
+    corners = outline(shape)
+    d = apply_homography(H_est, corners) - apply_homography(H_true, corners)
+    return float(np.mean(np.linalg.norm(d, axis=1)))
+
+
+def _signed_area(quad: np.ndarray) -> float:
+    x, y = quad[:, 0], quad[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def check_homography(H: np.ndarray, near_shape: Shape, far_shape: Shape,
+                     method: str = "registration") -> np.ndarray:
+    """``H`` normalised (``H[2, 2] = 1``), or a :class:`RegistrationError` saying why it is
+    degenerate.
+
+    The near image's outline is mapped into the far photo; it must be finite, in front
+    of the camera (no corner at or past the horizon), a convex quadrilateral of the same
+    orientation (no mirror flip), between ``1 / MAX_SCALE`` and ``MAX_SCALE`` times the
+    near image's size, and lie at least ``MIN_OVERLAP`` inside the far photo.
+    """
+    H = np.asarray(H, np.float64)
+
+    def fail(why: str) -> RegistrationError:
+        return RegistrationError(method, f"degenerate homography: {why}")
+
+    if H.shape != (3, 3) or not np.isfinite(H).all():
+        raise fail("not a finite 3x3 matrix")
+    # Conditioning in coordinates normalised to [-1, 1], where a good H is close to a
+    # similarity: pixel units would make every homography look ill-conditioned.
+    norm_n, norm_f = (scale_matrix(s, (2, 2)) for s in (near_shape, far_shape))
+    if np.linalg.cond(norm_n @ H @ np.linalg.inv(norm_f)) > 1e8:
+        raise fail("the matrix is (nearly) singular")
+    H = H / H[2, 2] if abs(H[2, 2]) > 1e-12 else H
+    inv = np.linalg.inv(H)
+    corners = outline(near_shape)
+    w = np.c_[corners, np.ones(4)] @ inv[2]
+    if not (np.all(w > 0) or np.all(w < 0)):
+        raise fail("the near image's corners map across the horizon of the far photo")
+    quad = apply_homography(inv, corners)
+    area, near_area = _signed_area(quad), _signed_area(corners)
+    if area <= 0:
+        raise fail("it mirrors the image (orientation flip)")
+    if not cv2.isContourConvex(quad.astype(np.float32).reshape(-1, 1, 2)):
+        raise fail("the near image's corners map to a non-convex quadrilateral")
+    scale = math.sqrt(area / near_area)
+    if not 1 / MAX_SCALE <= scale <= MAX_SCALE:
+        raise fail(f"scale change {scale:.3g}x between the photos (allowed: "
+                   f"1/{MAX_SCALE:g} to {MAX_SCALE:g})")
+    inside, _ = cv2.intersectConvexConvex(quad.astype(np.float32),
+                                          outline(far_shape).astype(np.float32))
+    if inside < MIN_OVERLAP * area:
+        raise fail(f"only {inside / area:.0%} of the near image maps inside the far photo")
+    return H
+
+
+# ---- fitting matched points -------------------------------------------------------
+def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
+                far_scale: np.ndarray, near_scale: np.ndarray, near_shape: Shape,
+                far_shape: Shape, threshold_px: float, min_inliers: int,
+                estimator: int = cv2.USAC_MAGSAC, details: dict[str, Any] | None = None
+                ) -> Registration:
+    """A checked full-resolution homography from matches found at detection size.
+
+    Args:
+        method: the plugin's name, for messages.
+        far_pts, near_pts: ``(N, 2)`` matched points, in the pixel frames of the images
+            the detector saw; ``far_scale`` / ``near_scale`` map full-resolution pixel
+            coordinates to those frames (:func:`downscale`).
+        threshold_px: inlier threshold, in detection pixels of the near image.
+        min_inliers: fewer inliers are an error.
+        estimator: ``cv2.USAC_MAGSAC``, ``cv2.RANSAC``, ...
+        details: extras recorded in the result.
+
+    The robust estimate is polished by a least-squares (Levenberg-Marquardt) fit over its
+    inliers, then brought back to full resolution:
+    ``H = near_scale^-1 @ H_detection @ far_scale``.
+    """
+    far_pts = np.asarray(far_pts, np.float64).reshape(-1, 2)
+    near_pts = np.asarray(near_pts, np.float64).reshape(-1, 2)
+    n = len(far_pts)
+    if n < max(4, min_inliers):
+        raise RegistrationError(method, f"only {n} correspondences (need >= {max(4, min_inliers)})")
+    H, mask = cv2.findHomography(far_pts, near_pts, estimator, threshold_px,
+                                 maxIters=10_000, confidence=0.9999)
+    if H is None:
+        raise RegistrationError(method, f"no homography fits the {n} correspondences")
+    inl = mask.ravel().astype(bool)
+    if inl.sum() < max(4, min_inliers):
+        raise RegistrationError(method, f"only {int(inl.sum())} of {n} correspondences agree on "
+                                f"a homography (need >= {max(4, min_inliers)})")
+    if inl.sum() > 4:
+        H = cv2.findHomography(far_pts[inl], near_pts[inl], 0)[0]
+    if H is None:
+        raise RegistrationError(method, f"the least-squares fit of {int(inl.sum())} inliers failed")
+    H = np.linalg.inv(near_scale) @ H @ far_scale
+    H = check_homography(H, near_shape, far_shape, method)
+    far_full = apply_homography(np.linalg.inv(far_scale), far_pts[inl])
+    near_full = apply_homography(np.linalg.inv(near_scale), near_pts[inl])
+    return Registration(H, method, int(inl.sum()), reprojection_rmse(far_full, near_full, H),
+                        {"correspondences": n, **(details or {})})
+
+
+# ---- synthetic pairs (tests, benchmarks) ------------------------------------------
+@dataclass
+class SyntheticPair:
+    """A near/far pair rendered from a scene with a known far -> near homography ``H``.
+
+    ``near`` and ``far`` are float32 ``(h, w, 3)`` linear RGB in [0, 1].
+    """
+
+    near: np.ndarray
+    far: np.ndarray
+    H: np.ndarray
+
+
+def random_view(rng: np.random.Generator, near_shape: Shape, *,
+                scale: tuple[float, float] = (0.5, 2.0), rotation_deg: float = 30.0,
+                perspective: float = 0.06, margin: tuple[float, float] = (0.08, 0.25),
+                far_aspect: float = 4 / 3) -> tuple[np.ndarray, tuple[int, int]]:
+    """A random hand-held far view of the near image's area.
+
+    The near outline is scaled (log-uniform in ``scale``: far size / near size), rotated
+    (uniform in +-``rotation_deg``), its corners jittered (uniform, +-``perspective`` of
+    the side) for perspective, and framed by a ``far_aspect`` photo (landscape or portrait
+    like the sample) with a table margin of ``margin`` (uniform, share of the sample's
+    extent) on its tighter side.
+
+    Returns:
+        the far -> near homography and the far photo's ``(h, w)``.
+    """
+    near_q = outline(near_shape)
+    s = math.exp(rng.uniform(math.log(scale[0]), math.log(scale[1])))
+    a = math.radians(rng.uniform(-rotation_deg, rotation_deg))
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    centred = (near_q - near_q.mean(0)) * s
+    side = math.sqrt(abs(_signed_area(centred)))
+    quad = centred @ rot.T + rng.uniform(-perspective, perspective, (4, 2)) * side
+    extent = quad.max(0) - quad.min(0)
+    aspect = far_aspect if extent[0] >= extent[1] else 1 / far_aspect
+    size = extent * (1 + 2 * rng.uniform(*margin))
+    size = np.maximum(size, [size[1] * aspect, size[0] / aspect])
+    fw, fh = (math.ceil(v) for v in size)
+    quad += np.array([fw, fh]) / 2 - 0.5 - (quad.max(0) + quad.min(0)) / 2
+    H = cv2.getPerspectiveTransform(quad.astype(np.float32), near_q.astype(np.float32))
+    return H.astype(np.float64), (fh, fw)
+
+
+def preimage_pad(H: np.ndarray, far_shape: Shape, near_shape: Shape) -> int:
+    """Margin (px) around the near area that the far photo sees (for building scenes)."""
+    pts = apply_homography(H, outline(far_shape))
+    h, w = near_shape[:2]
+    over = np.r_[-pts.min(0), pts.max(0) - [w, h]].max()
+    return int(min(math.ceil(max(over, 0.0)) + 8, 2 * max(h, w)))
+
+
+def flash_falloff(shape: Shape, height: float, half_px: float) -> np.ndarray:
+    """``(h, w, 1)`` irradiance times Lambert cosine, ``(height / d)^3``, of a flash at
+    ``height`` above the image centre, in units of ``half_px`` pixels (half the sample)."""
+    h, w = shape[:2]
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    r2 = ((xs - (w - 1) / 2) ** 2 + (ys - (h - 1) / 2) ** 2) / half_px**2
+    return ((height**2 / (height**2 + r2)) ** 1.5)[..., None].astype(np.float32)
+
+
+def photo_finish(img: np.ndarray, rng: np.random.Generator, *, gain: float, noise: float,
+                 jpeg_quality: int | None) -> np.ndarray:
+    """A linear ``(h, w, 3)`` image as a camera would deliver it: exposure ``gain``, sensor
+    noise (shot noise ``noise * sqrt(x)`` plus read noise ``noise / 4``), clipping and a
+    JPEG round trip (gamma 2.2, 8 bit) at ``jpeg_quality`` (``None``: none)."""
+    x = img * gain
+    sigma = noise * np.sqrt(np.clip(x, 0, None)) + noise / 4
+    x = np.clip(x + sigma * rng.standard_normal(x.shape).astype(np.float32), 0, 1)
+    if jpeg_quality is None:
+        return x.astype(np.float32)
+    bgr = np.round(255 * x[..., ::-1] ** (1 / 2.2)).astype(np.uint8)
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    assert ok
+    out = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].astype(np.float32) / 255
+    return (out**2.2).astype(np.float32)
+
+
+def table_texture(shape: Shape, rng: np.random.Generator, level: float = 0.25) -> np.ndarray:
+    """A ``(h, w, 3)`` wood-like table top: low-frequency grain around ``level``."""
+    h, w = shape[:2]
+    small = rng.standard_normal((max(2, h // 48), max(2, w // 6), 1)).astype(np.float32)
+    grain = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)[..., None]
+    tint = np.array([1.0, 0.8, 0.6], np.float32)
+    return np.clip(level * (1 + 0.25 * grain) * tint, 0, 1).astype(np.float32)
+
+
+def synthetic_pair(scene: np.ndarray, pad: int, near_shape: Shape, H: np.ndarray,
+                   far_shape: Shape, rng: np.random.Generator, *,
+                   gain: tuple[float, float] = (0.6, 1.4), noise: float = 0.01,
+                   jpeg_quality: tuple[int, int] | None = (85, 95),
+                   heights: tuple[float, float] = (4.0, 12.0)) -> SyntheticPair:
+    """Photograph a scene from the near view and from the far view ``H``.
+
+    Args:
+        scene: ``(h + 2 pad, w + 2 pad, 3)`` linear radiance in the near frame, offset by
+            ``pad`` (the sample and what surrounds it); :func:`preimage_pad` says how
+            much surround the far view needs.
+        near_shape: ``(h, w)`` of the near photo: ``scene[pad:pad + h, pad:pad + w]``.
+        H: far -> near homography; far_shape: the far photo's ``(h, w)``.
+        gain: range of the random exposure change of each photo.
+        noise: sensor noise level (:func:`photo_finish`).
+        jpeg_quality: range of the JPEG quality, ``None`` for no compression.
+        heights: flash heights of the near and far shot (the flash falloff).
+
+    The far photo is rendered with up to 4x supersampling (a camera integrates over
+    its pixels; plain bilinear minification would alias).
+    """
+    h, w = near_shape[:2]
+    fh, fw = far_shape[:2]
+    near = scene[pad:pad + h, pad:pad + w] * flash_falloff((h, w), heights[0], w / 2)
+    lit = scene * flash_falloff(scene.shape, heights[1], w / 2)
+    # Supersample by about twice the minification (near px per far px) of the far view.
+    minification = math.sqrt(abs(np.linalg.det(H[:2, :2] / H[2, 2])))
+    k = int(np.clip(math.ceil(2 * minification), 1, 4))
+    shift = np.array([[1.0, 0, pad], [0, 1.0, pad], [0, 0, 1.0]])
+    to_hi = scale_matrix((fh, fw), (fh * k, fw * k))
+    hi = cv2.warpPerspective(lit, shift @ H @ np.linalg.inv(to_hi), (fw * k, fh * k),
+                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                             borderMode=cv2.BORDER_REFLECT)
+    far = hi if k == 1 else cv2.resize(hi, (fw, fh), interpolation=cv2.INTER_AREA)
+
+    def finish(img: np.ndarray) -> np.ndarray:
+        q = None if jpeg_quality is None else int(rng.integers(jpeg_quality[0],
+                                                                jpeg_quality[1] + 1))
+        return photo_finish(img, rng, gain=float(rng.uniform(*gain)), noise=noise,
+                            jpeg_quality=q)
+
+    return SyntheticPair(finish(near), finish(far), np.asarray(H, np.float64))
+
+
+def fit_texture(texture: np.ndarray, shape: Shape) -> np.ndarray:
+    """A ``(h, w, 3)`` texture resized (bicubic up, area down) to ``shape``'s ``(h, w)``."""
+    h, w = shape[:2]
+    up = h * w > texture.shape[0] * texture.shape[1]
+    out = cv2.resize(np.asarray(texture, np.float32), (w, h),
+                     interpolation=cv2.INTER_CUBIC if up else cv2.INTER_AREA)
+    return np.clip(out, 0, 1)
+
+
+def table_scene(sample: np.ndarray, pad: int, rng: np.random.Generator,
+                level: float = 0.25) -> np.ndarray:
+    """The ``(h, w, 3)`` sample on a table, ``pad`` px of table on each side."""
+    h, w = sample.shape[:2]
+    scene = table_texture((h + 2 * pad, w + 2 * pad), rng, level)
+    scene[pad:pad + h, pad:pad + w] = sample
+    return scene
+
+
+def framed_scene(sample: np.ndarray, pad: int, rng: np.random.Generator, *, frame_px: int,
+                 inset_px: int = 0, frame_level: float = 0.02, ground_level: float = 0.6
+                 ) -> np.ndarray:
+    """The sample in a square frame on a contrasting ground (the ``corner_box`` setup).
+
+    The frame's inner edge lies ``inset_px`` inside the near image's outline (0: just
+    outside it, the frame is not in the near photo), its band is ``frame_px`` wide.
+    """
+    h, w = sample.shape[:2]
+    scene = table_scene(sample, pad, rng, ground_level)
+    o, i = pad + inset_px - frame_px, pad + inset_px
+    scene[o:pad + h - inset_px + frame_px, o:pad + w - inset_px + frame_px] = frame_level
+    scene[i:pad + h - inset_px, i:pad + w - inset_px] = sample[inset_px:h - inset_px,
+                                                               inset_px:w - inset_px]
+    return scene
+
+
+def marker_scene(sample: np.ndarray, pad: int, rng: np.random.Generator,
+                 dictionary: str = "DICT_APRILTAG_36h11", ids: tuple[int, ...] = tuple(range(8)),
+                 side: float = 0.12) -> np.ndarray:
+    """The sample on a table with ArUco/AprilTag markers printed along the near image's
+    border (corners, then edge midpoints), each ``side`` of the short side plus a white
+    quiet zone (the ``markers`` setup)."""
+    h, w = sample.shape[:2]
+    scene = table_scene(sample, pad, rng)
+    aruco = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    m = max(12, round(side * min(h, w)))
+    quiet = max(2, m // 6)
+    cell = m + 2 * quiet
+    spots = [(0, 0), (1, 0), (1, 1), (0, 1), (0.5, 0), (1, 0.5), (0.5, 1), (0, 0.5)]
+    for marker_id, (fx, fy) in zip(ids, spots, strict=False):
+        x0 = pad + round(fx * (w - cell))
+        y0 = pad + round(fy * (h - cell))
+        bits = cv2.aruco.generateImageMarker(aruco, marker_id, m, borderBits=1)
+        scene[y0:y0 + cell, x0:x0 + cell] = 0.85
+        scene[y0 + quiet:y0 + quiet + m, x0 + quiet:x0 + quiet + m] = \
+            np.where(bits[..., None] > 127, 0.85, 0.03)
+    return scene
