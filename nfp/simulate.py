@@ -3,18 +3,22 @@
 The near photo is the rendered near capture itself (the whole photo is the material).
 The far photo is the far capture placed on a table by a random homography (a zoom
 that keeps the sample about the same size within up to 2x, a rotation, a perspective
-tilt), with a brightness change, sensor noise and JPEG compression. Used by the
-end-to-end tests of ``task=infer`` and by the demo's photo mode.
+tilt), exposed ``far_gain`` times longer (a phone's auto-exposure brightens the dimmer
+far shot; the EXIF exposure times written by :meth:`SimulatedPair.save` record it), with
+a brightness drift, sensor noise and JPEG compression. Used by the end-to-end tests of
+``task=infer``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 import torch
+from PIL import Image
 
 from nfp.render import colocated
 from nfp.svbrdf import SVBRDF
@@ -27,6 +31,19 @@ class SimulatedPair:
     near: np.ndarray
     far: np.ndarray
     H: np.ndarray  # (3, 3) far pixels -> near pixels
+    far_gain: float  # far exposure / near exposure
+
+    def save(self, folder: Path, quality: int = 95) -> tuple[Path, Path]:
+        """``near.jpg`` and ``far.jpg`` with EXIF exposure (1/100 s near, ISO 100, f/2)."""
+        paths = []
+        for name, img, t in (("near", self.near, 0.01), ("far", self.far, 0.01 * self.far_gain)):
+            exif = Image.Exif()
+            sub = exif.get_ifd(0x8769)
+            sub[33434], sub[33437], sub[34855] = t, 2.0, 100  # time, f-number, ISO
+            path = folder / f"{name}.jpg"
+            Image.fromarray(img).save(path, exif=exif.tobytes(), quality=quality)
+            paths.append(path)
+        return paths[0], paths[1]
 
 
 def _encode(linear: torch.Tensor, gamma: float) -> np.ndarray:
@@ -64,6 +81,7 @@ def jpeg(image: np.ndarray, quality: int) -> np.ndarray:
 def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
                     canvas: tuple[int, int] = (640, 480), lamp_intensity: float = 16.0,
                     gamma: float = 2.2, noise_sigma: float = 0.01, jpeg_quality: int = 92,
+                    far_gain: float = 8.0,
                     near_position: tuple[float, float, float] | None = None,
                     far_position: tuple[float, float, float] | None = None) -> SimulatedPair:
     """Photos of ``m`` ``(1, C, N, N)``: near at (0, 0, h_N), far at (0, 0, h_F) (or the
@@ -71,7 +89,7 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
     rng = np.random.default_rng(seed)
     size = m.resolution[0]
     near_lin = colocated(m, near_position or (0.0, 0.0, h_near), lamp_intensity)
-    far_lin = colocated(m, far_position or (0.0, 0.0, h_far), lamp_intensity)
+    far_lin = colocated(m, far_position or (0.0, 0.0, h_far), lamp_intensity) * far_gain
     near = _encode(near_lin, gamma)
     far_sample = _encode(far_lin, gamma) * rng.uniform(0.8, 1.2)  # exposure drift
     H = random_homography(size, canvas, rng)
@@ -86,4 +104,4 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
     for img in (near, far):
         noisy = np.clip(img + rng.normal(0, noise_sigma, img.shape), 0, 1)
         photos.append(jpeg(np.round(noisy * 255).astype(np.uint8), jpeg_quality))
-    return SimulatedPair(photos[0], photos[1], np.linalg.inv(H))
+    return SimulatedPair(photos[0], photos[1], np.linalg.inv(H), far_gain)
