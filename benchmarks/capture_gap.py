@@ -1,0 +1,98 @@
+"""How much a hand-held phone capture costs: maps from perturbed photos vs the ideal pair.
+
+For each material (centre crops of a Deschaintre-format folder), the same model runs
+(a) on the ideal rendered near/far pair and (b) on simulated phone photos of it
+(:mod:`nfp.simulate`: the far shot re-framed by a random homography on a table,
+auto-exposed, noisy, JPEG) through the real-capture path: decode, register, cut the
+material square, resample, estimate. The gap is the RMSE between (a) and (b); both are
+also scored against the true maps.
+
+    python benchmarks/capture_gap.py --data ../shared/data/deschaintre2018 --count 12
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from nfp import registry
+from nfp.data import quantize
+from nfp.evaluation import markdown_table, summarise
+from nfp.inference import estimate
+from nfp.io import atomic_write, load_deschaintre
+from nfp.metrics import map_rmse
+from nfp.model import DEFAULT_MODEL, load_model
+from nfp.pairs import align
+from nfp.photos import exposure_ratio, load_photo
+from nfp.plugins import discover
+from nfp.quality import QualityConfig
+from nfp.render import capture_pair
+from nfp.simulate import handheld_photos
+
+MAPS = ("N", "D", "R", "S")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", default="../shared/data/deschaintre2018")
+    ap.add_argument("--checkpoint", default=str(DEFAULT_MODEL))
+    ap.add_argument("--count", type=int, default=12)
+    ap.add_argument("--near", type=float, default=2.414)
+    ap.add_argument("--far", type=float, default=10.0)
+    ap.add_argument("--registration", default="sift")
+    ap.add_argument("--out", default="capture_gap.json")
+    args = ap.parse_args(argv)
+    discover()
+    model = load_model(args.checkpoint)
+    registrar = registry.build("registration", {"name": args.registration})
+    files = sorted(Path(args.data).glob("*.png"))[: args.count]
+    if not files:
+        print(f"no .png materials in {args.data}", file=sys.stderr)
+        return 2
+    rows, failed = [], {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, f in enumerate(files):
+            truth = load_deschaintre(f).center_crop(256)
+            near, far = (quantize(t, 2.2, 8) for t in capture_pair(truth, args.near, args.far))
+            ideal = estimate(model, near, far, args.near, args.far).svbrdf
+            folder = Path(tmp) / str(i)
+            folder.mkdir()
+            photos = handheld_photos(truth, args.near, args.far, seed=i).save(folder)
+            t0 = time.perf_counter()
+            try:
+                pn, pf = (load_photo(p) for p in photos)
+                pair = align(pn, pf, registrar, 256, QualityConfig())
+            except Exception as e:  # report, go on with the others
+                failed[f.name] = str(e)
+                continue
+            ratio, _ = exposure_ratio(pn, pf)
+            phone = estimate(model, pair.near, pair.far, args.near, args.far, ratio).svbrdf
+            row = {"material": f.name, "seconds": time.perf_counter() - t0}
+            row |= {f"gap_{k}": v for k, v in map_rmse(phone, ideal).items()}
+            row |= {f"ideal_{k}": v for k, v in map_rmse(ideal, truth).items()}
+            row |= {f"phone_{k}": v for k, v in map_rmse(phone, truth).items()}
+            rows.append(row)
+            print(f"[{i + 1}/{len(files)}] {f.name[:40]}: gap "
+                  + " ".join(f"{k}={row[f'gap_{k}']:.4f}" for k in MAPS), flush=True)
+    keys = [f"{p}_{k}" for p in ("gap", "ideal", "phone") for k in MAPS]
+    mean = summarise(rows, keys)
+    table = markdown_table(["", *MAPS], [[label, *(mean[f"{p}_{k}"] for k in MAPS)] for p, label in
+                                         (("gap", "phone vs ideal (gap)"),
+                                          ("ideal", "ideal pair vs truth"),
+                                          ("phone", "phone photos vs truth"))])
+    print(f"\n{len(rows)} materials, {len(failed)} failed to register\n{table}")
+    with atomic_write(Path(args.out)) as tmp_out:
+        tmp_out.write_text(json.dumps({"mean": mean, "rows": rows, "failed": failed,
+                                       "checkpoint": args.checkpoint,
+                                       "torch": torch.__version__}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
