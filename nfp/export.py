@@ -65,3 +65,17 @@ def write_bytes(path: Path, data: bytes) -> Path:
     with atomic_write(path) as tmp:
         tmp.write_bytes(data)
     return path
+
+
+def run_exporters(names: list[str], maps: SVBRDF, folder: Path, title: str) -> list[Path]:
+    """Build and run the named ``exporter`` plugins on one material into ``folder``.
+
+    ``title`` names the material in the exported files (runs write into a staging folder
+    whose own name means nothing to a user).
+    """
+    from nfp import registry
+
+    written: list[Path] = []
+    for name in names:
+        written += registry.build("exporter", {"name": name, "title": title})(maps, folder)
+    return written

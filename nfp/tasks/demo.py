@@ -20,6 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from nfp import registry
 from nfp.data import quantize
+from nfp.export import run_exporters
 from nfp.inference import estimate
 from nfp.io import atomic_write, save_maps_folder, write_png
 from nfp.metrics import render_configs, rerender
@@ -64,8 +65,7 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         save_maps_folder(maps, out.path("maps"))
         save_maps_folder(truth, out.path("ground_truth"))
         write_png(out.path("preview.png"), sheet, bits=8)
-        for name in cfg.infer.exporters:
-            registry.build("exporter", {"name": name})(maps, out.staging)
+        run_exporters(list(cfg.infer.exporters), maps, out.staging, f"nfp demo: {what}")
         record = {"material": what, "checkpoint": str(cfg.checkpoint or "default model"),
                   "metrics": metrics, "wall_time_s": round(time.perf_counter() - start, 2)}
         with atomic_write(out.path("metrics.json")) as tmp:

@@ -27,6 +27,7 @@ from nfp import quality as qc
 from nfp import registry
 from nfp.app import resolve_device
 from nfp.errors import ConfigError, InputError, NfpError
+from nfp.export import run_exporters
 from nfp.inference import Estimate, estimate
 from nfp.io import IMAGE_EXTENSIONS, atomic_write, save_maps_folder, write_png
 from nfp.metrics import RenderConfigs, rerender
@@ -121,11 +122,8 @@ def write_outputs(out: StagedOutputs, svbrdf: SVBRDF, pair: AlignedPair, est: Es
     write_png(out.path("preview.png"), preview(pair, est, float(cfg.capture.gamma)), bits=8)
     write_png(out.path("overlay.png"), overlay(pair.near[0].permute(1, 2, 0).numpy(),
                                                pair.far[0].permute(1, 2, 0).numpy()), bits=8)
-    exported = []
-    for name in cfg.infer.exporters:
-        exporter = registry.build("exporter", {"name": name})
-        exported += [str(p.relative_to(out.staging)) for p in exporter(svbrdf, out.staging)]
-    report["exported"] = exported
+    written = run_exporters(list(cfg.infer.exporters), svbrdf, out.staging, out.out_dir.name)
+    report["exported"] = [str(p.relative_to(out.staging)) for p in written]
     with atomic_write(out.path(REPORT)) as tmp:
         tmp.write_text(json.dumps(report, indent=2))
 
