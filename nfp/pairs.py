@@ -51,12 +51,11 @@ class AlignedPair:
 
 
 def photo_checks(near: Photo, far: Photo, q: qc.QualityConfig) -> list[qc.Check]:
-    """Checks on each photo alone (exposure, blur, highlight position)."""
+    """Checks on each photo alone (exposure, blur)."""
     checks = []
     for name, photo in (("near", near), ("far", far)):
         checks += [qc.saturation(name, photo.linear, q), qc.darkness(name, photo.linear, q),
                    qc.sharpness(name, photo.linear, q)]
-    checks.append(qc.highlight_offset(near.linear, q))
     return checks
 
 
@@ -114,8 +113,11 @@ def align(near: Photo, far: Photo, registrar: Any, resolution: int,
         raise InputError(far.path, f"the registered far photo covers only a {square[2]} px "
                          f"square of the near photo ({square[2] / short:.0%} of its short "
                          "side): frame the same area in both shots")
-    return AlignedPair(_resample(near.linear, square, resolution),
-                       _resample(warped, square, resolution), reg, warped, square, checks)
+    near_t, far_t = _resample(near.linear, square, resolution), _resample(warped, square,
+                                                                          resolution)
+    checks.append(qc.highlight_offset(near_t[0].permute(1, 2, 0).numpy(),
+                                      far_t[0].permute(1, 2, 0).numpy(), q))
+    return AlignedPair(near_t, far_t, reg, warped, square, checks)
 
 
 def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor, clip_level: float = 0.98

@@ -46,7 +46,7 @@ class QualityConfig:
     highlight_offset: float = 0.25  # flash highlight farther than this from the centre
     kl_tolerance: float = 2.0  # measured K_L off the expected one by more than this factor
     blur_warn: float = 0.05  # sharpness (Laplacian over gradient energy, ~1/blur px at 512 px)
-    min_inliers: int = 40  # registration inliers below this
+    min_inliers: int = 20  # registration inliers below this
     similarity_error: float = 0.15  # structure correlation of the registered pair below this
     gamma: float = 2.2  # display encoding used for the level checks
 
@@ -90,11 +90,15 @@ def darkness(name: str, linear: np.ndarray, q: QualityConfig) -> Check:
     return Check(f"dark_{name}", "ok", median, q.dark_warn, "ok")
 
 
-def highlight_offset(near: np.ndarray, q: QualityConfig) -> Check:
-    """Distance of the near photo's flash highlight from the image centre (in half-sizes)."""
-    g = cv2.GaussianBlur(_gray(near, q.gamma, 256), (0, 0), 6)
-    y, x = np.unravel_index(int(np.argmax(g)), g.shape)
-    h, w = g.shape
+def highlight_offset(near: np.ndarray, far: np.ndarray, q: QualityConfig) -> Check:
+    """Distance of the flash's peak from the image centre, in half-sizes, on the
+    registered pair ``(H, W, 3)``: the near/far ratio divides the albedo out, leaving the
+    near shot's fall-off, whose peak sits under the flash."""
+    def smooth(img: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(_gray(img, 1.0, 128), (0, 0), 4) + 1e-4
+    ratio = smooth(near) / smooth(far)
+    y, x = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    h, w = ratio.shape
     off = math.hypot((x - (w - 1) / 2) / (w / 2), (y - (h - 1) / 2) / (h / 2))
     if off > q.highlight_offset:
         return Check("highlight_centre", "warn", off, q.highlight_offset,

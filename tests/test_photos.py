@@ -103,11 +103,14 @@ def test_saturation_and_darkness_levels():
 
 
 def test_highlight_and_blur_checks():
-    y, x = np.mgrid[0:128, 0:128] / 127.0
-    centred = np.exp(-((x - 0.5) ** 2 + (y - 0.5) ** 2) * 40)[..., None].repeat(3, -1)
-    corner = np.exp(-((x - 0.9) ** 2 + (y - 0.9) ** 2) * 40)[..., None].repeat(3, -1)
-    assert qc.highlight_offset(centred.astype(np.float32), Q).level == "ok"
-    assert qc.highlight_offset(corner.astype(np.float32), Q).level == "warn"
+    from nfp.render import colocated
+    from nfp.svbrdf import SVBRDF
+    m = SVBRDF.constant(d=0.5, r=0.4, s=0.04, size=128)
+    m.d[..., :, ::16] = 0.05  # dark stripes: an albedo pattern the check must ignore
+    far = colocated(m, (0.0, 0.0, 10.0))[0].permute(1, 2, 0).numpy()
+    for pos, level in (((0.0, 0.0, 2.414), "ok"), ((0.7, 0.5, 2.414), "warn")):
+        near = colocated(m, pos)[0].clamp(0, 1).permute(1, 2, 0).numpy()
+        assert qc.highlight_offset(near, far, Q).level == level, pos
     rng = np.random.default_rng(0)
     sharp = rng.random((256, 256, 3)).astype(np.float32)
     import cv2
