@@ -31,6 +31,7 @@ infer:
   overlap: 32  # overlap of neighbouring tiles, blended with a raised cosine
   strict: false  # refuse photos declared at other capture distances than the model's
   exporters: [gltf, viewer]  # exporter plugins run after the maps are written
+  denoiser_weights: null  # with a released checkpoint: its denoiser file (net_denoise_real.pth)
 camera:  # task=plan: camera.fov (diagonal, degrees) or camera.focal_mm + camera.sensor_mm
   fov: null
   aspect: 1.3333  # photo aspect ratio (4:3 phones)

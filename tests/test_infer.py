@@ -158,3 +158,18 @@ def test_bad_captures_fail_with_one_clear_line(case, bundle, pair, tmp_path):
               f"hydra.run.dir={tmp_path / 'out'}")
     assert_clean_failure(res, needle)
     assert not (tmp_path / "out" / "report.json").exists()
+
+
+def test_released_weights_load_through_the_reference_predictor(pair, tmp_path):
+    """A release-format checkpoint ({"params": ...}, module. prefixes) of the real model."""
+    near, far, _ = pair
+    overrides = ["predictor=nfplight_reference", "predictor.variant=real", "relation=reference",
+                 "model=paper", "denoiser=none"]
+    torch.manual_seed(0)
+    net = build_model(compose_config(overrides)).predictor.net
+    fake = tmp_path / "net_g_real.pth"
+    torch.save({"params": {f"module.{k}": v for k, v in net.state_dict().items()}}, fake)
+    report = infer(tmp_path / "out", f"input.near={near}", f"input.far={far}",
+                   f"checkpoint={fake}", "infer.exporters=[]", *overrides)
+    assert report["model"]["checkpoint"] == str(fake)
+    assert (tmp_path / "out" / "specular.png").is_file()

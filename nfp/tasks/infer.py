@@ -67,7 +67,8 @@ def quality_config(cfg: DictConfig) -> qc.QualityConfig:
 
 def load_infer_model(cfg: DictConfig) -> MaterialModel:
     """``checkpoint``: one of our bundles, a released ``.pth`` (into the configured
-    predictor, e.g. ``predictor=nfplight_reference``), or null for the default model."""
+    predictor, e.g. ``predictor=nfplight_reference``; ``infer.denoiser_weights`` for the
+    release's separate denoiser file), or null for the default model."""
     device = resolve_device(cfg.device)
     path = Path(cfg.checkpoint).expanduser() if cfg.checkpoint else DEFAULT_MODEL
     if not path.exists():
@@ -77,8 +78,11 @@ def load_infer_model(cfg: DictConfig) -> MaterialModel:
     if is_bundle(path):
         return load_bundle(path, device)
     model = build_model(cfg)
-    load_state_strict(getattr(model.predictor, "net", model.predictor), read_state_dict(path),
-                      path)
+    released = {"predictor": path, "denoiser": cfg.infer.get("denoiser_weights")}
+    for part, weights in released.items():
+        if weights:  # the release's real model ships its denoiser as a separate file
+            net = getattr(model, part)
+            load_state_strict(getattr(net, "net", net), read_state_dict(weights), weights)
     return model.to(device)
 
 
