@@ -2,6 +2,7 @@
 
 from nfp.tasks import (  # noqa: F401
     aggregate,
+    bench,
     demo,
     evaluate,
     experiment,
