@@ -74,7 +74,8 @@ def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any
         row: dict[str, Any] = {"index": i, "material": ds.describe(i)}
         for metric in metrics:
             row.update(metric(est, gt, i))
-        if hasattr(method, "denoise"):  # RMSE of the denoised captures to the ideal ones
+        # RMSE of the denoised captures to the ideal ones (ideal inputs would give 0)
+        if hasattr(method, "denoise") and ev.inputs == "handheld":
             dn, df = method.denoise(scene.near, scene.far)
             clean = torch.cat([sample["near"], sample["far"]])[None]
             row[DENOISE_KEY] = float(torch.sqrt(((torch.cat([dn, df], 1) - clean) ** 2).mean()))
