@@ -29,7 +29,7 @@ from nfp.registry import register
 from nfp.render import to_ldr
 from nfp.tasks.infer import load_infer_model
 from nfp.tasks.render import material_from_config
-from nfp.viz import contact_sheet
+from nfp.viz import contact_sheet, robust_normalize
 
 HEADLINE = ("N", "D", "R", "S", "render_rmse")
 
@@ -46,15 +46,18 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     est = estimate(model, near, far, cap.near, cap.far, cap.exposure_ratio,
                    int(cfg.infer.tile), int(cfg.infer.overlap))
     maps = est.svbrdf.to("cpu")
+    has_denoiser = model.config["denoiser"]["name"] != "none"
     metrics: dict[str, Any] = {}
     for node in OmegaConf.to_container(cfg.metrics, resolve=True).values():
         metrics.update(registry.build("metric", node)(maps, truth, 0))
     views = render_configs(3, 0, 0)
     relit = [rerender(m, views) for m in (truth, maps)]
     sheet = contact_sheet([
-        [(label, to_ldr(img, cap.gamma)) for label, img in (
-            ("near (hand-held)", near), ("far (hand-held)", far), ("denoised near", est.near),
-            ("denoised far", est.far))],
+        [("near (hand-held)", to_ldr(near, cap.gamma)), ("far (hand-held)", to_ldr(far, cap.gamma)),
+         *([("denoised near", to_ldr(est.near, cap.gamma)),
+            ("denoised far", to_ldr(est.far, cap.gamma))] if has_denoiser else
+           [("relation (log)", robust_normalize(est.relation.relation_log)),
+            ("over-exposed", est.relation.mask)])],
         *[[(f"{label} normal", (m.n + 1) / 2), (f"{label} diffuse", m.d),
            (f"{label} roughness", m.r), (f"{label} specular", m.s)]
           for label, m in (("true", truth), ("estimated", maps))],
