@@ -1,8 +1,10 @@
 # @package _global_
-# The shipped default model (MODEL_CARD.md): denoiser, predictor and joint fine-tuning
-# of model=small on procedural materials plus crops of 3/4 of the Deschaintre folder,
-# then evaluated, with the mean baseline, on the held-out files and the procedural test
-# set. Re-run exactly: python -m nfp +experiment=default_model hydra.run.dir=DIR
+# The shipped default model (MODEL_CARD.md): the model=small two-branch predictor trained
+# on procedural materials plus crops of 3/4 of the Deschaintre folder, then evaluated,
+# with the mean baseline, on the held-out files and on the procedural test set.
+# Re-run exactly: python -m nfp +experiment=default_model hydra.run.dir=DIR
+# (the bundle is DIR/shared/predictor/bundle). The 64-px denoiser and joint stages
+# (study.stages=[denoiser,predictor,joint]) made the maps worse at 256 px: MODEL_CARD.md.
 defaults:
   - override /task: experiment
   - override /data: deschaintre_split
@@ -15,7 +17,7 @@ train:
   ckpt_every: 500
 study:
   name: default_model
-  stages: [denoiser, predictor, joint]
+  stages: [predictor]
   train_once: true
   variants:
     ours_deschaintre: []
