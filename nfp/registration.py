@@ -18,6 +18,7 @@ known homography for tests and benchmarks (:func:`synthetic_pair`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -88,14 +89,14 @@ class RegistrationError(NfpError):
 
 
 class Registrar(Protocol):
+    """What a ``registration`` plugin is: ``(near, far) -> Registration``."""
+
     def __call__(self, near: np.ndarray, far: np.ndarray) -> Registration: ...
 
 
 # ---- images and coordinates -------------------------------------------------------
-def to_gray8(img: np.ndarray) -> np.ndarray:
-    """Gamma-2.2 encoded Rec. 709 luminance of a linear ``(H, W, 3)`` image, ``(H, W)`` uint8.
-
-    Detectors are tuned on display-referred images, whose steps are perceptually even.
+def luminance(img: np.ndarray) -> np.ndarray:
+    """Linear Rec. 709 luminance ``(H, W)`` float32 in [0, 1] of a linear ``(H, W, 3)`` image.
 
     Raises:
         InputError: not an ``(H, W, 3)`` array.
@@ -103,8 +104,15 @@ def to_gray8(img: np.ndarray) -> np.ndarray:
     img = np.asarray(img)
     if img.ndim != 3 or img.shape[2] != 3 or min(img.shape[:2]) < 2:
         raise InputError(None, f"expected a linear (H, W, 3) RGB image, got shape {img.shape}")
-    lum = np.clip(img.astype(np.float32, copy=False), 0.0, 1.0) @ _REC709
-    return np.round(255.0 * np.clip(lum, 0.0, 1.0) ** (1 / 2.2)).astype(np.uint8)
+    return np.clip(np.clip(img.astype(np.float32, copy=False), 0.0, 1.0) @ _REC709, 0.0, 1.0)
+
+
+def to_gray8(img: np.ndarray) -> np.ndarray:
+    """Gamma-2.2 encoded luminance of a linear ``(H, W, 3)`` image, ``(H, W)`` uint8.
+
+    Detectors are tuned on display-referred images, whose steps are perceptually even.
+    """
+    return np.round(255.0 * luminance(img) ** (1 / 2.2)).astype(np.uint8)
 
 
 def apply_homography(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -165,11 +173,13 @@ def warp_to_near(far: np.ndarray, H: np.ndarray, near_shape: Shape
                                  flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     # The source of each near pixel, tested directly (warping a mask of ones would blur
     # the border and depend on the interpolation).
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
-    src = np.stack([xs, ys, np.ones_like(xs)], -1) @ np.linalg.inv(H).T
+    inv = np.linalg.inv(H)
+    xs, ys = np.arange(w, dtype=np.float64)[None], np.arange(h, dtype=np.float64)[:, None]
+    sw = inv[2, 0] * xs + inv[2, 1] * ys + inv[2, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        sx, sy = src[..., 0] / src[..., 2], src[..., 1] / src[..., 2]
-    valid = (src[..., 2] > 0) & (sx >= 0) & (sx <= fw - 1) & (sy >= 0) & (sy <= fh - 1)
+        sx = (inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]) / sw
+        sy = (inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]) / sw
+    valid = (sw > 0) & (sx >= 0) & (sx <= fw - 1) & (sy >= 0) & (sy <= fh - 1)
     return warped, valid
 
 
@@ -240,11 +250,14 @@ def check_homography(H: np.ndarray, near_shape: Shape, far_shape: Shape,
 
 
 # ---- fitting matched points -------------------------------------------------------
+Refiner = Callable[[np.ndarray], tuple[np.ndarray | None, str]]
+
+
 def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
                 far_scale: np.ndarray, near_scale: np.ndarray, near_shape: Shape,
                 far_shape: Shape, threshold_px: float, min_inliers: int,
-                estimator: int = cv2.USAC_MAGSAC, details: dict[str, Any] | None = None
-                ) -> Registration:
+                estimator: int = cv2.USAC_MAGSAC, refine: Refiner | None = None,
+                details: dict[str, Any] | None = None) -> Registration:
     """A checked full-resolution homography from matches found at detection size.
 
     Args:
@@ -255,35 +268,101 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
         threshold_px: inlier threshold, in detection pixels of the near image.
         min_inliers: fewer inliers are an error.
         estimator: ``cv2.USAC_MAGSAC``, ``cv2.RANSAC``, ...
+        refine: an optional final polish of the full-resolution H (:func:`refine_ecc`),
+            returning the new H or ``None``, and a note.
         details: extras recorded in the result.
 
     The robust estimate is polished by a least-squares (Levenberg-Marquardt) fit over its
-    inliers, then brought back to full resolution:
-    ``H = near_scale^-1 @ H_detection @ far_scale``.
+    inliers and brought back to full resolution, ``H = near_scale^-1 @ H_det @ far_scale``.
+    A ``refine`` result is kept only when it passes :func:`check_homography` and keeps
+    the inliers' RMSE within ``1.25 * rmse + 0.25`` px (it may not contradict them).
     """
     far_pts = np.asarray(far_pts, np.float64).reshape(-1, 2)
     near_pts = np.asarray(near_pts, np.float64).reshape(-1, 2)
-    n = len(far_pts)
-    if n < max(4, min_inliers):
-        raise RegistrationError(method, f"only {n} correspondences (need >= {max(4, min_inliers)})")
+    n, need = len(far_pts), max(4, min_inliers)
+    if n < need:
+        raise RegistrationError(method, f"only {n} correspondences (need >= {need})")
     H, mask = cv2.findHomography(far_pts, near_pts, estimator, threshold_px,
                                  maxIters=10_000, confidence=0.9999)
     if H is None:
         raise RegistrationError(method, f"no homography fits the {n} correspondences")
     inl = mask.ravel().astype(bool)
-    if inl.sum() < max(4, min_inliers):
+    if inl.sum() < need:
         raise RegistrationError(method, f"only {int(inl.sum())} of {n} correspondences agree on "
-                                f"a homography (need >= {max(4, min_inliers)})")
-    if inl.sum() > 4:
-        H = cv2.findHomography(far_pts[inl], near_pts[inl], 0)[0]
-    if H is None:
-        raise RegistrationError(method, f"the least-squares fit of {int(inl.sum())} inliers failed")
-    H = np.linalg.inv(near_scale) @ H @ far_scale
-    H = check_homography(H, near_shape, far_shape, method)
+                                f"a homography (need >= {need})")
+    # cv2's plain fit returns None for (nearly) degenerate point sets: keep the robust H.
+    refined = cv2.findHomography(far_pts[inl], near_pts[inl], 0)[0] if inl.sum() > 4 else None
+    H = H if refined is None else refined
+    H = check_homography(np.linalg.inv(near_scale) @ H @ far_scale, near_shape, far_shape, method)
     far_full = apply_homography(np.linalg.inv(far_scale), far_pts[inl])
     near_full = apply_homography(np.linalg.inv(near_scale), near_pts[inl])
-    return Registration(H, method, int(inl.sum()), reprojection_rmse(far_full, near_full, H),
-                        {"correspondences": n, **(details or {})})
+    rmse = reprojection_rmse(far_full, near_full, H)
+    extra: dict[str, Any] = {"correspondences": n}
+    if refine is not None:
+        polished, note = refine(H)
+        if polished is not None:
+            try:
+                polished = check_homography(polished, near_shape, far_shape, method)
+            except RegistrationError as e:
+                polished, note = None, f"rejected: {e.reason}"
+        if polished is not None:
+            new_rmse = reprojection_rmse(far_full, near_full, polished)
+            if new_rmse <= 1.25 * rmse + 0.25:
+                H, rmse = polished, new_rmse
+            else:
+                note = (f"rejected: it moves the inliers to {new_rmse:.2f} px RMSE "
+                        f"(from {rmse:.2f})")
+        extra["refine"] = note
+    return Registration(H, method, int(inl.sum()), rmse, {**extra, **(details or {})})
+
+
+def _band(gray: np.ndarray, sigma: float) -> np.ndarray:
+    """Grey levels minus their local mean: drops shading (flash falloff, exposure)."""
+    g = gray.astype(np.float32)
+    return g - cv2.GaussianBlur(g, (0, 0), sigma)
+
+
+def refine_ecc(near_gray: np.ndarray, far_gray: np.ndarray, H: np.ndarray, side: int = 512,
+               iterations: int = 50) -> tuple[np.ndarray | None, str]:
+    """Polish a far -> near homography by ECC (``cv2.findTransformECC``) on band-passed
+    grey images, coarse to fine at ``side / 2`` and ``side`` px (near long side).
+
+    Args:
+        near_gray, far_gray: full-resolution ``(H, W)`` grey images (:func:`to_gray8`).
+        H: the far -> near homography to polish.
+
+    Returns:
+        the polished H, or ``None`` when ECC fails or lowers the correlation; and a note.
+    """
+    rho0 = rho = float("nan")
+    for level in (side // 2, side):
+        gn, sn = downscale(near_gray, level)
+        hl = sn @ H
+        # Pre-shrink the far photo to about this level's resolution: warping alone
+        # would alias when it is much larger.
+        quad = apply_homography(np.linalg.inv(hl), outline(gn.shape))
+        shrink = math.sqrt(_signed_area(outline(gn.shape)) / max(_signed_area(quad), 1e-9))
+        gf, sf = downscale(far_gray, math.ceil(max(far_gray.shape) * shrink))
+        hl = hl @ np.linalg.inv(sf)
+        size = (gn.shape[1], gn.shape[0])
+        warped = cv2.warpPerspective(gf.astype(np.float32), hl, size, flags=cv2.INTER_LINEAR)
+        sigma = level / 128
+        valid = cv2.warpPerspective(np.ones_like(gf), hl, size, flags=cv2.INTER_NEAREST)
+        r = math.ceil(3 * sigma)
+        mask = cv2.erode(valid, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        near_b, far_b = _band(gn, sigma), _band(warped, sigma)
+        start = cv2.computeECC(near_b, far_b, mask)
+        rho0 = start if np.isnan(rho0) else rho0
+        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, iterations, 1e-6)
+        try:
+            rho, W = cv2.findTransformECC(near_b, far_b, np.eye(3, dtype=np.float32),
+                                          cv2.MOTION_HOMOGRAPHY, criteria, mask, 3)
+        except cv2.error:
+            return None, f"ecc did not converge at {level} px"
+        if rho < start:
+            return None, f"ecc lowered the correlation at {level} px ({start:.3f} -> {rho:.3f})"
+        H = np.linalg.inv(sn) @ np.linalg.inv(W.astype(np.float64)) @ hl @ sf
+    return H / H[2, 2], f"ecc at {side} px: correlation {rho0:.3f} -> {rho:.3f}"
 
 
 # ---- synthetic pairs (tests, benchmarks) ------------------------------------------
@@ -336,7 +415,7 @@ def preimage_pad(H: np.ndarray, far_shape: Shape, near_shape: Shape) -> int:
     pts = apply_homography(H, outline(far_shape))
     h, w = near_shape[:2]
     over = np.r_[-pts.min(0), pts.max(0) - [w, h]].max()
-    return int(min(math.ceil(max(over, 0.0)) + 8, 2 * max(h, w)))
+    return int(min(math.ceil(max(over, 0.0)) + 8, max(h, w)))
 
 
 def flash_falloff(shape: Shape, height: float, half_px: float) -> np.ndarray:
@@ -353,16 +432,17 @@ def photo_finish(img: np.ndarray, rng: np.random.Generator, *, gain: float, nois
     """A linear ``(h, w, 3)`` image as a camera would deliver it: exposure ``gain``, sensor
     noise (shot noise ``noise * sqrt(x)`` plus read noise ``noise / 4``), clipping and a
     JPEG round trip (gamma 2.2, 8 bit) at ``jpeg_quality`` (``None``: none)."""
-    x = img * gain
-    sigma = noise * np.sqrt(np.clip(x, 0, None)) + noise / 4
-    x = np.clip(x + sigma * rng.standard_normal(x.shape).astype(np.float32), 0, 1)
+    x = np.asarray(img, np.float32) * np.float32(gain)
+    sigma = cv2.sqrt(np.clip(x, 0, None, out=np.empty_like(x))) * np.float32(noise)
+    x += (sigma + np.float32(noise / 4)) * rng.standard_normal(x.shape, dtype=np.float32)
+    np.clip(x, 0, 1, out=x)
     if jpeg_quality is None:
-        return x.astype(np.float32)
-    bgr = np.round(255 * x[..., ::-1] ** (1 / 2.2)).astype(np.uint8)
+        return x
+    bgr = np.round(cv2.pow(x[..., ::-1], 1 / 2.2) * 255).astype(np.uint8)
     ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
     assert ok
-    out = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].astype(np.float32) / 255
-    return (out**2.2).astype(np.float32)
+    lut = (np.arange(256, dtype=np.float32) / 255) ** np.float32(2.2)
+    return lut[cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]]
 
 
 def table_texture(shape: Shape, rng: np.random.Generator, level: float = 0.25) -> np.ndarray:
@@ -418,12 +498,15 @@ def synthetic_pair(scene: np.ndarray, pad: int, near_shape: Shape, H: np.ndarray
     return SyntheticPair(finish(near), finish(far), np.asarray(H, np.float64))
 
 
-def fit_texture(texture: np.ndarray, shape: Shape) -> np.ndarray:
-    """A ``(h, w, 3)`` texture resized (bicubic up, area down) to ``shape``'s ``(h, w)``."""
+def fit_texture(texture: np.ndarray, shape: Shape, mean: float | None = 0.18) -> np.ndarray:
+    """A ``(h, w, 3)`` texture resized (bicubic up, area down) to ``shape``'s ``(h, w)``,
+    scaled to ``mean`` (an auto-exposed photo; ``None``: as is) and clipped to [0, 1]."""
     h, w = shape[:2]
     up = h * w > texture.shape[0] * texture.shape[1]
     out = cv2.resize(np.asarray(texture, np.float32), (w, h),
                      interpolation=cv2.INTER_CUBIC if up else cv2.INTER_AREA)
+    if mean is not None:
+        out *= np.float32(mean / max(float(out.mean()), 1e-6))
     return np.clip(out, 0, 1)
 
 

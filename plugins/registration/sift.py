@@ -2,17 +2,33 @@
 
 Detection runs at a bounded size (``max_side``); the homography is fitted in those
 frames, polished by least squares over the inliers and brought back to full resolution
-(:func:`nfp.registration.fit_matches`).
+(:func:`nfp.registration.fit_matches`). A final ECC pass on band-passed images
+(:func:`nfp.registration.refine_ecc`) cuts the corner error several-fold (see
+``benchmarks/README.md``); it is kept only when it raises the correlation and agrees
+with the inliers.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import partial
+from typing import Any
 
 import cv2
 import numpy as np
 
 from nfp.errors import ConfigError
-from nfp.registration import Registration, RegistrationError, downscale, fit_matches, to_gray8
+from nfp.registration import (
+    Registration,
+    RegistrationError,
+    downscale,
+    fit_matches,
+    refine_ecc,
+    to_gray8,
+)
 from nfp.registry import register
+
+_EXACT_MATCHES = 4_000_000  # descriptor pairs up to which brute-force matching is used
 
 
 @register("registration", "sift")
@@ -23,36 +39,65 @@ class SiftRegistration:
         min_inliers: fewer inliers than this is a failure.
         threshold_px: MAGSAC++ inlier threshold, in near pixels at detection size.
         max_features: keypoints kept per image (strongest first), 0 for all.
+        contrast_thresholds: SIFT contrast thresholds tried in turn while the matches are
+            few (under ``4 * min_inliers``): low-contrast samples need a lower one, which
+            elsewhere only adds weak keypoints and time.
+        refine_side: near long side (px) of the final ECC polish; ``None``: no polish.
     """
 
     def __init__(self, max_side: int | None = 1600, ratio: float = 0.75, min_inliers: int = 12,
-                 threshold_px: float = 2.0, max_features: int = 20000) -> None:
+                 threshold_px: float = 2.0, max_features: int = 20000,
+                 contrast_thresholds: Sequence[float] = (0.04, 0.01),
+                 refine_side: int | None = 512) -> None:
         if not 0 < ratio < 1:
             raise ConfigError(f"registration=sift: ratio must be in (0, 1), got {ratio}")
+        if not contrast_thresholds:
+            raise ConfigError("registration=sift: contrast_thresholds is empty")
         self.max_side, self.ratio, self.min_inliers = max_side, ratio, min_inliers
         self.threshold_px, self.max_features = threshold_px, max_features
+        self.contrast_thresholds = [float(c) for c in contrast_thresholds]
+        self.refine_side = refine_side
+
+    def _match(self, smalls: list[np.ndarray], contrast: float
+               ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """Ratio-test matches, far and near points ``(N, 2)`` at detection size."""
+        sift = cv2.SIFT_create(nfeatures=self.max_features, contrastThreshold=contrast)
+        (kn, dn), (kf, df) = (sift.detectAndCompute(g, None) for g in smalls)
+        good = []
+        if len(kn) >= 2 and len(kf) >= 2:
+            # Exact matching of 20k x 20k descriptors would dominate the run time:
+            # approximate nearest neighbours (FLANN k-d trees) then, exact when cheap.
+            matcher = (cv2.BFMatcher() if len(kn) * len(kf) <= _EXACT_MATCHES else
+                       cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64}))
+            pairs = [p for p in matcher.knnMatch(df, dn, k=2) if len(p) == 2]
+            good = [m for m, n in pairs if m.distance < self.ratio * n.distance]
+        far_pts = np.float64([kf[m.queryIdx].pt for m in good]).reshape(-1, 2)
+        near_pts = np.float64([kn[m.trainIdx].pt for m in good]).reshape(-1, 2)
+        return far_pts, near_pts, {"keypoints": [len(kn), len(kf)], "matches": len(good),
+                                   "contrast_threshold": contrast}
 
     def __call__(self, near: np.ndarray, far: np.ndarray) -> Registration:
-        sift = cv2.SIFT_create(nfeatures=self.max_features)
-        found = []
-        for img in (near, far):
-            small, scale = downscale(to_gray8(img), self.max_side)
-            kps, desc = sift.detectAndCompute(small, None)
-            found.append((kps, desc, scale))
-        (kn, dn, sn), (kf, df, sf) = found
-        if len(kn) < 2 or len(kf) < 2:
-            raise RegistrationError("sift", f"too few keypoints (near {len(kn)}, far {len(kf)}): "
-                                    "blank, blurred or badly exposed photo?")
-        pairs = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64}).knnMatch(
-            df, dn, k=2)
-        good = [m for m, n in (p for p in pairs if len(p) == 2) if m.distance < self.ratio * n.distance]
+        grays = to_gray8(near), to_gray8(far)
+        (small_n, sn), (small_f, sf) = (downscale(g, self.max_side) for g in grays)
         need = max(4, self.min_inliers)
-        if len(good) < need:
-            raise RegistrationError("sift", f"only {len(good)} matches after the ratio test "
-                                    f"(need >= {need}; keypoints: near {len(kn)}, far {len(kf)})")
-        far_pts = np.float64([kf[m.queryIdx].pt for m in good])
-        near_pts = np.float64([kn[m.trainIdx].pt for m in good])
+        best: tuple[np.ndarray, np.ndarray, dict[str, Any]] | None = None
+        for contrast in self.contrast_thresholds:
+            found = self._match([small_n, small_f], contrast)
+            if best is None or found[2]["matches"] > best[2]["matches"]:
+                best = found
+            if best[2]["matches"] >= 4 * need:
+                break
+        far_pts, near_pts, info = best
+        kn, kf = info["keypoints"]
+        if min(kn, kf) < 2:
+            raise RegistrationError("sift", f"too few keypoints (near {kn}, far {kf}): "
+                                    "blank, blurred or badly exposed photo?")
+        if info["matches"] < need:
+            raise RegistrationError("sift", f"only {info['matches']} matches after the ratio "
+                                    f"test (need >= {need}; keypoints: near {kn}, far {kf})")
+        refine = None if self.refine_side is None else partial(refine_ecc, *grays,
+                                                               side=self.refine_side)
         return fit_matches("sift", far_pts, near_pts, far_scale=sf, near_scale=sn,
                            near_shape=near.shape, far_shape=far.shape,
                            threshold_px=self.threshold_px, min_inliers=self.min_inliers,
-                           details={"keypoints": [len(kn), len(kf)], "matches": len(good)})
+                           refine=refine, details=info)

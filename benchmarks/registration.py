@@ -1,0 +1,252 @@
+"""Benchmark of the registration plugins on synthetic pairs with a known homography.
+
+    python benchmarks/registration.py [--size 1024] [--trials 10] [--out bench_registration.json]
+
+Textures: the rendering and diffuse panels of the Deschaintre 2018 files in the shared
+folder (one file per material mix, panels alternating), upsampled to ``--size``; they
+stand in for photographs of real samples (procedural materials when the shared folder
+is absent). Each texture is photographed ``--trials`` times from random hand-held far
+views (nfp.registration.random_view: scale change 0.5-2x, rotation up to 30 deg,
+perspective, a table around the sample; the far shot frames about the same area), with
+an exposure change, the flash falloff, sensor noise and JPEG compression. Setups:
+``table`` (the sample on a table: sift, sift without its final ECC polish, loftr, and
+the plain OpenCV SIFT + MAGSAC reference), ``markers`` (AprilTags printed around the
+sample: markers) and ``frame`` (a frame just outside the near photo, or visible at its
+edges, dark or light to contrast with the sample: corner_box).
+
+Per plugin: failures, gross errors (corner error > 5 px), mean / median / max corner
+error (px, near image) over the registered pairs, median time per pair, and the time
+(and error) of one pair at ``--full-size``. Writes the table to stdout and everything to
+``--out`` (JSON, atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+import nfp.plugins
+from nfp import registration as R
+from nfp import registry
+from nfp.io import atomic_write, load_deschaintre_panels
+
+GROSS_PX = 5.0
+# A method maps (near, far, what the setup drew) to a far -> near H, or raises.
+Method = Callable[[np.ndarray, np.ndarray, dict[str, str]], np.ndarray]
+NO_ECC = "sift without the ECC polish"
+SETUPS = {"table": ("plain OpenCV SIFT + MAGSAC", NO_ECC, "sift", "loftr"),
+          "markers": ("markers",), "frame": ("corner_box",)}
+
+
+def plain_sift_magsac(near: np.ndarray, far: np.ndarray, setup: dict[str, str]) -> np.ndarray:
+    """The reference: OpenCV SIFT at full size, ratio test 0.75, MAGSAC++, nothing else."""
+    sift = cv2.SIFT_create()
+    kn, dn = sift.detectAndCompute(R.to_gray8(near), None)
+    kf, df = sift.detectAndCompute(R.to_gray8(far), None)
+    if dn is None or df is None or len(kn) < 2 or len(kf) < 2:
+        raise RuntimeError("too few keypoints")
+    good = [m for m, n in (p for p in cv2.BFMatcher().knnMatch(df, dn, k=2) if len(p) == 2)
+            if m.distance < 0.75 * n.distance]
+    if len(good) < 4:
+        raise RuntimeError("too few matches")
+    src = np.float32([kf[m.queryIdx].pt for m in good])
+    dst = np.float32([kn[m.trainIdx].pt for m in good])
+    H, _ = cv2.findHomography(src, dst, cv2.USAC_MAGSAC)
+    if H is None:
+        raise RuntimeError("no homography")
+    return H
+
+
+def methods() -> tuple[dict[str, Method], dict[str, str]]:
+    """The benchmarked methods, and those skipped with the reason."""
+    out: dict[str, Method] = {"plain OpenCV SIFT + MAGSAC": plain_sift_magsac}
+    skipped = {}
+    for name in ("sift", "loftr", "markers"):
+        plugin = registry.build("registration", {"name": name})
+        if name == "loftr":
+            try:
+                plugin.model()
+            except R.RegistrationError as e:
+                skipped[name] = f"skipped: weights missing ({e.reason})"
+                continue
+        out[name] = lambda near, far, setup, p=plugin: p(near, far).H
+    no_ecc = registry.build("registration", {"name": "sift", "refine_side": None})
+    out[NO_ECC] = lambda near, far, setup: no_ecc(near, far).H
+    boxes = {c: registry.build("registration", {"name": "corner_box", "frame": c})
+             for c in ("dark", "light")}
+    out["corner_box"] = lambda near, far, setup: boxes[setup["frame"]](near, far).H
+    return out, skipped
+
+
+def textures(shared: Path, count: int) -> tuple[list[tuple[str, np.ndarray]], str]:
+    """``count`` linear ``(S, S, 3)`` textures and where they come from."""
+    files = sorted((shared / "data" / "deschaintre2018").glob("*.png"))
+    if files:
+        first: dict[str, Path] = {}
+        for f in files:  # one file per material mix (the middle part of the name)
+            first.setdefault(f.name.split(";")[1], f)
+        out = []
+        for i, f in enumerate(list(first.values())[:count]):
+            panel = "rendering" if i % 2 == 0 else "diffuse"
+            img = load_deschaintre_panels(f)[panel]
+            out.append((f"{f.name.split(';')[1]}:{panel}",
+                        img ** 2.2 if panel == "rendering" else img))  # renderings: sRGB
+        return out, f"Deschaintre 2018 panels from {shared}"
+    material = registry.build("material", {"name": "procedural", "seed": 3,
+                                           "kinds": ["bricks", "tiles", "wood", "stone",
+                                                     "leather", "marble", "flagstone"]})
+    out = []
+    for i in range(count):
+        s = material(i, 256)
+        out.append((f"procedural:{material.describe(i)[0]}",
+                    s.d[0].permute(1, 2, 0).numpy() * (0.5 + 0.5 * s.n[0, 2:].permute(1, 2, 0)
+                                                       .numpy())))
+    return out, "procedural materials (no shared folder)"
+
+
+def scene(setup: str, sample: np.ndarray, pad: int, rng: np.random.Generator,
+          trial: int) -> tuple[np.ndarray, dict[str, str]]:
+    """The world to photograph, and what was drawn (the frame's colour)."""
+    if setup == "markers":
+        return R.marker_scene(sample, pad, rng), {}
+    if setup == "frame":
+        # The frame just outside the near photo (even trials) or visible at its edges;
+        # dark on a light ground, or light on a dark ground, whichever contrasts more
+        # with the sample along its edges (as one would choose it).
+        band = max(16, sample.shape[1] // 16)
+        lum = R.luminance(sample)
+        edge = np.concatenate([lum[:band].ravel(), lum[-band:].ravel(), lum[:, :band].ravel(),
+                               lum[:, -band:].ravel()])
+        dark = np.percentile(edge, 5) / 0.02 >= 0.95 / max(np.percentile(edge, 95), 1e-3)
+        levels = (0.02, 0.6) if dark else (0.95, 0.05)
+        world = R.framed_scene(sample, pad, rng, frame_px=band,
+                               inset_px=0 if trial % 2 == 0 else band // 3,
+                               frame_level=levels[0], ground_level=levels[1])
+        return world, {"frame": "dark" if dark else "light"}
+    return R.table_scene(sample, pad, rng), {}
+
+
+def make_pair(setup: str, texture: np.ndarray, shape: tuple[int, int], seed: list[int],
+              trial: int) -> tuple[R.SyntheticPair, dict[str, str]]:
+    rng = np.random.default_rng(seed)
+    H, far_shape = R.random_view(rng, shape)
+    pad = max(R.preimage_pad(H, far_shape, shape), shape[1] // 8)
+    world, drawn = scene(setup, R.fit_texture(texture, shape), pad, rng, trial)
+    return R.synthetic_pair(world, pad, shape, H, far_shape, rng), drawn
+
+
+def full_size_pair(setup: str, texture: np.ndarray, full: tuple[int, int],
+                   seed: int) -> tuple[R.SyntheticPair, dict[str, str]]:
+    """A near and a far photo both of ``full`` ``(h, w)`` (a camera's frame)."""
+    rng = np.random.default_rng([seed, 99])
+    H, far_shape = R.random_view(rng, full, scale=(0.8, 0.8), rotation_deg=10,
+                                 margin=(0.05, 0.05))
+    to_full = R.scale_matrix(far_shape, full)  # the far frame resized to the camera's
+    H = H @ np.linalg.inv(to_full)
+    pad = R.preimage_pad(H, full, full)
+    world, drawn = scene(setup, R.fit_texture(texture, full), pad, rng, 1)
+    return R.synthetic_pair(world, pad, full, H, full, rng), drawn
+
+
+def run(method: Method, case: tuple[R.SyntheticPair, dict[str, str]]
+        ) -> tuple[float | None, float, str]:
+    """Corner error (``None``: failed), seconds, and the failure reason."""
+    pair, drawn = case
+    t0 = time.perf_counter()
+    try:
+        H = method(pair.near, pair.far, drawn)
+    except (R.RegistrationError, RuntimeError, cv2.error) as e:
+        return None, time.perf_counter() - t0, str(e).splitlines()[0]
+    return R.corner_error(H, pair.H, pair.near.shape), time.perf_counter() - t0, ""
+
+
+def summary(errors: list[float | None], seconds: list[float]) -> dict[str, Any]:
+    ok = np.array([e for e in errors if e is not None])
+    stats = ({"mean_px": float(ok.mean()), "median_px": float(np.median(ok)),
+              "max_px": float(ok.max())} if len(ok) else
+             {"mean_px": None, "median_px": None, "max_px": None})
+    return {"pairs": len(errors), "failed": len(errors) - len(ok),
+            "gross": int((ok > GROSS_PX).sum()), **stats,
+            "median_s": float(np.median(seconds))}
+
+
+def fmt(v: float | None, digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def table(rows: list[dict[str, Any]], size: int, full: tuple[int, int]) -> str:
+    head = (f"| method | setup | pairs | failed | gross (>{GROSS_PX:g} px) | mean px | "
+            f"median px | max px | s/pair @{size} | s @{full[1]}x{full[0]} (error px) |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        if "skipped" in r:
+            lines.append(f"| {r['method']} | {r['setup']} | {r['skipped']} |" + " |" * 7)
+            continue
+        fr = r["full_size"]
+        lines.append(
+            f"| {r['method']} | {r['setup']} | {r['pairs']} | {r['failed']} | {r['gross']} | "
+            f"{fmt(r['mean_px'])} | {fmt(r['median_px'])} | {fmt(r['max_px'])} | "
+            f"{r['median_s']:.2f} | {fr['seconds']:.2f} ({fmt(fr['error_px'], 2)}) |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--size", type=int, default=1024, help="near photo side (px)")
+    ap.add_argument("--trials", type=int, default=10, help="random far views per texture")
+    ap.add_argument("--textures", type=int, default=12, help="textures (Deschaintre files)")
+    ap.add_argument("--full-size", default="4032x3024", help="WxH of the timing pair")
+    ap.add_argument("--shared", type=Path, default=Path(os.environ.get(
+        "NFP_SHARED_DIR", Path(__file__).resolve().parents[2] / "shared")))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=Path("bench_registration.json"))
+    args = ap.parse_args(argv)
+    fw, fh = (int(v) for v in args.full_size.lower().split("x"))
+    nfp.plugins.discover()
+    available, skipped = methods()
+    texs, source = textures(args.shared, args.textures)
+    rows: list[dict[str, Any]] = []
+    for s_idx, (setup, names) in enumerate(SETUPS.items()):
+        names = [n for n in names if n in available]
+        results: dict[str, list[tuple[float | None, float, str]]] = {n: [] for n in names}
+        for t_idx, (_, tex) in enumerate(texs):
+            for trial in range(args.trials):  # one pair at a time: far photos are large
+                pair = make_pair(setup, tex, (args.size, args.size),
+                                 [args.seed, t_idx, trial], trial)
+                for name in names:
+                    results[name].append(run(available[name], pair))
+        full = full_size_pair(setup, texs[0][1], (fh, fw), args.seed)
+        for name in SETUPS[setup]:
+            if name not in available:
+                rows.append({"method": name, "setup": setup, "skipped": skipped[name]})
+                continue
+            res = results[name]
+            f_err, f_s, f_why = run(available[name], full)
+            rows.append({"method": name, "setup": setup,
+                         **summary([r[0] for r in res], [r[1] for r in res]),
+                         "full_size": {"shape": [fh, fw], "seconds": f_s, "error_px": f_err,
+                                       "failure": f_why},
+                         "per_pair": [{"texture": texs[i // args.trials][0], "error_px": e,
+                                       "seconds": round(t, 4), "failure": why}
+                                      for i, (e, t, why) in enumerate(res)]})
+        del full
+        print(f"[{s_idx + 1}/{len(SETUPS)}] {setup}: done", flush=True)
+    report = {"size": args.size, "trials": args.trials, "textures": [n for n, _ in texs],
+              "texture_source": source, "gross_px": GROSS_PX, "rows": rows}
+    with atomic_write(args.out) as tmp:
+        tmp.write_text(json.dumps(report, indent=1))
+    print(table(rows, args.size, (fh, fw)))
+    print(f"wrote {args.out}")
+    return report
+
+
+if __name__ == "__main__":
+    main()

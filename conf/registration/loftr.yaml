@@ -1,0 +1,10 @@
+# kornia LoFTR dense matches + MAGSAC homography (needs pretrained weights, never downloaded).
+name: loftr
+weights: null  # checkpoint file; null: <torch hub dir>/checkpoints/loftr_<pretrained>.ckpt
+pretrained: outdoor  # kornia weights: outdoor | indoor | indoor_new (file name, model variant)
+max_side: 640  # long side (px) LoFTR sees; its cost grows with the area
+confidence: 0.5  # matches below this coarse matching score are dropped
+min_inliers: 12  # fewer inliers is a failure
+threshold_px: 2.0  # MAGSAC++ inlier threshold, near pixels at matching size
+refine_side: 512  # near long side (px) of the final ECC polish; null: none
+device: null  # torch device; null: cuda when available, else cpu

@@ -1,0 +1,368 @@
+"""Registration plugins on synthetic photo pairs with a known far -> near homography.
+
+The pairs (nfp.registration.synthetic_pair) put a texture on a table, view it from a
+random hand-held far position (scale change, rotation, perspective), and add an exposure
+change, the flash falloff, sensor noise and a JPEG round trip.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import yaml
+
+import nfp.plugins
+from nfp import registration as R
+from nfp import registry
+from nfp.errors import ConfigError, InputError, NfpError
+from nfp.io import load_deschaintre_panels
+
+CONF = Path(__file__).resolve().parents[1] / "conf" / "registration"
+SHAPE = (512, 512)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _plugins() -> None:
+    nfp.plugins.discover()
+
+
+def build(name: str, **params: object) -> R.Registrar:
+    return registry.build("registration", {"name": name, **params})
+
+
+def procedural_texture(index: int) -> np.ndarray:
+    """A procedural material's albedo shaded by its normals, ``(256, 256, 3)``."""
+    svbrdf = registry.build("material", {"name": "procedural", "seed": 3})(index, 256)
+    light = torch.tensor([0.4, -0.3, 1.0])
+    shade = (svbrdf.n[0] * (light / light.norm())[:, None, None]).sum(0).clamp(0, 1)
+    return (svbrdf.d[0] * shade).permute(1, 2, 0).numpy()
+
+
+@pytest.fixture(scope="module")
+def bricks() -> np.ndarray:
+    return procedural_texture(1)
+
+
+@pytest.fixture(scope="module")
+def wood() -> np.ndarray:
+    return procedural_texture(4)
+
+
+def make_pair(texture: np.ndarray, seed: int, shape: tuple[int, int] = SHAPE,
+              scene: str = "table", **view: object) -> R.SyntheticPair:
+    rng = np.random.default_rng(seed)
+    H, far_shape = R.random_view(rng, shape, **view)
+    pad = max(R.preimage_pad(H, far_shape, shape), 64)
+    sample = R.fit_texture(texture, shape)
+    if scene == "markers":
+        world = R.marker_scene(sample, pad, rng)
+    elif scene.startswith("frame"):  # frame-dark-INSET / frame-light-INSET
+        _, colour, inset = scene.split("-")
+        levels = (0.02, 0.6) if colour == "dark" else (0.95, 0.05)
+        world = R.framed_scene(sample, pad, rng, frame_px=48, inset_px=int(inset),
+                               frame_level=levels[0], ground_level=levels[1])
+    else:
+        world = R.table_scene(sample, pad, rng)
+    return R.synthetic_pair(world, pad, shape, H, far_shape, rng)
+
+
+# ---- shared machinery --------------------------------------------------------------
+def test_to_gray8_encodes_gamma_luminance():
+    img = np.full((4, 5, 3), 0.5, np.float32)
+    g = R.to_gray8(img)
+    assert g.shape == (4, 5) and g.dtype == np.uint8
+    assert int(g[0, 0]) == round(255 * 0.5 ** (1 / 2.2))
+    green = np.zeros((2, 2, 3), np.float32)
+    green[..., 1] = 1.0
+    assert int(R.to_gray8(green)[0, 0]) == round(255 * 0.7152 ** (1 / 2.2))
+    with pytest.raises(InputError, match=r"\(H, W, 3\)"):
+        R.to_gray8(np.zeros((8, 8), np.float32))
+
+
+def test_scale_matrix_follows_cv2_resize():
+    """A blob's centre moves exactly as scale_matrix says under downscale()."""
+    h, w, (x0, y0) = 600, 800, (301.3, 207.8)
+    ys, xs = np.mgrid[0:h, 0:w]
+    blob = np.exp(-((xs - x0) ** 2 + (ys - y0) ** 2) / (2 * 12.0**2)).astype(np.float32)
+    small, S = R.downscale(blob, 250)
+    assert max(small.shape) == 250
+    ys, xs = np.mgrid[0:small.shape[0], 0:small.shape[1]]
+    centre = np.array([(xs * small).sum(), (ys * small).sum()]) / small.sum()
+    np.testing.assert_allclose(centre, R.apply_homography(S, [x0, y0])[0], atol=0.02)
+    assert np.array_equal(R.downscale(blob, 1000)[1], np.eye(3))
+
+
+def test_fit_matches_composes_the_scaling_matrices():
+    """Exact matches found at detection sizes give the full-resolution H exactly."""
+    rng = np.random.default_rng(0)
+    near_shape = (768, 1024)
+    H, far_shape = R.random_view(rng, near_shape)
+    sn = R.scale_matrix(near_shape, (192, 256))
+    sf = R.scale_matrix(far_shape, (far_shape[0] // 3, far_shape[1] // 3))
+    far_pts = rng.uniform(0, 1, (50, 2)) * [far_shape[1], far_shape[0]]
+    near_pts = R.apply_homography(H, far_pts)
+    reg = R.fit_matches("x", R.apply_homography(sf, far_pts), R.apply_homography(sn, near_pts),
+                        far_scale=sf, near_scale=sn, near_shape=near_shape, far_shape=far_shape,
+                        threshold_px=1.0, min_inliers=12)
+    assert R.corner_error(reg.H, H, near_shape) < 1e-4 and reg.rmse_px < 1e-4
+
+
+def test_homography_comes_back_at_full_resolution(bricks):
+    """Detection at a third of the size still gives H in full-resolution pixels."""
+    pair = make_pair(bricks, 11, shape=(768, 1024))
+    reg = build("sift", max_side=384, refine_side=None)(pair.near, pair.far)
+    assert R.corner_error(reg.H, pair.H, pair.near.shape) < 3.0
+    reg = build("sift", max_side=384)(pair.near, pair.far)
+    assert R.corner_error(reg.H, pair.H, pair.near.shape) < 0.5
+
+
+def test_warp_to_near_and_its_mask():
+    far = np.random.default_rng(0).random((40, 60, 3)).astype(np.float32)
+    warped, valid = R.warp_to_near(far, np.eye(3), far.shape)
+    np.testing.assert_allclose(warped, far, atol=1e-6)
+    assert valid.all()
+    shift = np.array([[1.0, 0, 10], [0, 1, 0], [0, 0, 1]])  # far x -> near x + 10
+    warped, valid = R.warp_to_near(far, shift, (40, 80))
+    assert not valid[:, :10].any() and valid[:, 10:70].all() and not valid[:, 70:].any()
+    np.testing.assert_allclose(warped[:, 10:70], far, atol=1e-6)
+
+
+def test_reprojection_rmse_and_corner_error():
+    shift = np.array([[1.0, 0, 3], [0, 1, 4], [0, 0, 1]])
+    pts = np.array([[0.0, 0], [10, 5], [7, 9]])
+    assert R.reprojection_rmse(pts, pts + np.array([3, 4]), shift) == pytest.approx(0.0, abs=1e-9)
+    assert R.reprojection_rmse(pts, pts, shift) == pytest.approx(5.0)
+    assert R.corner_error(shift, np.eye(3), (50, 70)) == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize(("H", "why"), [
+    (np.full((3, 3), np.nan), "not a finite"),
+    (np.diag([1.0, 1e-12, 1.0]), "singular"),
+    (np.array([[-1.0, 0, 99], [0, 1, 0], [0, 0, 1]]), "mirror"),
+    (np.array([[1.0, 0, 0], [0, 1, 0], [0.02, 0, 1]]), "horizon"),
+    (np.diag([20.0, 20.0, 1.0]), "scale change"),
+    (np.array([[1.0, 0, 90], [0, 1, 0], [0, 0, 1]]), "inside the far photo"),
+])
+def test_check_homography_rejects_degenerate(H, why):
+    with pytest.raises(R.RegistrationError, match=why) as info:
+        R.check_homography(H, (100, 100), (100, 100), "sift")
+    assert info.value.method == "sift" and "degenerate homography" in info.value.reason
+
+
+def test_registration_json_round_trip(wood):
+    pair = make_pair(wood, 2)
+    reg = build("sift")(pair.near, pair.far)
+    data = json.loads(json.dumps(reg.to_json()))
+    assert {"H", "method", "inliers", "rmse_px", "matches", "refine"} <= data.keys()
+    back = R.Registration.from_json(data)
+    np.testing.assert_allclose(back.H, reg.H)
+    assert (back.method, back.inliers, back.rmse_px) == ("sift", reg.inliers, reg.rmse_px)
+    assert back.details == reg.details
+    with pytest.raises(ValueError, match="may not use"):
+        R.Registration(np.eye(3), "x", 0, 0.0, {"H": 1})
+
+
+# ---- sift ----------------------------------------------------------------------
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sift_recovers_far_to_near(bricks, wood, seed):
+    pair = make_pair((bricks, wood)[seed], seed)
+    reg = build("sift")(pair.near, pair.far)
+    assert reg.method == "sift" and reg.inliers >= 12 and reg.rmse_px < 1.5
+    assert R.corner_error(reg.H, pair.H, SHAPE) < 1.0
+    # H maps far -> near: the inverse is far off, and the warped far photo is the near one.
+    assert R.corner_error(np.linalg.inv(reg.H), pair.H, SHAPE) > 20
+    warped, valid = R.warp_to_near(pair.far, reg.H, SHAPE)
+    assert valid.mean() > 0.95
+    a, b = R.to_gray8(pair.near)[valid].astype(float), R.to_gray8(warped)[valid].astype(float)
+    assert np.corrcoef(a, b)[0, 1] > 0.9
+
+
+def test_sift_on_a_deschaintre_rendering(deschaintre_files):
+    panel = load_deschaintre_panels(deschaintre_files[-1])["rendering"] ** 2.2
+    pair = make_pair(panel, 5)
+    reg = build("sift")(pair.near, pair.far)
+    assert R.corner_error(reg.H, pair.H, SHAPE) < 1.0
+
+
+def test_sift_refuses_blank_and_unrelated_photos(bricks, wood):
+    blank = np.full((*SHAPE, 3), 0.3, np.float32)
+    pair = make_pair(wood, 3)
+    with pytest.raises(R.RegistrationError, match=r"^sift: too few keypoints \(near 0") as e:
+        build("sift")(blank, pair.far)
+    assert e.value.method == "sift"
+    other = make_pair(bricks, 4)
+    with pytest.raises(R.RegistrationError, match=r"^sift: only .*need >= 12"):
+        build("sift")(pair.near, other.far)
+
+
+def test_sift_lowers_the_contrast_threshold_for_faint_textures(wood):
+    faint = wood.mean() + 0.3 * (wood - wood.mean())
+    pair = make_pair(faint, 12)
+    with pytest.raises(R.RegistrationError, match="too few keypoints"):
+        build("sift", contrast_thresholds=[0.04])(pair.near, pair.far)
+    reg = build("sift")(pair.near, pair.far)
+    assert reg.details["contrast_threshold"] == 0.01
+    assert R.corner_error(reg.H, pair.H, SHAPE) < 1.0
+
+
+def test_sift_config_is_checked():
+    with pytest.raises(ConfigError, match="ratio"):
+        build("sift", ratio=1.5)
+    with pytest.raises(ConfigError, match="contrast_thresholds"):
+        build("sift", contrast_thresholds=[])
+    with pytest.raises(ConfigError, match="its parameters are"):
+        build("sift", unknown=1)
+
+
+# ---- markers, corner_box -----------------------------------------------------------
+def test_markers_recover_far_to_near(bricks):
+    pair = make_pair(bricks, 6, shape=(480, 640), scene="markers")
+    reg = build("markers")(pair.near, pair.far)
+    assert reg.details["marker_ids"] == list(range(8)) and reg.inliers >= 28
+    assert R.corner_error(reg.H, pair.H, pair.near.shape) < 0.5
+
+
+def test_markers_error_lists_the_ids_seen(bricks):
+    pair = make_pair(bricks, 7, scene="markers")
+    with pytest.raises(R.RegistrationError, match=r"near ids: \[\], far ids: \[0, 1, 2"):
+        build("markers")(R.fit_texture(bricks, SHAPE), pair.far)
+    with pytest.raises(R.RegistrationError, match=r"DICT_4X4_50.*far ids: \[\]"):
+        build("markers", dictionary="DICT_4X4_50")(pair.near, pair.far)
+    with pytest.raises(ConfigError, match="DICT_APRILTAG_36h11"):
+        build("markers", dictionary="DICT_NOPE")
+
+
+@pytest.mark.parametrize("scene", ["frame-dark-0", "frame-dark-20", "frame-light-0"])
+def test_corner_box_recovers_far_to_near(wood, scene):
+    pair = make_pair(wood, 8, scene=scene, scale=(0.7, 1.4))
+    reg = build("corner_box", frame=scene.split("-")[1])(pair.near, pair.far)
+    assert reg.method == "corner_box" and reg.inliers == 4
+    assert R.corner_error(reg.H, pair.H, SHAPE) < 1.0
+    seen = reg.details["near_frame_sides"]
+    assert seen == ([] if scene.endswith("-0") else ["top", "right", "bottom", "left"])
+
+
+def test_corner_box_without_a_frame_fails_clearly(wood):
+    pair = make_pair(wood, 9)
+    with pytest.raises(R.RegistrationError, match=r"^corner_box: far photo: "):
+        build("corner_box")(pair.near, np.full_like(pair.far, 0.4))
+
+
+def test_corner_box_refuses_a_frame_that_does_not_contrast(wood):
+    """Sample edges as dark as the frame: an error, never a wrong homography."""
+    rng = np.random.default_rng(8)
+    H, far_shape = R.random_view(rng, SHAPE, scale=(0.7, 1.4))
+    pad = max(R.preimage_pad(H, far_shape, SHAPE), 64)
+    sample = R.fit_texture(wood, SHAPE) * R.flash_falloff(SHAPE, 0.6, SHAPE[1] / 2)
+    pair = R.synthetic_pair(R.framed_scene(sample, pad, rng, frame_px=48), pad, SHAPE, H,
+                            far_shape, rng)
+    with pytest.raises(R.RegistrationError, match="does the frame contrast with the sample"):
+        build("corner_box")(pair.near, pair.far)
+
+
+def test_order_corners_starts_top_left():
+    order_corners = inspect.getmodule(registry.get("registration", "corner_box")).order_corners
+    quad = np.array([[90.0, 10], [100, 95], [5, 100], [0, 0]])  # TR, BR, BL, TL
+    np.testing.assert_array_equal(order_corners(quad), quad[[3, 0, 1, 2]])
+
+
+# ---- auto --------------------------------------------------------------------------
+def test_auto_records_what_it_tried(wood):
+    pair = make_pair(wood, 10)
+    reg = build("auto", chain=["markers", {"name": "sift", "ratio": 0.8}])(pair.near, pair.far)
+    assert reg.method == "sift"
+    tried = reg.details["tried"]
+    assert [t["method"] for t in tried] == ["markers", "sift"]
+    assert not tried[0]["ok"] and "near ids" in tried[0]["reason"] and tried[1]["ok"]
+    assert json.loads(json.dumps(reg.to_json()))["tried"] == tried
+
+
+def test_auto_error_lists_every_reason():
+    blank = np.full((*SHAPE, 3), 0.3, np.float32)
+    with pytest.raises(R.RegistrationError) as info:
+        build("auto")(blank, blank)
+    msg = str(info.value)
+    assert msg.startswith("auto: every method failed: sift: too few keypoints")
+    assert "; markers: 0 DICT_APRILTAG_36h11 marker(s)" in msg and "; corner_box: far photo" in msg
+    with pytest.raises(ConfigError, match="not auto itself"):
+        build("auto", chain=["sift", "auto"])
+    with pytest.raises(NfpError, match="unknown registration 'nope'"):
+        build("auto", chain=["nope"])
+
+
+# ---- loftr -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def random_loftr_ckpt(tmp_path_factory) -> Path:
+    """A randomly initialised LoFTR saved like kornia's pretrained files."""
+    from kornia.feature import LoFTR
+
+    path = tmp_path_factory.mktemp("loftr") / "random.ckpt"
+    torch.manual_seed(0)
+    torch.save({"state_dict": LoFTR(pretrained=None).state_dict()}, path)
+    return path
+
+
+def _first_param(model: torch.nn.Module) -> torch.Tensor:
+    return next(iter(model.state_dict().values()))
+
+
+def test_loftr_missing_weights_names_the_file(tmp_path, monkeypatch):
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
+    loftr = build("loftr")  # building never loads (nor downloads) anything
+    expected = tmp_path / "checkpoints" / "loftr_outdoor.ckpt"
+    with pytest.raises(R.RegistrationError, match="weights not found") as info:
+        loftr(np.zeros((64, 64, 3), np.float32), np.zeros((64, 64, 3), np.float32))
+    assert str(expected) in str(info.value) and "registration.weights=PATH" in str(info.value)
+    assert not expected.exists()
+    with pytest.raises(ConfigError, match="outdoor"):
+        build("loftr", pretrained="nope")
+
+
+def test_loftr_loads_weights_from_path_and_hub(random_loftr_ckpt, tmp_path, monkeypatch):
+    state = torch.load(random_loftr_ckpt, weights_only=True)["state_dict"]
+    model = build("loftr", weights=str(random_loftr_ckpt), device="cpu").model()
+    assert not model.training
+    torch.testing.assert_close(_first_param(model), next(iter(state.values())))
+    hub = tmp_path / "hub"
+    (hub / "checkpoints").mkdir(parents=True)
+    (hub / "checkpoints" / "loftr_indoor.ckpt").symlink_to(random_loftr_ckpt)
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(hub))
+    model = build("loftr", pretrained="indoor", device="cpu").model()
+    torch.testing.assert_close(_first_param(model), next(iter(state.values())))
+    bad = tmp_path / "bad.ckpt"
+    torch.save({"state_dict": {"nope": torch.zeros(1)}}, bad)
+    with pytest.raises(InputError, match="not a LoFTR checkpoint"):
+        build("loftr", weights=str(bad)).model()
+
+
+def test_loftr_forward_runs_on_a_tiny_pair(random_loftr_ckpt, wood):
+    """Random weights match nothing meaningful: only the plumbing is checked."""
+    loftr = build("loftr", weights=str(random_loftr_ckpt), device="cpu", max_side=96,
+                  min_inliers=4, refine_side=None)
+    near = R.fit_texture(wood, (96, 128))
+    try:
+        reg = loftr(near, cv2.resize(near, (120, 90)))
+    except R.RegistrationError as e:
+        assert e.method == "loftr"
+    else:
+        assert reg.method == "loftr" and reg.H.shape == (3, 3)
+
+
+# ---- configs -----------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["sift", "loftr", "corner_box", "markers", "auto"])
+def test_config_lists_every_parameter_with_a_comment(name):
+    text = (CONF / f"{name}.yaml").read_text()
+    cfg = yaml.safe_load(text)
+    assert cfg["name"] == name
+    build(**cfg)  # the registry checks the keys against the constructor
+    for line in text.splitlines():
+        if line and not line.startswith(("#", "name:")):
+            assert " # " in line, line
+    params = set(inspect.signature(registry.get("registration", name)).parameters)
+    assert params == set(cfg) - {"name"}
