@@ -369,7 +369,9 @@ def registration_method(name: str) -> tuple[Callable | None, str]:
 
 def registration_section(b: Bench) -> Section:
     """Seconds per registration of each plugin on synthetic pairs of phone-sized photos."""
-    texture = registry.build("material", b.cfg.material)(0, 512).d[0].permute(1, 2, 0).numpy()
+    # A textured dielectric (stone): featureless metals are refused by feature matching.
+    spec = {**OmegaConf.to_container(b.cfg.material, resolve=True), "kinds": ["stone"]}
+    texture = registry.build("material", spec)(0, 512).d[0].permute(1, 2, 0).numpy()
     rows = []
     for width, height in ((int(w), int(h)) for w, h in b.opts.registration.sizes):
         near_shape = (height, width)
