@@ -126,7 +126,7 @@ def test_typo_in_override_names_the_key(tmp_path):
     res = nfp("relation.kll=auto", f"hydra.run.dir={tmp_path}")
     assert res.returncode != 0 and "relation.kll" in res.stderr
     # Forcing a new key past Hydra (+key) still fails, at the plugin's signature.
-    res = nfp("+relation.kll=auto", f"hydra.run.dir={tmp_path}")
+    res = nfp("task=render", "+relation.kll=auto", f"hydra.run.dir={tmp_path}")
     assert_clean_failure(res, "kll", "relation=exact")
 
 
