@@ -71,7 +71,7 @@ def tiled(fn: Callable[[slice, slice], Tensor], height: int, width: int, tile: i
             w = blend_window(tile, overlap, y.device)[: y.shape[-2], : y.shape[-1]] + 1e-4
             out[..., rows, cols] += y * w
             weight[..., rows, cols] += w
-    return out / weight
+    return out.div_(weight)  # in place: at 4096 px each 10-channel copy is 670 MB
 
 
 def crop_relation(rel: RelationResult, rows: slice, cols: slice) -> RelationResult:
@@ -98,7 +98,7 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     def denoise(rows: slice, cols: slice) -> Tensor:
         return torch.cat(model.denoiser(near[..., rows, cols], far[..., rows, cols]), 1)
 
-    both = tiled(denoise, h, w, tile, overlap).clamp(0, 1)
+    both = tiled(denoise, h, w, tile, overlap).clamp_(0, 1)
     dn, df = both[:, :3], both[:, 3:]
     rel = model.relation(dn, df, h_near, h_far, exposure_ratio)
 
@@ -108,4 +108,4 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
         return model.predictor(part)
 
     out = tiled(predict, h, w, tile, overlap)
-    return Estimate(SVBRDF.from_network(out.clamp(-1, 1)), dn, df, rel)
+    return Estimate(SVBRDF.from_network(out.clamp_(-1, 1)), dn, df, rel)
