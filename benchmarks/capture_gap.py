@@ -7,7 +7,7 @@ auto-exposed, noisy, JPEG) through the real-capture path: decode, register, cut 
 material square, resample, estimate. The gap is the RMSE between (a) and (b); both are
 also scored against the true maps.
 
-    python benchmarks/capture_gap.py --data ../shared/data/deschaintre2018 --count 12
+    python benchmarks/capture_gap.py --data ../shared/data/deschaintre2018 --count 10
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from nfp import registry
-from nfp.data import quantize
+from nfp.data import quantize, split_files
 from nfp.evaluation import markdown_table, summarise
 from nfp.inference import estimate
 from nfp.io import atomic_write, load_deschaintre
@@ -43,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", default="../shared/data/deschaintre2018")
     ap.add_argument("--checkpoint", default=str(DEFAULT_MODEL))
     ap.add_argument("--count", type=int, default=12)
+    ap.add_argument("--part", default="test", choices=["all", "train", "test"],
+                    help="which files of the folder (the default model trained on 'train')")
     ap.add_argument("--near", type=float, default=2.414)
     ap.add_argument("--far", type=float, default=10.0)
     ap.add_argument("--registration", default="sift")
@@ -51,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     discover()
     model = load_model(args.checkpoint)
     registrar = registry.build("registration", {"name": args.registration})
-    files = sorted(Path(args.data).glob("*.png"))[: args.count]
+    files = split_files(sorted(Path(args.data).glob("*.png")), args.part, 4)[: args.count]
     if not files:
         print(f"no .png materials in {args.data}", file=sys.stderr)
         return 2
