@@ -117,7 +117,8 @@ def preview(pair: AlignedPair, est: Estimate, gamma: float, size: int = 256) -> 
 
 def write_outputs(out: StagedOutputs, svbrdf: SVBRDF, pair: AlignedPair, est: Estimate,
                   cfg: DictConfig, report: dict[str, Any]) -> None:
-    """Maps, previews, exporters and the report into the staging folder."""
+    """Maps, previews and exporters into the staging folder (``report`` gets the list of
+    exported files; the caller writes it last, with the timings)."""
     svbrdf = svbrdf.to("cpu")
     save_maps_folder(svbrdf, out.staging, formats=("png", "exr"))
     dx = (svbrdf.n + 1) / 2 * torch.tensor([1.0, -1.0, 1.0]).view(1, 3, 1, 1) \
@@ -128,8 +129,6 @@ def write_outputs(out: StagedOutputs, svbrdf: SVBRDF, pair: AlignedPair, est: Es
                                                pair.far[0].permute(1, 2, 0).numpy()), bits=8)
     written = run_exporters(list(cfg.infer.exporters), svbrdf, out.staging, out.out_dir.name)
     report["exported"] = [str(p.relative_to(out.staging)) for p in written]
-    with atomic_write(out.path(REPORT)) as tmp:
-        tmp.write_text(json.dumps(report, indent=2))
 
 
 def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialModel,
