@@ -11,15 +11,14 @@ a brightness drift, sensor noise and JPEG compression. Used by the end-to-end te
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
 from PIL import Image
 
+from nfp.registration import photo_finish, random_view, table_texture
 from nfp.render import colocated
 from nfp.svbrdf import SVBRDF
 
@@ -46,62 +45,29 @@ class SimulatedPair:
         return paths[0], paths[1]
 
 
-def _encode(linear: torch.Tensor, gamma: float) -> np.ndarray:
-    """``(1, 3, H, W)`` linear -> ``(H, W, 3)`` float display values in [0, 1]."""
-    return linear[0].clamp(0, 1).permute(1, 2, 0).numpy() ** (1 / gamma)
-
-
-def random_homography(size: int, canvas: tuple[int, int], rng: np.random.Generator,
-                      max_rotation_deg: float = 20.0, tilt: float = 0.08
-                      ) -> np.ndarray:
-    """Near-photo pixels -> far-canvas pixels: the sample square lands inside the canvas
-    at 50-90% of its short side, rotated and seen slightly obliquely."""
-    w, h = canvas
-    scale = rng.uniform(0.5, 0.9) * min(w, h) / size
-    angle = math.radians(rng.uniform(-max_rotation_deg, max_rotation_deg))
-    c, s = math.cos(angle) * scale, math.sin(angle) * scale
-    centre = np.array([(size - 1) / 2, (size - 1) / 2])
-    to_origin = np.array([[1, 0, -centre[0]], [0, 1, -centre[1]], [0, 0, 1]], float)
-    persp = np.array([[1, 0, 0], [0, 1, 0], [*rng.uniform(-tilt, tilt, 2).tolist(), 1]], float)
-    persp[2, :2] /= size  # a tilt of `tilt` across the sample
-    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], float)
-    shift = np.array([[1, 0, w / 2 + rng.uniform(-0.05, 0.05) * w],
-                      [0, 1, h / 2 + rng.uniform(-0.05, 0.05) * h], [0, 0, 1]], float)
-    return shift @ rot @ persp @ to_origin
-
-
-def jpeg(image: np.ndarray, quality: int) -> np.ndarray:
-    """Round trip through JPEG at ``quality``; ``(H, W, 3)`` uint8 RGB in and out."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, quality])
-    assert ok, "OpenCV could not encode a JPEG"
-    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-
-
 def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
-                    canvas: tuple[int, int] = (640, 480), lamp_intensity: float = 16.0,
-                    gamma: float = 2.2, noise_sigma: float = 0.01, jpeg_quality: int = 92,
+                    lamp_intensity: float = 16.0, noise: float = 0.01, jpeg_quality: int = 92,
                     far_gain: float = 8.0,
                     near_position: tuple[float, float, float] | None = None,
                     far_position: tuple[float, float, float] | None = None) -> SimulatedPair:
     """Photos of ``m`` ``(1, C, N, N)``: near at (0, 0, h_N), far at (0, 0, h_F) (or the
-    given hand-held positions), the far one re-framed on a table."""
+    given hand-held positions), the far one re-framed on a table by
+    :func:`nfp.registration.random_view` and both finished by
+    :func:`nfp.registration.photo_finish` (noise, 8-bit JPEG)."""
     rng = np.random.default_rng(seed)
     size = m.resolution[0]
-    near_lin = colocated(m, near_position or (0.0, 0.0, h_near), lamp_intensity)
-    far_lin = colocated(m, far_position or (0.0, 0.0, h_far), lamp_intensity) * far_gain
-    near = _encode(near_lin, gamma)
-    far_sample = _encode(far_lin, gamma) * rng.uniform(0.8, 1.2)  # exposure drift
-    H = random_homography(size, canvas, rng)
-    table = np.full((canvas[1], canvas[0], 3), rng.uniform(0.15, 0.35, 3), np.float32)
-    table += cv2.GaussianBlur(rng.normal(0, 0.05, table.shape).astype(np.float32), (0, 0), 3)
-    warped = cv2.warpPerspective(far_sample.astype(np.float32), H, canvas,
-                                 flags=cv2.INTER_LINEAR)
-    inside = cv2.warpPerspective(np.ones((size, size), np.float32), H, canvas,
+    linear = [colocated(m, pos, lamp_intensity)[0].permute(1, 2, 0).numpy()
+              for pos in (near_position or (0.0, 0.0, h_near),
+                          far_position or (0.0, 0.0, h_far))]
+    H, (fh, fw) = random_view(rng, (size, size))  # far -> near
+    to_far = np.linalg.inv(H)
+    # Auto-exposure (with some drift) brightens the far sample; the lit table is not dim.
+    far_sample = linear[1] * np.float32(far_gain * rng.uniform(0.8, 1.2))
+    warped = cv2.warpPerspective(far_sample, to_far, (fw, fh), flags=cv2.INTER_LINEAR)
+    inside = cv2.warpPerspective(np.ones((size, size), np.float32), to_far, (fw, fh),
                                  flags=cv2.INTER_LINEAR)[..., None]
-    far = table * (1 - inside) + warped * inside
-    photos = []
-    for img in (near, far):
-        noisy = np.clip(img + rng.normal(0, noise_sigma, img.shape), 0, 1)
-        photos.append(jpeg(np.round(noisy * 255).astype(np.uint8), jpeg_quality))
-    return SimulatedPair(photos[0], photos[1], np.linalg.inv(H), far_gain)
+    far = table_texture((fh, fw), rng) * (1 - inside) + warped * inside
+    photos = [photo_finish(img, rng, gain=1.0, noise=noise, jpeg_quality=jpeg_quality)
+              for img in (linear[0], far)]
+    encoded = [np.round(np.clip(x, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8) for x in photos]
+    return SimulatedPair(encoded[0], encoded[1], H, far_gain)
