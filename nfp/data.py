@@ -5,6 +5,13 @@ Every sample is a pure function of (set seed, sample index): the index seeds its
 hand-held noise. So DataLoader workers never duplicate samples, a resumed run sees the
 same data order, and validation/test sets are fixed.
 
+Training and validation crops (``data.resolution``, e.g. 64 px) are rendered as windows
+of a ``data.sample_size`` sample (the test resolution, 256 px): each pixel keeps the
+light and view geometry of its place in the whole sample, and procedural materials are
+generated at the sample size, so crops see the test's highlight falloff and texture
+scale. Every sample carries its window as ``crop`` = (top, left, size, size). Test sets
+are whole samples.
+
 Input modes (Sec. 5.2.1): ``near_far`` (the method), ``near_near`` and ``far_far``. In
 the two single-distance modes the second image is taken from the same height with the
 co-located flash/camera moved sideways to (``second_offset``, 0, h) (default 0.5, a
@@ -109,9 +116,12 @@ class FolderSource:
     def describe(self, index: int) -> str:
         return self.files[index % len(self.files)].name
 
-    def get(self, index: int, resolution: int, gen: torch.Generator | None) -> SVBRDF:
+    def get(self, index: int, resolution: int, gen: torch.Generator | None,
+            window: tuple[int, int, int] | None = None) -> SVBRDF:
         """Material ``index`` (mod the file count): a random crop when ``gen`` is given,
-        the centre crop (the test protocol) otherwise."""
+        the centre crop (the test protocol) otherwise. The files are stationary textures
+        at the test's pixel scale, so where the crop sits in its sample (``window``) does
+        not change which part of the file is taken."""
         m = load_deschaintre(self.files[index % len(self.files)], self.albedo_gamma)
         h, w = m.resolution
         if min(h, w) < resolution:
@@ -135,8 +145,14 @@ class ProceduralSource:
     def describe(self, index: int) -> str:
         return f"{self.label} #{index}"
 
-    def get(self, index: int, resolution: int, gen: torch.Generator | None) -> SVBRDF:
-        return self.material(index, resolution)
+    def get(self, index: int, resolution: int, gen: torch.Generator | None,
+            window: tuple[int, int, int] | None = None) -> SVBRDF:
+        """Material ``index``; with ``window`` = (top, left, size), its crop at (top, left)
+        of the material generated at ``size`` (the texture scale of a whole sample)."""
+        if window is None or window[2] == resolution:
+            return self.material(index, resolution)
+        top, left, size = window
+        return self.material(index, size).crop(top, left, resolution)
 
 
 def build_source(spec: dict[str, Any], albedo_gamma: float) -> ProceduralSource | FolderSource:
@@ -186,14 +202,22 @@ def quantize(linear: Tensor, gamma: float, bits: int) -> Tensor:
     return (torch.round(x ** (1 / gamma) * levels) / levels) ** gamma
 
 
-def make_sample(m: SVBRDF, spec: SampleSpec, noise: Any, gen: torch.Generator) -> dict[str, Tensor]:
-    """Ideal and hand-held captures of one material ``(1, C, H, W)``, batch dim dropped."""
+def make_sample(m: SVBRDF, spec: SampleSpec, noise: Any, gen: torch.Generator,
+                crop: Tensor | None = None) -> dict[str, Tensor]:
+    """Ideal and hand-held captures of one material ``(1, C, H, W)``, batch dim dropped.
+
+    Args:
+        crop: ``(1, 4)`` window (top, left, full_h, full_w) of the maps in their sample;
+            ``None``: the maps are the whole sample.
+    """
+    h, w = m.resolution
+    crop = torch.tensor([[0, 0, h, w]]) if crop is None else crop
     p1, p2 = spec.positions()
-    ideal = [colocated(m, p, spec.lamp_intensity) for p in (p1, p2)]
-    noisy = noise(m, p1, p2, spec.lamp_intensity, gen)
+    ideal = [colocated(m, p, spec.lamp_intensity, crop) for p in (p1, p2)]
+    noisy = noise(m, p1, p2, spec.lamp_intensity, gen, crop)
     q = [quantize(t, spec.gamma, spec.quantize_bits)[0] for t in (*ideal, noisy.near, noisy.far)]
     return {"maps": m.to_network()[0], "near": q[0], "far": q[1], "noisy_near": q[2],
-            "noisy_far": q[3]}
+            "noisy_far": q[3], "crop": crop[0]}
 
 
 class MaterialDataset(Dataset):
@@ -202,14 +226,21 @@ class MaterialDataset(Dataset):
     Args:
         sources: material sources and their weights.
         fixed: evaluation set (centre crops, no augmentation, source picked by index).
+        sample_size: the samples' size; a smaller ``resolution`` makes each sample a
+            window of it (random for training, central for fixed sets). 0: whole samples.
     """
 
     def __init__(self, sources: list[tuple[Any, float]], spec: SampleSpec, noise: Any,
-                 resolution: int, seed: int, length: int, fixed: bool = False) -> None:
+                 resolution: int, seed: int, length: int, fixed: bool = False,
+                 sample_size: int = 0) -> None:
         if not sources:
             raise ConfigError("data.sources is empty")
         self.sources, self.spec, self.noise = sources, spec, noise
         self.resolution, self.seed, self.length, self.fixed = resolution, seed, length, fixed
+        if 0 < sample_size < resolution:
+            raise ConfigError(f"data.sample_size={sample_size} is smaller than the crops "
+                              f"(data.resolution={resolution})")
+        self.sample_size = max(sample_size, resolution)
         weights = torch.tensor([w for _, w in sources], dtype=torch.float64)
         if (weights < 0).any() or weights.sum() <= 0:
             raise ConfigError(f"data source weights must be >= 0 and not all 0, got "
@@ -230,10 +261,17 @@ class MaterialDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         source, gen = self._pick(index)
-        m = source.get(index, self.resolution, None if self.fixed else gen)
+        res, size = self.resolution, self.sample_size
+        if self.fixed:
+            top = left = (size - res) // 2
+        else:
+            top, left = (int(torch.randint(0, size - res + 1, (1,), generator=gen))
+                         for _ in range(2))
+        m = source.get(index, res, None if self.fixed else gen, (top, left, size))
         if not self.fixed:
             m = augment(m, gen)
-        sample = make_sample(m, self.spec, self.noise, gen)
+        crop = torch.tensor([[top, left, size, size]])
+        sample = make_sample(m, self.spec, self.noise, gen, crop)
         sample["index"] = torch.tensor(index)
         return sample
 
@@ -270,6 +308,8 @@ def dataset(cfg: DictConfig, split: str, resolution: int, length: int | None = N
     Training draws from ``data.sources`` (random crops, augmentation); validation and test
     are fixed sets of ``data.eval_sources`` (centre crops) of ``data.val_size`` and
     ``data.test_size`` materials (``null``: every file of the first folder source).
+    Training and validation samples are windows of ``data.sample_size`` samples; test
+    samples are whole.
     """
     plugins.discover()
     d = cfg.data
@@ -280,8 +320,10 @@ def dataset(cfg: DictConfig, split: str, resolution: int, length: int | None = N
     if length is None:
         size = d.val_size if split == "val" else d.test_size
         length = int(size) if size else len(sources[0][0])
+    sample_size = 0 if split == "test" else int(d.get("sample_size") or 0)
     return MaterialDataset(sources, sample_spec(cfg), registry.build("noise", cfg.noise),
-                           resolution, int(seed), length, fixed=split != "train")
+                           resolution, int(seed), length, fixed=split != "train",
+                           sample_size=sample_size)
 
 
 class NfpDataModule(L.LightningDataModule):

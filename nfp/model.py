@@ -60,7 +60,8 @@ class MaterialModel(nn.Module):
         self.capture, self.config = dict(capture), config
 
     def forward(self, near: Tensor, far: Tensor, raw_near: Tensor | None = None,
-                raw_far: Tensor | None = None, denoise: bool = True) -> ModelOutput:
+                raw_far: Tensor | None = None, denoise: bool = True,
+                crop: Tensor | None = None) -> ModelOutput:
         """Estimate the maps from clipped linear captures ``(B, 3, H, W)``.
 
         Args:
@@ -68,13 +69,15 @@ class MaterialModel(nn.Module):
                 the inputs themselves).
             denoise: run the denoiser (stage-1 predictor training passes ideal images and
                 ``False``).
+            crop: ``(B, 4)`` windows of training crops in their samples (the relation's
+                geometry, :meth:`nfp.relation.RelationExtractor.__call__`).
         """
         raw_near = near if raw_near is None else raw_near
         raw_far = far if raw_far is None else raw_far
         if denoise:
             near, far = self.denoiser(near, far)
         rel = self.relation(near, far, self.capture["near"], self.capture["far"],
-                            self.capture.get("exposure_ratio", 1.0))
+                            self.capture.get("exposure_ratio", 1.0), crop)
         out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
         return ModelOutput(out, near, far, rel)
 

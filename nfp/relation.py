@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 from nfp.errors import ConfigError, InputError
+from nfp.render import grid_coords
 
 KL_MODES = ("nominal", "centre", "auto")
 # Below this a (mean) far-image value is treated as black when forming K_L.
@@ -43,7 +44,8 @@ class RelationResult:
             ``reference``).
         mask: over-exposure mask M_R, 1 where a pixel is over-exposed, ``(B, 1, H, W)``.
         k_l: intensity scale K_L per image, ``(B,)``.
-        k_theta: flat-normal cosine ratio cos_N / cos_F, ``(1, 1, H, W)``.
+        k_theta: flat-normal cosine ratio cos_N / cos_F, ``(1, 1, H, W)``
+            (``(B, 1, H, W)`` for crops).
         gain: the per-pixel gain applied to the far image before the difference,
             ``(B, 1, H, W)``.
     """
@@ -64,32 +66,32 @@ def flat_cosines(
     grid: str = "convention",
     dtype: torch.dtype = torch.float32,
     device: torch.device | str = "cpu",
+    crop: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """cos_N, cos_F and cos_F - cos_N for a flat sample lit from (0, 0, h), each ``(1, 1, H, W)``.
+    """cos_N, cos_F and cos_F - cos_N for a flat sample lit from (0, 0, h), each ``(B, 1, H, W)``.
 
     Args:
         grid: ``convention`` uses the pixel grid of CONVENTIONS section 1; ``reference``
             measures the radius from pixel ((H-1)/2, (W-1)/2) in units of H/2 (W/2)
             pixels, as the authors' release does.
+        crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` of a larger sample the
+            images are crops of (see :func:`nfp.render.grid_coords`); ``None``: B = 1,
+            the whole sample.
 
     The difference uses the conjugate form rho^2 (1/h_N^2 - 1/h_F^2) / (L_N L_F (L_N + L_F))
     with L = sqrt(1 + rho^2 / h^2), which stays accurate near the centre where the two
     cosines are almost equal. It is >= 0 when h_N < h_F.
     """
-    if grid == "convention":
-        ys = torch.linspace(1.0, -1.0, height, dtype=torch.float64)
-        xs = torch.linspace(-1.0, 1.0, width, dtype=torch.float64)
-    elif grid == "reference":
-        ys = (torch.arange(height, dtype=torch.float64) - (height - 1) / 2) / (height / 2)
-        xs = (torch.arange(width, dtype=torch.float64) - (width - 1) / 2) / (width / 2)
-    else:
-        raise ConfigError(f"unknown cosine grid '{grid}' (expected convention or reference)")
-    rho2 = ys.view(-1, 1) ** 2 + xs.view(1, -1) ** 2
+    try:
+        ys, xs = grid_coords(height, width, crop, grid)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    rho2 = ys[:, :, None] ** 2 + xs[:, None, :] ** 2
     len_n = torch.sqrt(1 + rho2 / h_near**2)
     len_f = torch.sqrt(1 + rho2 / h_far**2)
     diff = rho2 * (1 / h_near**2 - 1 / h_far**2) / (len_n * len_f * (len_n + len_f))
     out = (1 / len_n, 1 / len_f, diff)
-    return tuple(t.view(1, 1, height, width).to(dtype=dtype, device=device) for t in out)
+    return tuple(t.unsqueeze(1).to(dtype=dtype, device=device) for t in out)
 
 
 def centre_slice(size: int, window: int) -> slice:
@@ -106,6 +108,7 @@ def estimate_kl(
     window: int = 1,
     clip_level: float = 0.99,
     min_unsaturated: float = 0.5,
+    crop: Tensor | None = None,
 ) -> Tensor:
     """Intensity scale K_L = I_N[c] / I_F[c] per image, ``(B,)``.
 
@@ -118,6 +121,9 @@ def estimate_kl(
             unsaturated and the far centre is not black, else ``nominal``.
         nominal: (h_F / h_N)^2 times the near/far exposure ratio.
         clip_level: a pixel whose RGB max reaches this in either image is saturated.
+        crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` of a larger sample: the
+            central window is the *sample's*; an image whose crop does not hold all of it
+            gets ``nominal`` (the centre ratio of a flat sample under ideal captures).
     """
     if mode not in KL_MODES:
         raise ConfigError(f"relation.kl must be one of {', '.join(KL_MODES)}, got '{mode}'")
@@ -126,8 +132,18 @@ def estimate_kl(
     if mode == "nominal":
         return nominal_t
     window = max(1, min(window, h, w))
-    rows, cols = centre_slice(h, window), centre_slice(w, window)
-    n_win, f_win = near[:, :, rows, cols], far[:, :, rows, cols]
+    if crop is None:
+        crop = torch.tensor([[0, 0, h, w]]).expand(b, 4)
+    crop = torch.as_tensor(crop).long().cpu()
+    # Where the sample's central window falls in each image.
+    r0 = (crop[:, 2] - window) // 2 - crop[:, 0]
+    c0 = (crop[:, 3] - window) // 2 - crop[:, 1]
+    inside = (r0 >= 0) & (r0 + window <= h) & (c0 >= 0) & (c0 + window <= w)
+    r0, c0 = r0.clamp(0, h - window).tolist(), c0.clamp(0, w - window).tolist()
+    n_win = torch.stack([near[i, :, r : r + window, c : c + window] for i, (r, c)
+                         in enumerate(zip(r0, c0, strict=True))])
+    f_win = torch.stack([far[i, :, r : r + window, c : c + window] for i, (r, c)
+                         in enumerate(zip(r0, c0, strict=True))])
     ok = (n_win.amax(1) < clip_level) & (f_win.amax(1) < clip_level)  # (B, win, win)
     n_lum, f_lum = n_win.mean(1), f_win.mean(1)
     any_ok = ok.flatten(1).any(1)
@@ -136,10 +152,11 @@ def estimate_kl(
     n_mean = (n_lum * weight).sum((1, 2)) / weight.sum((1, 2))
     f_mean = (f_lum * weight).sum((1, 2)) / weight.sum((1, 2))
     centre = n_mean / f_mean.clamp_min(DARK_FLOOR)
+    inside = inside.to(near.device)
     if mode == "centre":
-        return centre
+        return torch.where(inside, centre, nominal_t)
     usable = (ok.to(near.dtype).mean((1, 2)) >= min_unsaturated) & (f_mean > DARK_FLOOR)
-    return torch.where(usable, centre, nominal_t)
+    return torch.where(usable & inside, centre, nominal_t)
 
 
 class RelationExtractor:
@@ -184,7 +201,8 @@ class RelationExtractor:
         self.clip_level, self.min_unsaturated = clip_level, min_unsaturated
 
     def __call__(
-        self, near: Tensor, far: Tensor, h_near: float, h_far: float, exposure_ratio: float = 1.0
+        self, near: Tensor, far: Tensor, h_near: float, h_far: float,
+        exposure_ratio: float = 1.0, crop: Tensor | None = None,
     ) -> RelationResult:
         """Relation map of a near/far pair.
 
@@ -192,14 +210,17 @@ class RelationExtractor:
             near, far: clipped linear captures ``(B, 3, H, W)`` in [0, 1].
             h_near, h_far: capture distances h_N, h_F.
             exposure_ratio: exposure of the near shot over that of the far shot.
+            crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` when the images are
+                crops of larger samples (training crops): the geometry and the K_L centre
+                are those of the whole sample.
         """
         _check_pair(near, far)
         _, _, h, w = near.shape
         cos_n, cos_f, cos_gap = flat_cosines(h, w, h_near, h_far, self.grid, near.dtype,
-                                              near.device)
+                                              near.device, crop)
         nominal = (h_far / h_near) ** 2 * exposure_ratio
         k_l = estimate_kl(near, far, self.kl, nominal, self.window, self.clip_level,
-                          self.min_unsaturated)
+                          self.min_unsaturated, crop)
         k_theta = cos_n / cos_f
         gain = k_l.view(-1, 1, 1, 1) * k_theta**self.theta_power
         relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_gap)

@@ -19,18 +19,53 @@ DOT_EPS = 1e-12
 DEFAULT_LAMP_INTENSITY = 16.0
 
 
-def pixel_grid(
-    height: int, width: int, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu"
-) -> Tensor:
-    """Surface positions of the pixel grid, ``(1, 3, H, W)``.
+def grid_coords(
+    height: int, width: int, crop: Tensor | None = None, grid: str = "convention"
+) -> tuple[Tensor, Tensor]:
+    """Sample-plane coordinates of the pixel rows and columns, ``(B, H)`` and ``(B, W)``, float64.
 
-    Pixel (i, j) sits at x = -1 + 2j/(W-1), y = 1 - 2i/(H-1), z = 0 (end points
-    included; row 0 is the top edge y = +1).
+    Args:
+        crop: ``(B, 4)`` rows ``(top, left, full_h, full_w)``: each image is the crop at
+            (top, left) of a full_h x full_w sample, so its pixels keep the geometry of
+            their place in the whole sample. ``None`` is the whole sample (B = 1).
+        grid: ``convention`` puts pixel (i, j) at x = -1 + 2j/(W-1), y = 1 - 2i/(H-1)
+            (CONVENTIONS section 1); ``reference`` measures from pixel ((H-1)/2, (W-1)/2)
+            in units of H/2 (W/2) pixels, as the authors' release does.
     """
-    ys = torch.linspace(1.0, -1.0, height, dtype=dtype, device=device)
-    xs = torch.linspace(-1.0, 1.0, width, dtype=dtype, device=device)
-    y, x = torch.meshgrid(ys, xs, indexing="ij")
-    return torch.stack([x, y, torch.zeros_like(x)]).unsqueeze(0)
+    if crop is None:
+        crop = torch.tensor([[0, 0, height, width]])
+    crop = torch.as_tensor(crop)
+    if crop.dim() != 2 or crop.shape[1] != 4:
+        raise ValueError(f"crop must be (B, 4) rows (top, left, full_h, full_w), got "
+                         f"{tuple(crop.shape)}")
+    c = crop.to(torch.float64)
+    top, left, full_h, full_w = (c[:, k : k + 1] for k in range(4))
+    if ((top < 0) | (left < 0) | (top + height > full_h) | (left + width > full_w)).any():
+        raise ValueError(f"a {height}x{width} crop does not fit its sample: {crop.tolist()}")
+    rows = top + torch.arange(height, dtype=torch.float64)
+    cols = left + torch.arange(width, dtype=torch.float64)
+    if grid == "convention":
+        return 1 - 2 * rows / (full_h - 1).clamp_min(1), -1 + 2 * cols / (full_w - 1).clamp_min(1)
+    if grid == "reference":
+        return (rows - (full_h - 1) / 2) / (full_h / 2), (cols - (full_w - 1) / 2) / (full_w / 2)
+    raise ValueError(f"unknown pixel grid '{grid}' (expected convention or reference)")
+
+
+def pixel_grid(
+    height: int, width: int, dtype: torch.dtype = torch.float32,
+    device: torch.device | str = "cpu", crop: Tensor | None = None,
+) -> Tensor:
+    """Surface positions of the pixel grid (z = 0), ``(B, 3, H, W)``; B = 1 without ``crop``.
+
+    Pixel (i, j) of the whole sample sits at x = -1 + 2j/(W-1), y = 1 - 2i/(H-1) (end
+    points included; row 0 is the top edge y = +1). ``crop`` (see :func:`grid_coords`)
+    places each image at its window of a larger sample.
+    """
+    ys, xs = grid_coords(height, width, crop)
+    b = ys.shape[0]
+    y = ys.view(b, height, 1).expand(b, height, width)
+    x = xs.view(b, 1, width).expand(b, height, width)
+    return torch.stack([x, y, torch.zeros_like(x)], dim=1).to(dtype=dtype, device=device)
 
 
 def _positions(p: Tensor | tuple[float, float, float], batch: int, like: Tensor) -> Tensor:
@@ -100,6 +135,7 @@ def render(
     light_pos: Tensor | tuple[float, float, float],
     camera_pos: Tensor | tuple[float, float, float],
     lamp_intensity: float = DEFAULT_LAMP_INTENSITY,
+    crop: Tensor | None = None,
 ) -> Tensor:
     """Linear radiance I = E f (n.l) / |p_l - x|^2 of a point light, not clipped.
 
@@ -107,12 +143,14 @@ def render(
         svbrdf: maps ``(B, C, H, W)``.
         light_pos, camera_pos: ``(3,)`` or ``(B, 3)`` world positions.
         lamp_intensity: E.
+        crop: ``(B, 4)`` windows of a larger sample the maps are crops of
+            (:func:`grid_coords`); ``None``: the maps cover the whole sample.
 
     Returns:
         ``(B, 3, H, W)`` linear radiance.
     """
     b, h, w = svbrdf.shape
-    x = pixel_grid(h, w, svbrdf.dtype, svbrdf.device)
+    x = pixel_grid(h, w, svbrdf.dtype, svbrdf.device, crop)
     to_light = _positions(light_pos, b, svbrdf.n) - x
     to_cam = _positions(camera_pos, b, svbrdf.n) - x
     dist2 = (to_light * to_light).sum(dim=1, keepdim=True)
@@ -125,9 +163,10 @@ def colocated(
     svbrdf: SVBRDF,
     position: Tensor | tuple[float, float, float],
     lamp_intensity: float = DEFAULT_LAMP_INTENSITY,
+    crop: Tensor | None = None,
 ) -> Tensor:
     """Render with the flash and the camera at the same ``position`` (``(3,)`` or ``(B, 3)``)."""
-    return render(svbrdf, position, position, lamp_intensity)
+    return render(svbrdf, position, position, lamp_intensity, crop)
 
 
 def capture(

@@ -117,9 +117,9 @@ class NfpModule(L.LightningModule):
             loss = F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
             return loss, {"near": near, "far": far}
         if stage == "predictor":
-            out = self.model(batch["near"], batch["far"], denoise=False)
+            out = self.model(batch["near"], batch["far"], denoise=False, crop=batch.get("crop"))
         else:
-            out = self.model(batch["noisy_near"], batch["noisy_far"])
+            out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
         loss = F.l1_loss(out.svbrdf, batch["maps"])
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
         if stage == "joint" and self.hparams.render_weight > 0:

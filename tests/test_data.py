@@ -21,7 +21,8 @@ from nfp.data import (
 )
 from nfp.errors import ConfigError
 from nfp.plugins import discover
-from nfp.render import capture, render
+from nfp.render import capture, colocated, render
+from nfp.svbrdf import SVBRDF
 
 discover()
 SPEC = SampleSpec(near=2.414, far=10.0, lamp_intensity=16.0, gamma=2.2)
@@ -120,3 +121,32 @@ def test_folder_split_is_disjoint_and_complete(tmp_path):
         split_files(files, "val", 4)
     with pytest.raises(ConfigError, match="test_every must be >= 2"):
         split_files(files, "train", 1)
+
+
+def test_training_crops_are_windows_of_whole_samples():
+    """A 16-px crop of a 48-px sample is the material generated at 48 px, cropped, and
+    rendered with the geometry of its window; validation takes the central window and
+    test-style sets (sample_size 0) whole samples."""
+    src = ProceduralSource({"name": "procedural", "seed": 0})
+    noise = registry.build("noise", {"name": "none"})
+    train = MaterialDataset([(src, 1.0)], SPEC, noise, 16, seed=1, length=4, sample_size=48)
+    s = train[2]
+    top, left, full_h, full_w = s["crop"].tolist()
+    assert (full_h, full_w) == (48, 48) and 0 <= top <= 32 and 0 <= left <= 32
+    crop = s["crop"][None]
+    torch.testing.assert_close(s["noisy_far"], s["far"], atol=1e-6, rtol=0)
+    m = SVBRDF.from_network(s["maps"][None])
+    torch.testing.assert_close(s["near"], quantize(capture_window(m, 2.414, crop), 2.2, 8)[0])
+    val = MaterialDataset([(src, 1.0)], SPEC, noise, 16, seed=1, length=2, fixed=True,
+                          sample_size=48)
+    assert val[0]["crop"].tolist() == [16, 16, 48, 48]
+    torch.testing.assert_close(SVBRDF.from_network(val[0]["maps"][None]).d,
+                               src.get(0, 48, None).crop(16, 16, 16).d)
+    whole = MaterialDataset([(src, 1.0)], SPEC, noise, 16, seed=1, length=2, fixed=True)
+    assert whole[0]["crop"].tolist() == [0, 0, 16, 16]
+    with pytest.raises(ConfigError, match="sample_size=8 is smaller"):
+        MaterialDataset([(src, 1.0)], SPEC, noise, 16, seed=1, length=2, sample_size=8)
+
+
+def capture_window(m, h: float, crop: torch.Tensor) -> torch.Tensor:
+    return colocated(m, (0.0, 0.0, h), 16.0, crop)

@@ -202,3 +202,31 @@ def test_reference_matches_release_formula():
     # Its mask looks at the far image gained by K_L alone.
     flagged = (n_img.max(0) > 0.95) | (np.clip(k_l * f_img, 0, 1).max(0) > 0.95)
     np.testing.assert_array_equal(out.mask[0, 0].numpy(), flagged.astype(np.float32))
+
+
+@pytest.mark.parametrize("grid", ["convention", "reference"])
+def test_crop_cosines_are_the_sample_cosines_at_the_window(grid):
+    whole = flat_cosines(32, 32, H_N, H_F, grid)
+    crop = torch.tensor([[3, 17, 32, 32], [0, 0, 32, 32]])
+    parts = flat_cosines(8, 8, H_N, H_F, grid, crop=crop)
+    for w, p in zip(whole, parts, strict=True):
+        assert p.shape == (2, 1, 8, 8)
+        torch.testing.assert_close(p[0], w[0, :, 3:11, 17:25])
+        torch.testing.assert_close(p[1], w[0, :, :8, :8])
+
+
+def test_crop_kl_is_measured_at_the_sample_centre_or_nominal():
+    """A crop holding the sample's centre window measures K_L there (as the whole image
+    does); one that does not gets the nominal value instead of an off-centre ratio."""
+    near, far = flat_pair(0.3, 0.4, n=64)
+    nominal = (H_F / H_N) ** 2
+    whole = estimate_kl(near, far, "centre", 99.0, window=4)
+    # 16-px crops: rows 24..39 hold the central window (rows 30..33); rows 0..15 do not.
+    crop = torch.tensor([[24, 24, 64, 64], [0, 0, 64, 64]])
+    pair = [torch.cat([t[..., 24:40, 24:40], t[..., :16, :16]]) for t in (near, far)]
+    got = estimate_kl(*pair, "centre", 99.0, window=4, crop=crop)
+    torch.testing.assert_close(got[0], whole[0])
+    assert got[1] == 99.0
+    assert abs(float(whole[0]) / nominal - 1) < 0.03  # off-axis falloff inside the window
+    auto = estimate_kl(*pair, "auto", nominal, window=4, crop=crop)
+    torch.testing.assert_close(auto, torch.tensor([float(whole[0]), nominal]))

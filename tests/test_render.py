@@ -155,3 +155,22 @@ def test_runs_on_float32_and_cuda_if_available():
     assert capture(m, 3.0).dtype == torch.float32
     if torch.cuda.is_available():
         torch.testing.assert_close(capture(m.to("cuda"), 3.0).cpu(), capture(m, 3.0))
+
+
+def test_crop_keeps_the_geometry_of_its_place_in_the_sample():
+    """Rendering a crop with its window == cropping the render of the whole sample, per
+    batch item (each item its own window); a window that does not fit is refused."""
+    gen = torch.Generator().manual_seed(2)
+    full = SVBRDF(normalize(torch.randn(1, 3, 24, 24, generator=gen) * 0.2
+                            + torch.tensor([0, 0, 1.0]).view(1, 3, 1, 1)),
+                  torch.rand(1, 3, 24, 24, generator=gen), torch.rand(1, 1, 24, 24, generator=gen),
+                  torch.rand(1, 3, 24, 24, generator=gen) * 0.5)
+    whole = render(full, (0.3, -0.2, 2.0), (0.0, 0.1, 3.0))
+    crops = torch.tensor([[0, 0, 24, 24], [5, 11, 24, 24]])
+    maps = [full.crop(int(t), int(lf), 8) for t, lf in crops[:, :2].tolist()]
+    both = SVBRDF(*(torch.cat([getattr(m, k) for m in maps]) for k in "ndrs"))
+    got = render(both, (0.3, -0.2, 2.0), (0.0, 0.1, 3.0), crop=crops)
+    for i, (t, lf) in enumerate(crops[:, :2].tolist()):
+        torch.testing.assert_close(got[i], whole[0, :, t : t + 8, lf : lf + 8])
+    with pytest.raises(ValueError, match="does not fit"):
+        pixel_grid(8, 8, crop=torch.tensor([[20, 0, 24, 24]]))

@@ -9,7 +9,10 @@ val_seed: 1000
 test_seed: 2000
 val_size: 16
 test_size: 122  # the paper's 122 test scenes
-resolution: ${capture.resolution}  # sample size in pixels
+resolution: ${capture.resolution}  # training/validation crop size in pixels
+# Crops smaller than this are windows of a sample this wide: rendered with the geometry of
+# their place in it, procedural materials generated at this size (test sets are whole).
+sample_size: ${capture.resolution}
 batch_size: 8
 num_workers: 0
 inputs: near_far  # near_far | near_near | far_far (Sec. 5.2.1)

@@ -9,4 +9,4 @@ train:
 data:
   batch_size: 4
   val_size: 16
-  resolution: 64  # training crops (capture.resolution stays 256 for rendering)
+  resolution: 64  # training crops: windows of 256-px samples (data.sample_size)

@@ -71,15 +71,17 @@ class HandheldNoise:
         far: Position,
         lamp_intensity: float,
         generator: torch.Generator,
+        crop: Tensor | None = None,
     ) -> Capture:
         """Noisy clipped linear captures ``(B, 3, H, W)`` of ``svbrdf`` around the ideal
-        near and far positions (heights or (x, y, z))."""
+        near and far positions (heights or (x, y, z)); ``crop`` ``(B, 4)`` places the maps
+        in a larger sample (:func:`nfp.render.grid_coords`)."""
         b = svbrdf.batch_size
         shots = {}
         for shot, ideal in (("near", near), ("far", far)):
             pos = self.positions(ideal, b, generator).to(svbrdf.device, svbrdf.dtype)
             sigma = self.sigmas(shot, b, generator).to(svbrdf.device, svbrdf.dtype)
-            img = colocated(svbrdf, pos, lamp_intensity)
+            img = colocated(svbrdf, pos, lamp_intensity, crop)
             noise = torch.randn(img.shape, generator=generator).to(img) * sigma.view(-1, 1, 1, 1)
             shots[shot] = ((img + noise).clamp(0, 1), pos, sigma)
         return Capture(
