@@ -92,20 +92,23 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
         tile, overlap: tiling of captures larger than ``tile`` px.
     """
     model.eval()
-    near, far = near.clamp(0, 1), far.clamp(0, 1)
     _, _, h, w = near.shape
 
+    # Inputs are clamped tile by tile: a clamped full-size copy would cost 400 MB at 4096 px.
+    def raw(image: Tensor, rows: slice, cols: slice) -> Tensor:
+        return image[..., rows, cols].clamp(0, 1)
+
     def denoise(rows: slice, cols: slice) -> Tensor:
-        return torch.cat(model.denoiser(near[..., rows, cols], far[..., rows, cols]), 1)
+        return torch.cat(model.denoiser(raw(near, rows, cols), raw(far, rows, cols)), 1)
 
     both = tiled(denoise, h, w, tile, overlap).clamp_(0, 1)
     dn, df = both[:, :3], both[:, 3:]
     rel = model.relation(dn, df, h_near, h_far, exposure_ratio)
 
     def predict(rows: slice, cols: slice) -> Tensor:
-        part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols], near[..., rows, cols],
-                               far[..., rows, cols], crop_relation(rel, rows, cols))
+        part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols], raw(near, rows, cols),
+                               raw(far, rows, cols), crop_relation(rel, rows, cols))
         return model.predictor(part)
 
     out = tiled(predict, h, w, tile, overlap)
-    return Estimate(SVBRDF.from_network(out.clamp_(-1, 1)), dn, df, rel)
+    return Estimate(SVBRDF.from_network(out.clamp_(-1, 1), inplace=True), dn, df, rel)

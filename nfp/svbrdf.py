@@ -103,14 +103,19 @@ class SVBRDF:
         return torch.cat([self.n, self.d * 2 - 1, self.r * 2 - 1, self.s * 2 - 1], dim=1)
 
     @classmethod
-    def from_network(cls, t: Tensor) -> SVBRDF:
+    def from_network(cls, t: Tensor, inplace: bool = False) -> SVBRDF:
         """Inverse of :meth:`to_network` for network outputs ``(B, 10, H, W)``.
 
         Normals are renormalised (a network need not output unit vectors) and the other
-        maps are clamped to [0, 1].
+        maps are clamped to [0, 1]. ``inplace`` converts ``t`` itself and returns views of
+        it (saves a full copy: 670 MB at 4096 px).
         """
         if t.dim() != 4 or t.shape[1] != NETWORK_CHANNELS:
             raise ValueError(f"expected (B, 10, H, W) network tensor, got {tuple(t.shape)}")
+        if inplace:
+            t[:, 0:3].div_(t[:, 0:3].norm(dim=1, keepdim=True).clamp_min(1e-12))
+            t[:, 3:].add_(1).div_(2).clamp_(0, 1)
+            return cls(t[:, 0:3], t[:, 3:6], t[:, 6:7], t[:, 7:10])
         n = normalize(t[:, 0:3])
         d = ((t[:, 3:6] + 1) / 2).clamp(0, 1)
         r = ((t[:, 6:7] + 1) / 2).clamp(0, 1)

@@ -39,6 +39,15 @@ def test_from_network_renormalises_and_clamps():
         SVBRDF.from_network(torch.zeros(1, 9, 4, 4))
 
 
+def test_from_network_inplace_matches_and_reuses_the_tensor():
+    t = torch.randn(2, 10, 6, 6, generator=torch.Generator().manual_seed(1)) * 1.5
+    copy = SVBRDF.from_network(t.clone())
+    m = SVBRDF.from_network(t, inplace=True)
+    for k in "ndrs":
+        torch.testing.assert_close(getattr(m, k), getattr(copy, k))
+    assert m.d.data_ptr() == t[:, 3:6].data_ptr()
+
+
 @pytest.mark.parametrize(
     "mutate, message",
     [
