@@ -88,26 +88,34 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
 
     Args:
         h_near, h_far: capture distances of these photos.
-        exposure_ratio: near exposure / far exposure (for K_L).
+        exposure_ratio: near exposure / far exposure of these photos. The far photo is
+            scaled to the exposure ratio the model was trained with (its
+            ``capture.exposure_ratio``): the networks see raw intensities, and a far
+            photo auto-exposed 8x brighter than in training otherwise quadruples the
+            roughness error (``benchmarks/capture_gap.py``).
         tile, overlap: tiling of captures larger than ``tile`` px.
     """
     model.eval()
     _, _, h, w = near.shape
+    trained_ratio = float(model.capture.get("exposure_ratio", 1.0))
+    far_gain = exposure_ratio / trained_ratio
 
     # Inputs are clamped tile by tile: a clamped full-size copy would cost 400 MB at 4096 px.
-    def raw(image: Tensor, rows: slice, cols: slice) -> Tensor:
-        return image[..., rows, cols].clamp(0, 1)
+    def raw(image: Tensor, rows: slice, cols: slice, gain: float = 1.0) -> Tensor:
+        part = image[..., rows, cols]
+        return (part * gain if gain != 1.0 else part).clamp(0, 1)
 
     def denoise(rows: slice, cols: slice) -> Tensor:
-        return torch.cat(model.denoiser(raw(near, rows, cols), raw(far, rows, cols)), 1)
+        return torch.cat(model.denoiser(raw(near, rows, cols), raw(far, rows, cols, far_gain)),
+                         1)
 
     both = tiled(denoise, h, w, tile, overlap).clamp_(0, 1)
     dn, df = both[:, :3], both[:, 3:]
-    rel = model.relation(dn, df, h_near, h_far, exposure_ratio)
+    rel = model.relation(dn, df, h_near, h_far, trained_ratio)
 
     def predict(rows: slice, cols: slice) -> Tensor:
         part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols], raw(near, rows, cols),
-                               raw(far, rows, cols), crop_relation(rel, rows, cols))
+                               raw(far, rows, cols, far_gain), crop_relation(rel, rows, cols))
         return model.predictor(part)
 
     out = tiled(predict, h, w, tile, overlap)

@@ -68,6 +68,22 @@ def test_tiled_estimate_equals_whole_image_for_a_pointwise_network():
         torch.testing.assert_close(a, b, atol=2e-4, rtol=1e-4)
 
 
+def test_a_brighter_far_exposure_is_brought_to_the_trained_one():
+    """A far photo exposed 8x longer (exposure ratio 1/8) gives the network the same inputs,
+    hence the same maps, as the far capture at the model's own exposure."""
+    torch.manual_seed(0)
+    model = build_model(compose_config(["denoiser=none"]))
+    m = SVBRDF.constant(d=0.3, r=0.5, s=0.04, size=64)
+    near, far = capture_pair(m, 2.414, 10.0, 16.0)
+    assert far.max() * 8 < 1  # no clipping in the brighter photo
+    plain = estimate(model, near, far, 2.414, 10.0)
+    bright = estimate(model, near, far * 8, 2.414, 10.0, exposure_ratio=1 / 8)
+    torch.testing.assert_close(bright.svbrdf.d, plain.svbrdf.d, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(bright.relation.k_l, plain.relation.k_l)
+    ignored = estimate(model, near, far * 8, 2.414, 10.0)  # the ratio matters
+    assert (ignored.svbrdf.d - plain.svbrdf.d).abs().max() > 1e-3
+
+
 def test_tiled_network_output_has_no_seams():
     """The real (small) network on tiles: the tiled result stays close to the whole-image
     one, and is no rougher across tile borders than elsewhere."""
