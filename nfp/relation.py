@@ -94,12 +94,6 @@ def flat_cosines(
     return tuple(t.unsqueeze(1).to(dtype=dtype, device=device) for t in out)
 
 
-def centre_slice(size: int, window: int) -> slice:
-    """Rows (or columns) of the central ``window`` pixels; window 1 of 256 is index 127."""
-    start = (size - window) // 2
-    return slice(start, start + window)
-
-
 def estimate_kl(
     near: Tensor,
     far: Tensor,
@@ -135,7 +129,7 @@ def estimate_kl(
     if crop is None:
         crop = torch.tensor([[0, 0, h, w]]).expand(b, 4)
     crop = torch.as_tensor(crop).long().cpu()
-    # Where the sample's central window falls in each image.
+    # Where the sample's central window (window 1 of 256 px: pixel 127) falls in each image.
     r0 = (crop[:, 2] - window) // 2 - crop[:, 0]
     c0 = (crop[:, 3] - window) // 2 - crop[:, 1]
     inside = (r0 >= 0) & (r0 + window <= h) & (c0 >= 0) & (c0 + window <= w)
