@@ -27,7 +27,8 @@ stage: predictor  # training stage: denoiser | predictor | joint
 checkpoint: null  # task=eval: a bundle folder to evaluate (or use baseline=NAME)
 infer:
   resolution: 256  # working resolution; above `tile` the model runs on overlapping tiles
-  tile: 256  # tile size of tiled inference (the network's native size)
+  tile: 288  # tile size of tiled inference: with the overlap, tiles advance by 256 px, so
+  # power-of-two images tile with no partial tiles (time grows with the pixel count)
   overlap: 32  # overlap of neighbouring tiles, blended with a raised cosine
   strict: false  # refuse photos declared at other capture distances than the model's
   exporters: [gltf, viewer]  # exporter plugins run after the maps are written

@@ -83,7 +83,7 @@ def crop_relation(rel: RelationResult, rows: slice, cols: slice) -> RelationResu
 
 @torch.no_grad()
 def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
-             exposure_ratio: float = 1.0, tile: int = 256, overlap: int = 32) -> Estimate:
+             exposure_ratio: float = 1.0, tile: int = 288, overlap: int = 32) -> Estimate:
     """Maps of registered captures ``(1, 3, H, W)`` (linear, clipped to [0, 1] here).
 
     Args:

@@ -86,12 +86,16 @@ def flat_cosines(
         ys, xs = grid_coords(height, width, crop, grid)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    # The conjugate form has no cancellation, so float32 is accurate (and twice as fast
+    # as float64 on 4096-px images); float64 outputs are computed in float64.
+    work = torch.float64 if dtype == torch.float64 else torch.float32
+    ys, xs = ys.to(device=device, dtype=work), xs.to(device=device, dtype=work)
     rho2 = ys[:, :, None] ** 2 + xs[:, None, :] ** 2
     len_n = torch.sqrt(1 + rho2 / h_near**2)
     len_f = torch.sqrt(1 + rho2 / h_far**2)
     diff = rho2 * (1 / h_near**2 - 1 / h_far**2) / (len_n * len_f * (len_n + len_f))
     out = (1 / len_n, 1 / len_f, diff)
-    return tuple(t.unsqueeze(1).to(dtype=dtype, device=device) for t in out)
+    return tuple(t.unsqueeze(1).to(dtype=dtype) for t in out)
 
 
 def estimate_kl(
