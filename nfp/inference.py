@@ -94,6 +94,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             photo auto-exposed 8x brighter than in training otherwise quadruples the
             roughness error (``benchmarks/capture_gap.py``).
         tile, overlap: tiling of captures larger than ``tile`` px.
+
+    The model is put in eval mode and channels-last memory format (in place).
     """
     model.eval()
     # oneDNN's depthwise 3x3 convolutions are several times faster in channels-last memory

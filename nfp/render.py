@@ -61,11 +61,11 @@ def pixel_grid(
     points included; row 0 is the top edge y = +1). ``crop`` (see :func:`grid_coords`)
     places each image at its window of a larger sample.
     """
-    ys, xs = grid_coords(height, width, crop)
+    ys, xs = (t.to(dtype=dtype, device=device) for t in grid_coords(height, width, crop))
     b = ys.shape[0]
     y = ys.view(b, height, 1).expand(b, height, width)
     x = xs.view(b, 1, width).expand(b, height, width)
-    return torch.stack([x, y, torch.zeros_like(x)], dim=1).to(dtype=dtype, device=device)
+    return torch.stack([x, y, torch.zeros_like(x)], dim=1)
 
 
 def _positions(p: Tensor | tuple[float, float, float], batch: int, like: Tensor) -> Tensor:
