@@ -91,15 +91,15 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
         exposure_ratio: near exposure / far exposure of these photos. The far photo is
             scaled to the exposure ratio the model was trained with (its
             ``capture.exposure_ratio``): the networks see raw intensities, and a far
-            photo auto-exposed 8x brighter than in training otherwise quadruples the
-            roughness error (``benchmarks/capture_gap.py``).
+            photo auto-exposed 8x brighter than in training otherwise makes the
+            roughness error about 5x larger (``benchmarks/capture_gap.py``).
         tile, overlap: tiling of captures larger than ``tile`` px.
 
     The model is put in eval mode and channels-last memory format (in place).
     """
     model.eval()
-    # oneDNN's depthwise 3x3 convolutions are several times faster in channels-last memory
-    # format: end to end 29% less time for model=small at 256 px on CPU, 18% for model=paper.
+    # oneDNN convolutions (depthwise 3x3 above all) run faster in channels-last memory
+    # format: task=bench at 256 px on CPU, model=small 0.232 -> 0.163 s, model=paper 1.67 -> 1.22 s.
     model.to(memory_format=torch.channels_last)
     _, _, h, w = near.shape
     trained_ratio = float(model.capture.get("exposure_ratio", 1.0))
