@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from nfp.errors import InputError
@@ -30,6 +31,12 @@ def map_rmse(pred: SVBRDF, gt: SVBRDF) -> dict[str, float]:
     pairs = {"N": ((pred.n + 1) / 2, (gt.n + 1) / 2), "D": (pred.d, gt.d),
              "R": (pred.r, gt.r), "S": (pred.s, gt.s)}
     return {k: float(torch.sqrt(((a - b) ** 2).mean())) for k, (a, b) in pairs.items()}
+
+
+def capture_rmse(near: Tensor, far: Tensor, clean_near: Tensor, clean_far: Tensor) -> Tensor:
+    """RMSE of a near/far pair ``(B, 3, H, W)`` each to the ideal captures, over both
+    images: of the denoiser's output, or of the noisy inputs (what it starts from)."""
+    return torch.sqrt((F.mse_loss(near, clean_near) + F.mse_loss(far, clean_far)) / 2)
 
 
 @dataclass

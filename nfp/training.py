@@ -18,6 +18,7 @@ from torch import Tensor
 
 from nfp.errors import ConfigError
 from nfp.io import write_png
+from nfp.metrics import capture_rmse
 from nfp.model import MaterialModel
 from nfp.render import hemisphere_positions, render, to_ldr
 from nfp.svbrdf import SVBRDF
@@ -144,9 +145,11 @@ class NfpModule(L.LightningModule):
             for key, value in map_rmse(extras["svbrdf"], batch["maps"]).items():
                 self.log(f"val/rmse_{key}", value, batch_size=bsz, sync_dist=True)
         else:
-            rmse = torch.sqrt(F.mse_loss(extras["near"], batch["near"]) / 2
-                              + F.mse_loss(extras["far"], batch["far"]) / 2)
-            self.log("val/denoise_rmse", rmse, batch_size=bsz, sync_dist=True)
+            # against the noisy inputs' own error: below it, the denoiser helps
+            for key, (near, far) in {"denoise": (extras["near"], extras["far"]),
+                                     "noisy": (batch["noisy_near"], batch["noisy_far"])}.items():
+                rmse = capture_rmse(near, far, batch["near"], batch["far"])
+                self.log(f"val/{key}_rmse", rmse, batch_size=bsz, sync_dist=True)
         if batch_idx == 0 and self.hparams.grid_dir and self.trainer.is_global_zero:
             self._save_grid(batch, extras)
 

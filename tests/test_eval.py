@@ -135,3 +135,19 @@ def test_eval_on_shared_files(deschaintre_files, tmp_path):
 def test_eval_needs_a_method(tmp_path):
     with pytest.raises(NfpError, match="checkpoint=BUNDLE or baseline=NAME"):
         app.run(tiny_cfg(), tmp_path)
+
+
+def test_handheld_eval_reports_the_denoiser_against_its_noisy_inputs():
+    from nfp.evaluation import ModelMethod
+    from nfp.model import build_model
+
+    cfg = tiny_cfg("eval.inputs=handheld", "data.test_size=2")
+    # no denoiser: the "denoised" captures are the noisy ones, so the two columns agree
+    method = ModelMethod(build_model(compose_config(["model=small", "denoiser=none"])))
+    record, _ = evaluate(method, "identity", cfg)
+    for row in record["per_material"]:
+        assert row["noisy_rmse"] > 0
+        assert row["denoise_rmse"] == pytest.approx(row["noisy_rmse"], rel=1e-6)
+    assert {"denoise_rmse", "noisy_rmse"} <= set(record["mean"])
+    ideal, _ = evaluate(method, "identity", tiny_cfg("data.test_size=1"))
+    assert "noisy_rmse" not in ideal["mean"]  # ideal inputs: nothing to denoise

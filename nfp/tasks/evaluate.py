@@ -7,7 +7,6 @@ import logging
 from pathlib import Path
 from typing import Any
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
@@ -26,7 +25,7 @@ from nfp.evaluation import (
     summarise,
 )
 from nfp.io import write_png
-from nfp.metrics import render_configs
+from nfp.metrics import capture_rmse, render_configs
 from nfp.model import load_model
 from nfp.outputs import StagedOutputs
 from nfp.registry import register
@@ -34,7 +33,14 @@ from nfp.viz import contact_sheet
 
 log = logging.getLogger("nfp.eval")
 KEYS = ["N", "D", "R", "S", "render_rmse", "lpips"]
-DENOISE_KEY = "denoise_rmse"  # only for methods with a denoiser
+DENOISE_KEY = "denoise_rmse"  # only for methods with a denoiser, hand-held inputs
+NOISY_KEY = "noisy_rmse"  # the noisy inputs' RMSE to the ideal captures, beside it
+
+
+def metric_keys(rows: list[dict[str, Any]]) -> list[str]:
+    """The metric columns of per-material rows or mean records: the denoiser's two only
+    where one of them has them."""
+    return KEYS + ([DENOISE_KEY, NOISY_KEY] if any(DENOISE_KEY in r for r in rows) else [])
 
 
 def build_method(cfg: DictConfig) -> tuple[Method, str]:
@@ -74,18 +80,19 @@ def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any
         row: dict[str, Any] = {"index": i, "material": ds.describe(i)}
         for metric in metrics:
             row.update(metric(est, gt, i))
-        # RMSE of the denoised captures to the ideal ones (ideal inputs would give 0)
+        # RMSE of the denoised captures to the ideal ones, next to the noisy inputs' own
+        # (the denoiser helps where it is lower; ideal inputs would give 0 for both)
         if hasattr(method, "denoise") and ev.inputs == "handheld":
-            dn, df = method.denoise(scene.near, scene.far)
-            clean = torch.cat([sample["near"], sample["far"]])[None]
-            row[DENOISE_KEY] = float(torch.sqrt(((torch.cat([dn, df], 1) - clean) ** 2).mean()))
+            clean = sample["near"][None], sample["far"][None]
+            row[DENOISE_KEY] = float(capture_rmse(*method.denoise(scene.near, scene.far), *clean))
+            row[NOISY_KEY] = float(capture_rmse(scene.near, scene.far, *clean))
         rows.append(row)
         if len(grid) < int(ev.grid_rows):
             configs = render_configs(1, render_seed, i)
             grid.append(grid_row(scene.near, scene.far, gt, est,
                                  (first_view(gt, configs), first_view(est, configs)),
                                  cfg.capture.gamma))
-    keys = KEYS + ([DENOISE_KEY] if any(DENOISE_KEY in r for r in rows) else [])
+    keys = metric_keys(rows)
     record = {"method": label, "count": len(rows), "mean": summarise(rows, keys),
               "per_material": rows, "failures": failures}
     return record, grid

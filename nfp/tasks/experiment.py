@@ -28,7 +28,7 @@ from nfp.io import atomic_write
 from nfp.model import compose_config
 from nfp.plots import bar_chart
 from nfp.registry import register
-from nfp.tasks.evaluate import DENOISE_KEY, KEYS, build_method, evaluate
+from nfp.tasks.evaluate import build_method, evaluate, metric_keys
 from nfp.tasks.train import train_task
 
 log = logging.getLogger("nfp.experiment")
@@ -98,7 +98,7 @@ def experiment_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
             tmp.write_text(json.dumps(record, indent=2))
         results[name] = record
     names = list(results)
-    keys = KEYS + ([DENOISE_KEY] if any(DENOISE_KEY in results[n]["mean"] for n in names) else [])
+    keys = metric_keys([results[n]["mean"] for n in names])
     with atomic_write(out_dir / "results.csv") as tmp, tmp.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["variant", "materials", *keys])
