@@ -23,8 +23,9 @@ from nfp.nets.interfaces import PredictorInputs
 from nfp.relation import RelationResult
 from nfp.svbrdf import SVBRDF
 
-# The shipped default model (MODEL_CARD.md), inside the package so wheels carry it.
-DEFAULT_MODEL = Path(__file__).parent / "models" / "default"
+# The shipped models (MODEL_CARD.md), inside the package so wheels carry them.
+MODELS_DIR = Path(__file__).parent / "models"
+DEFAULT_MODEL = MODELS_DIR / "default"
 WEIGHTS_FILE = "weights.safetensors"
 CONFIG_FILE = "config.json"
 BUNDLE_KEYS = ("denoiser", "predictor", "relation", "capture", "model")
@@ -146,6 +147,19 @@ def bundle_folder(path: str | Path) -> Path:
     return path if path.is_dir() else path.parent
 
 
+def checkpoint_path(spec: str | Path | None) -> Path:
+    """Where a ``checkpoint=`` value points: ``None`` is the default model, the name of a
+    shipped model (a folder of ``nfp/models``, e.g. ``predictor_only``) is that bundle,
+    anything else a path."""
+    if not spec:
+        return DEFAULT_MODEL
+    path = Path(spec).expanduser()
+    shipped = MODELS_DIR / str(spec)
+    if not path.exists() and "/" not in str(spec) and (shipped / CONFIG_FILE).is_file():
+        return shipped
+    return path
+
+
 def load_bundle(path: str | Path, device: str | torch.device = "cpu") -> MaterialModel:
     """A model from a bundle folder (or its ``weights.safetensors`` / ``config.json``)."""
     from safetensors.torch import load_file
@@ -252,12 +266,13 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
     """A ready model: ``spec`` is a bundle path or a registered predictor name.
 
     Args:
-        spec: a bundle folder/file, or a predictor name (built from the default config,
-            randomly initialised unless ``weights`` is given).
+        spec: a bundle folder/file, a shipped model's name (:func:`checkpoint_path`), or
+            a predictor name (built from the default config, randomly initialised unless
+            ``weights`` is given).
         weights: one of our bundles, or a released ``.pth`` (raw, ``{"params"}``,
             ``{"state_dict"}``) loaded strictly into the predictor network.
     """
-    path = Path(spec)
+    path = checkpoint_path(spec)
     if path.exists():
         model = load_bundle(path, device)
     else:

@@ -147,3 +147,22 @@ def test_load_model_by_name_released_weights_and_bundle(tmp_path):
         load_model("no_such_predictor")
     with pytest.raises(InputError, match="checkpoint not found"):
         load_model(tmp_path / "missing" / "bundle")
+
+
+def test_shipped_models_are_found_by_name(tmp_path, monkeypatch):
+    import nfp.model as m
+
+    monkeypatch.setattr(m, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(m, "DEFAULT_MODEL", tmp_path / "models" / "default")
+    small = load_model("two_branch")
+    save_bundle(small, tmp_path / "models" / "predictor_only")
+    assert m.checkpoint_path(None) == tmp_path / "models" / "default"
+    assert m.checkpoint_path("predictor_only") == tmp_path / "models" / "predictor_only"
+    loaded = load_model("predictor_only")
+    assert torch.equal(loaded.predictor.net.intro_albedo.weight,
+                       small.predictor.net.intro_albedo.weight)
+    # an existing relative path wins over a shipped name; other names stay paths
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "predictor_only").mkdir()
+    assert m.checkpoint_path("predictor_only") == m.Path("predictor_only")
+    assert m.checkpoint_path("elsewhere/bundle") == m.Path("elsewhere/bundle")

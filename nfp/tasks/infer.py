@@ -32,9 +32,9 @@ from nfp.inference import Estimate, estimate
 from nfp.io import IMAGE_EXTENSIONS, atomic_write, save_maps_folder, write_png
 from nfp.metrics import RenderConfigs, rerender
 from nfp.model import (
-    DEFAULT_MODEL,
     MaterialModel,
     build_model,
+    checkpoint_path,
     is_bundle,
     load_bundle,
     load_state_strict,
@@ -66,11 +66,12 @@ def quality_config(cfg: DictConfig) -> qc.QualityConfig:
 
 
 def load_infer_model(cfg: DictConfig) -> MaterialModel:
-    """``checkpoint``: one of our bundles, a released ``.pth`` (into the configured
-    predictor, e.g. ``predictor=nfplight_reference``; ``infer.denoiser_weights`` for the
-    release's separate denoiser file), or null for the default model."""
+    """``checkpoint``: one of our bundles or a shipped model's name, a released ``.pth``
+    (into the configured predictor, e.g. ``predictor=nfplight_reference``;
+    ``infer.denoiser_weights`` for the release's separate denoiser file), or null for the
+    default model."""
     device = resolve_device(cfg.device)
-    path = Path(cfg.checkpoint).expanduser() if cfg.checkpoint else DEFAULT_MODEL
+    path = checkpoint_path(cfg.checkpoint)
     if not path.exists():
         hint = "" if cfg.checkpoint else " (no checkpoint=... given and the default model " \
                                          "is not installed)"
@@ -163,7 +164,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
         "quality": {"summary": qc.summary(checks), "checks": [c.to_json() for c in checks]},
         "k_l_used": float(est.relation.k_l[0]),
         "notes": notes,
-        "model": {"checkpoint": str(cfg.checkpoint or DEFAULT_MODEL),
+        "model": {"checkpoint": str(checkpoint_path(cfg.checkpoint)),
                   "trained_capture": model.capture},
         "versions": {"nfp": nfp.__version__, "torch": torch.__version__,
                      "python": platform.python_version()},
