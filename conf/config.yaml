@@ -55,6 +55,7 @@ train:
   resume: false  # continue from checkpoints/last.ckpt of this hydra.run.dir
   render_weight: 1.0  # joint stage: weight of the rendering loss
   render_views: 3  # joint stage: random light/view configurations per sample
+  denoise_weight: 0.0  # joint stage: weight of the denoiser's L1 to the clean captures
   init:  # joint stage: stage-1 results (bundle folders or .ckpt files)
     denoiser: null
     predictor: null

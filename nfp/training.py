@@ -68,6 +68,11 @@ def rendering_loss(pred: Tensor, target: Tensor, n_views: int, gen: torch.Genera
     return loss / n_views
 
 
+def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor]) -> Tensor:
+    """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones."""
+    return F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
+
+
 class NfpModule(L.LightningModule):
     """One training stage of a :class:`MaterialModel`.
 
@@ -76,12 +81,15 @@ class NfpModule(L.LightningModule):
         stage: ``denoiser``, ``predictor`` or ``joint``.
         lr, lr_min: cosine schedule from ``lr`` to ``lr_min`` over ``max_steps``.
         render_weight, render_views: rendering-loss weight and views (joint stage).
+        denoise_weight: joint stage: weight of the denoiser's L1 to the clean captures,
+            which keeps its output an image (0: the maps' losses alone steer it).
         grid_dir: where validation image grids are written.
     """
 
     def __init__(self, model: MaterialModel, stage: str, lr: float, lr_min: float,
                  max_steps: int, render_weight: float = 1.0, render_views: int = 3,
-                 grid_dir: str | None = None, seed: int = 0) -> None:
+                 denoise_weight: float = 0.0, grid_dir: str | None = None,
+                 seed: int = 0) -> None:
         super().__init__()
         if stage not in STAGES:
             raise ConfigError(f"stage must be one of {', '.join(STAGES)}, got '{stage}'")
@@ -115,8 +123,7 @@ class NfpModule(L.LightningModule):
         stage = self.hparams.stage
         if stage == "denoiser":
             near, far = self.model.denoiser(batch["noisy_near"], batch["noisy_far"])
-            loss = F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
-            return loss, {"near": near, "far": far}
+            return denoise_loss(near, far, batch), {"near": near, "far": far}
         if stage == "predictor":
             out = self.model(batch["near"], batch["far"], denoise=False, crop=batch.get("crop"))
         else:
@@ -128,13 +135,18 @@ class NfpModule(L.LightningModule):
                                 self._render_gen)
             extras["render_loss"] = rl
             loss = loss + self.hparams.render_weight * rl
+        if stage == "joint" and self.hparams.denoise_weight > 0:
+            dl = denoise_loss(out.near, out.far, batch)
+            extras["denoise_loss"] = dl
+            loss = loss + self.hparams.denoise_weight * dl
         return loss, extras
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         loss, extras = self._forward(batch)
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["maps"]))
-        if "render_loss" in extras:
-            self.log("train/render_loss", extras["render_loss"], batch_size=len(batch["maps"]))
+        for key in ("render_loss", "denoise_loss"):
+            if key in extras:
+                self.log(f"train/{key}", extras[key], batch_size=len(batch["maps"]))
         return loss
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:

@@ -94,3 +94,25 @@ def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):
     assert ranks[0]["weights_fingerprint"] == pytest.approx(ranks[1]["weights_fingerprint"],
                                                             rel=1e-9)
     assert (tmp_path / "bundle" / "weights.safetensors").is_file()
+
+
+def test_joint_denoise_weight_adds_the_denoisers_l1():
+    """The joint loss gains denoise_weight x the L1 of the denoised to the clean captures."""
+    from torch.utils.data import default_collate
+
+    from nfp.data import dataset
+    from nfp.model import build_model
+    from nfp.training import NfpModule, denoise_loss
+
+    cfg = compose_config(["stage=joint", *TINY])
+    batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
+    model = build_model(cfg)
+    losses, extras = {}, {}
+    for w in (0.0, 2.5):
+        module = NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, render_weight=0,
+                           denoise_weight=w)
+        with torch.no_grad():
+            losses[w], extras[w] = module._forward(batch)
+    want = 2.5 * denoise_loss(extras[2.5]["near"], extras[2.5]["far"], batch)
+    assert float(want) > 0 and "denoise_loss" in extras[2.5] and "denoise_loss" not in extras[0.0]
+    torch.testing.assert_close(losses[2.5] - losses[0.0], want)

@@ -112,7 +112,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     module = NfpModule(
         model, stage, lr=float(cfg.train.lr or STAGE_LR[stage]), lr_min=float(cfg.train.lr_min),
         max_steps=max_steps, render_weight=float(cfg.train.render_weight),
-        render_views=int(cfg.train.render_views), grid_dir=str(out_dir / "val"),
+        render_views=int(cfg.train.render_views),
+        denoise_weight=float(cfg.train.denoise_weight), grid_dir=str(out_dir / "val"),
         seed=int(cfg.seed),
     )
     data = NfpDataModule(cfg, max_steps)
