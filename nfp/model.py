@@ -160,6 +160,13 @@ def checkpoint_path(spec: str | Path | None) -> Path:
     return path
 
 
+def shipped_models() -> list[str]:
+    """Names of the shipped models (``checkpoint=NAME``)."""
+    if not MODELS_DIR.is_dir():
+        return []
+    return sorted(d.name for d in MODELS_DIR.iterdir() if (d / CONFIG_FILE).is_file())
+
+
 def load_bundle(path: str | Path, device: str | torch.device = "cpu") -> MaterialModel:
     """A model from a bundle folder (or its ``weights.safetensors`` / ``config.json``)."""
     from safetensors.torch import load_file

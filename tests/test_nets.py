@@ -166,3 +166,4 @@ def test_shipped_models_are_found_by_name(tmp_path, monkeypatch):
     (tmp_path / "predictor_only").mkdir()
     assert m.checkpoint_path("predictor_only") == m.Path("predictor_only")
     assert m.checkpoint_path("elsewhere/bundle") == m.Path("elsewhere/bundle")
+    assert m.shipped_models() == ["predictor_only"]

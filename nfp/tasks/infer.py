@@ -39,6 +39,7 @@ from nfp.model import (
     load_bundle,
     load_state_strict,
     read_state_dict,
+    shipped_models,
 )
 from nfp.outputs import StagedOutputs
 from nfp.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
@@ -73,8 +74,9 @@ def load_infer_model(cfg: DictConfig) -> MaterialModel:
     device = resolve_device(cfg.device)
     path = checkpoint_path(cfg.checkpoint)
     if not path.exists():
-        hint = "" if cfg.checkpoint else " (no checkpoint=... given and the default model " \
-                                         "is not installed)"
+        hint = (f" (shipped models: {', '.join(shipped_models()) or 'none installed'})"
+                if cfg.checkpoint else " (no checkpoint=... given and the default model is "
+                "not installed)")
         raise InputError(path, f"checkpoint not found{hint}")
     if is_bundle(path):
         return load_bundle(path, device)
