@@ -176,10 +176,8 @@ def test_released_weights_load_through_the_reference_predictor(pair, tmp_path):
 
 
 def test_unknown_checkpoint_lists_the_shipped_models(pair, tmp_path):
-    from nfp.model import shipped_models
-
     near, far, _ = pair
     with pytest.raises(NfpError, match="checkpoint not found") as err:
         infer(tmp_path / "out", f"input.near={near}", f"input.far={far}",
               "checkpoint=predictr_only")
-    assert f"shipped models: {', '.join(shipped_models()) or 'none installed'}" in str(err.value)
+    assert "shipped models: default, predictor_only" in str(err.value)

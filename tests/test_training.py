@@ -102,7 +102,7 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
 
     from nfp.data import dataset
     from nfp.model import build_model
-    from nfp.training import NfpModule, denoise_loss
+    from nfp.training import NfpModule
 
     cfg = compose_config(["stage=joint", *TINY])
     batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
@@ -113,6 +113,7 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
                            denoise_weight=w)
         with torch.no_grad():
             losses[w], extras[w] = module._forward(batch)
-    want = 2.5 * denoise_loss(extras[2.5]["near"], extras[2.5]["far"], batch)
+    l1 = sum((extras[2.5][k] - batch[k]).abs().mean() for k in ("near", "far"))
+    want = 2.5 * l1
     assert float(want) > 0 and "denoise_loss" in extras[2.5] and "denoise_loss" not in extras[0.0]
     torch.testing.assert_close(losses[2.5] - losses[0.0], want)
