@@ -81,6 +81,21 @@ def crop_relation(rel: RelationResult, rows: slice, cols: slice) -> RelationResu
                           rel.gain[..., rows, cols])
 
 
+def centre_kl(model: MaterialModel, near: Tensor, far: Tensor, far_gain: float, h_near: float,
+              h_far: float, exposure_ratio: float) -> Tensor:
+    """K_L ``(B,)`` of the undenoised captures ``(B, 3, H, W)``, as in
+    :meth:`MaterialModel.forward`; only the sample's central window is clamped and read."""
+    _, _, h, w = near.shape
+    window = int(getattr(model.relation, "window", 1))
+    sh, sw = min(h, window + 2), min(w, window + 2)
+    top, left = (h - sh) // 2, (w - sw) // 2
+    rows, cols = slice(top, top + sh), slice(left, left + sw)
+    crop = torch.tensor([[top, left, h, w]]).expand(near.shape[0], 4)
+    return model.relation.measure_kl(near[..., rows, cols].clamp(0, 1),
+                                     (far[..., rows, cols] * far_gain).clamp(0, 1),
+                                     h_near, h_far, exposure_ratio, crop)
+
+
 @torch.no_grad()
 def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
              exposure_ratio: float = 1.0, tile: int = 288, overlap: int = 32) -> Estimate:
@@ -116,7 +131,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
 
     both = tiled(denoise, h, w, tile, overlap).clamp_(0, 1)
     dn, df = both[:, :3], both[:, 3:]
-    rel = model.relation(dn, df, h_near, h_far, trained_ratio)
+    rel = model.relation(dn, df, h_near, h_far, trained_ratio,
+                         k_l=centre_kl(model, near, far, far_gain, h_near, h_far, trained_ratio))
 
     def predict(rows: slice, cols: slice) -> Tensor:
         part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols], raw(near, rows, cols),

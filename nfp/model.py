@@ -75,10 +75,12 @@ class MaterialModel(nn.Module):
         """
         raw_near = near if raw_near is None else raw_near
         raw_far = far if raw_far is None else raw_far
+        h_n, h_f = self.capture["near"], self.capture["far"]
+        ratio = self.capture.get("exposure_ratio", 1.0)
+        k_l = self.relation.measure_kl(raw_near, raw_far, h_n, h_f, ratio, crop)
         if denoise:
             near, far = self.denoiser(near, far)
-        rel = self.relation(near, far, self.capture["near"], self.capture["far"],
-                            self.capture.get("exposure_ratio", 1.0), crop)
+        rel = self.relation(near, far, h_n, h_f, ratio, crop, k_l=k_l)
         out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
         return ModelOutput(out, near, far, rel)
 

@@ -120,16 +120,31 @@ def align(near: Photo, far: Photo, registrar: Any, resolution: int,
     return AlignedPair(near_t, far_t, reg, warped, square, checks)
 
 
-def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor, clip_level: float = 0.98
-                ) -> float:
-    """K_L from the pair itself: the median over well-exposed pixels of
-    I_N / (K_theta^3 I_F), exact for a flat diffuse sample (CONVENTIONS section 4)."""
-    n, f = near.mean(1), far.mean(1)
-    ok = (near.amax(1) < clip_level) & (far.amax(1) < clip_level) & (f > 0.01)
-    if int(ok.sum()) < 16:
+def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor, clip_level: float = 0.98,
+                count: int = 256) -> float:
+    """K_L from the pair itself: the median of I_N / (K_theta^3 I_F) over the ``count``
+    pixels nearest the centre (CONVENTIONS section 4).
+
+    Near the centre both shots see the sample from almost the same direction, so the
+    ratio holds for any BRDF; farther out a specular lobe moves it (seen: 5.3 against the
+    true 17.1 over the whole image of a glossy procedural material), and so does the rim
+    of a saturated highlight (unsaturated near pixels there are the dimmer ones). NaN (not
+    measurable) when any of those pixels is saturated or black in either photo.
+
+    Args:
+        near, far: registered linear photos ``(1, 3, H, W)``.
+        k_theta: cos_N / cos_F ``(1, 1, H, W)``.
+    """
+    n, f = near[0].mean(0), far[0].mean(0)
+    ok = (near[0].amax(0) < clip_level) & (far[0].amax(0) < clip_level) & (f > 0.002)
+    h, w = n.shape
+    ys = torch.arange(h, dtype=torch.float32) - (h - 1) / 2
+    xs = torch.arange(w, dtype=torch.float32) - (w - 1) / 2
+    nearest = (ys[:, None] ** 2 + xs[None, :] ** 2).flatten().argsort()[: min(count, h * w)]
+    if not bool(ok.flatten()[nearest].all()):
         return float("nan")
-    ratio = n / (f * k_theta[:, 0] ** 3).clamp_min(1e-6)
-    return float(ratio[ok].median())
+    ratio = n / (f * k_theta[0, 0] ** 3).clamp_min(1e-6)
+    return float(ratio.flatten()[nearest].median())
 
 
 def overlay(near: np.ndarray, far_registered: np.ndarray, gamma: float = 2.2,

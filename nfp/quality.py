@@ -108,7 +108,11 @@ def highlight_offset(near: np.ndarray, far: np.ndarray, q: QualityConfig) -> Che
 
 
 def kl_consistency(measured: float, expected: float, q: QualityConfig) -> Check:
-    """K_L measured on the pair against (h_F/h_N)^2 times the exposure ratio."""
+    """K_L measured on the pair against (h_F/h_N)^2 times the exposure ratio (``ok``,
+    not measured, when ``measured`` is NaN: the near photo's centre is saturated)."""
+    if math.isnan(measured):
+        return Check("kl", "ok", measured, expected, "not measured: the near photo is "
+                     "saturated around its centre")
     factor = max(measured, 1e-12) / expected
     off = max(factor, 1 / factor)
     if off > q.kl_tolerance:

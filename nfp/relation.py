@@ -198,9 +198,22 @@ class RelationExtractor:
         self.kl, self.window, self.threshold, self.eps = kl, window, threshold, eps
         self.clip_level, self.min_unsaturated = clip_level, min_unsaturated
 
+    def measure_kl(self, near: Tensor, far: Tensor, h_near: float, h_far: float,
+                   exposure_ratio: float = 1.0, crop: Tensor | None = None) -> Tensor:
+        """K_L ``(B,)`` of this extractor's mode and window (:func:`estimate_kl`).
+
+        Measure it on the *undenoised* captures ``(B, 3, H, W)``: a denoiser is trained
+        for the image as a whole, not for the exact level of the few centre pixels (the
+        shipped one returns about 0 there on photos), while a window mean of the raw
+        pixels averages their noise out.
+        """
+        nominal = (h_far / h_near) ** 2 * exposure_ratio
+        return estimate_kl(near, far, self.kl, nominal, self.window, self.clip_level,
+                           self.min_unsaturated, crop)
+
     def __call__(
         self, near: Tensor, far: Tensor, h_near: float, h_far: float,
-        exposure_ratio: float = 1.0, crop: Tensor | None = None,
+        exposure_ratio: float = 1.0, crop: Tensor | None = None, k_l: Tensor | None = None,
     ) -> RelationResult:
         """Relation map of a near/far pair.
 
@@ -211,14 +224,18 @@ class RelationExtractor:
             crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` when the images are
                 crops of larger samples (training crops): the geometry and the K_L centre
                 are those of the whole sample.
+            k_l: K_L ``(B,)`` measured elsewhere (:meth:`measure_kl` on the undenoised
+                captures when ``near``/``far`` are denoised); ``None``: measured here.
         """
         _check_pair(near, far)
         _, _, h, w = near.shape
         cos_n, cos_f, cos_gap = flat_cosines(h, w, h_near, h_far, self.grid, near.dtype,
                                               near.device, crop)
-        nominal = (h_far / h_near) ** 2 * exposure_ratio
-        k_l = estimate_kl(near, far, self.kl, nominal, self.window, self.clip_level,
-                          self.min_unsaturated, crop)
+        if k_l is None:
+            k_l = self.measure_kl(near, far, h_near, h_far, exposure_ratio, crop)
+        elif k_l.shape != (near.shape[0],):
+            raise InputError(None, f"k_l must be ({near.shape[0]},), got {tuple(k_l.shape)}")
+        k_l = k_l.to(near)
         k_theta = cos_n / cos_f
         gain = k_l.view(-1, 1, 1, 1) * k_theta**self.theta_power
         relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_gap)

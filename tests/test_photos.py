@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from PIL import Image, ImageOps
@@ -145,6 +147,22 @@ def test_measured_kl_is_exact_on_a_flat_diffuse_pair():
     cos_n, cos_f, _ = flat_cosines(64, 64, 3.0, 9.0)
     kl = measured_kl(near, far, cos_n / cos_f)
     assert kl == pytest.approx((9.0 / 3.0) ** 2, rel=2e-3)
+
+
+def test_measured_kl_holds_for_a_glossy_pair():
+    # A glossy material: off the centre the specular lobes of the two shots differ, so a
+    # ratio over the whole image is off by 3x (the K_L check warned on our own renders).
+    from nfp.render import capture_pair
+    from nfp.svbrdf import SVBRDF
+    cos_n, cos_f, _ = flat_cosines(256, 256, 2.414, 10.0)
+    for d, r, s, measurable in ((0.3, 0.6, 0.04, True), (0.02, 0.4, 0.1, True),
+                                (0.05, 0.5, 0.3, False), (0.05, 0.2, 0.02, False)):
+        near, far = capture_pair(SVBRDF.constant(d=d, r=r, s=s, size=256), 2.414, 10.0, 16.0)
+        kl = measured_kl(near.clamp(0, 1), far.clamp(0, 1), cos_n / cos_f)
+        if measurable:
+            assert kl == pytest.approx((10.0 / 2.414) ** 2, rel=0.1)
+        else:  # the highlight saturates a wide disc: no honest measure, no false warning
+            assert math.isnan(kl) and qc.kl_consistency(kl, 17.16, Q).level == "ok"
 
 
 def test_material_square_is_centred_and_valid():

@@ -230,3 +230,51 @@ def test_crop_kl_is_measured_at_the_sample_centre_or_nominal():
     assert abs(float(whole[0]) / nominal - 1) < 0.03  # off-axis falloff inside the window
     auto = estimate_kl(*pair, "auto", nominal, window=4, crop=crop)
     torch.testing.assert_close(auto, torch.tensor([float(whole[0]), nominal]))
+
+
+class _DimCentre(torch.nn.Module):
+    """A denoiser that, like the shipped one on photos, darkens the near image's centre."""
+
+    def forward(self, near: torch.Tensor, far: torch.Tensor):
+        near = near.clone()
+        c = near.shape[-1] // 2
+        near[..., c - 12 : c + 12, c - 12 : c + 12] *= 0.1
+        return near, far
+
+
+class _Zeros(torch.nn.Module):
+    def forward(self, x):
+        return x.near.new_zeros(x.near.shape[0], 10, *x.near.shape[-2:])
+
+
+def _dim_centre_model(window: int):
+    from nfp.model import MaterialModel
+
+    return MaterialModel(_DimCentre(), _Zeros(), extractor("exact", kl="auto", window=window),
+                         {"near": H_N, "far": H_F, "exposure_ratio": 1.0}, {})
+
+
+@pytest.mark.parametrize("window", [1, 16])
+def test_kl_is_measured_on_the_undenoised_captures(window):
+    from nfp.inference import estimate
+
+    near, far = flat_pair(0.3, 0.6)
+    model, nominal = _dim_centre_model(window), (H_F / H_N) ** 2
+    assert float(model(near, far).relation.k_l[0]) == pytest.approx(nominal, rel=0.01)
+    est = estimate(model, near, far, H_N, H_F)
+    assert float(est.relation.k_l[0]) == pytest.approx(nominal, rel=0.01)
+    # ... and the far photo's exposure gain reaches it: a 2x brighter far shot, declared
+    est = estimate(model, near, far * 0.5, H_N, H_F, exposure_ratio=2.0)
+    assert float(est.relation.k_l[0]) == pytest.approx(nominal, rel=0.01)
+
+
+def test_kl_window_averages_capture_noise_out():
+    near, far = flat_pair(0.3, 0.6)
+    nominal, gen = (H_F / H_N) ** 2, torch.Generator().manual_seed(0)
+    errors = {1: [], 16: []}
+    for _ in range(8):
+        noisy_far = (far + 0.005 * torch.randn(far.shape, generator=gen)).clamp(0, 1)
+        for window in errors:
+            k_l = extractor("exact", kl="auto", window=window).measure_kl(near, noisy_far, H_N, H_F)
+            errors[window].append(abs(float(k_l[0]) / nominal - 1))
+    assert max(errors[16]) < 0.05 < max(errors[1])

@@ -1,7 +1,7 @@
 # Relation map, 'exact' variant (ours): gain K_L K_theta^3, albedo-invariant on flat samples.
 name: exact
 kl: auto  # nominal | centre | auto (centre when the window is unsaturated, else nominal)
-window: 1
+window: 16  # side of the central K_L window: its mean averages the raw pixels' noise out
 threshold: 0.95
 eps: 1.0e-4
 clip_level: 0.99
