@@ -33,6 +33,8 @@ Shape = tuple[int, ...]  # (h, w) or (h, w, c): only the first two entries are u
 MAX_SCALE = 8.0
 # Share of the near image's outline (mapped into the far photo) that must lie inside it.
 MIN_OVERLAP = 0.5
+# An ECC fit ending below this correlation is not a measurement of the pair's offset.
+_ECC_MIN_RHO = 0.25
 _REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
 _RESERVED = ("H", "method", "inliers", "rmse_px")
 
@@ -363,6 +365,96 @@ def refine_ecc(near_gray: np.ndarray, far_gray: np.ndarray, H: np.ndarray, side:
             return None, f"ecc lowered the correlation at {level} px ({start:.3f} -> {rho:.3f})"
         H = np.linalg.inv(sn) @ np.linalg.inv(W.astype(np.float64)) @ hl @ sf
     return H / H[2, 2], f"ecc at {side} px: correlation {rho0:.3f} -> {rho:.3f}"
+
+
+# ---- pre-aligned pairs ------------------------------------------------------------
+@dataclass
+class Agreement:
+    """How well a same-size pair agrees pixel for pixel (:func:`identity_agreement`).
+
+    Attributes:
+        correlation: normalised correlation of the two photos' gradient images, as given.
+        offset_px: the residual shift (px, full resolution) at which that correlation
+            peaks, from parabolas through the one-pixel shifts; ``inf`` when the peak is
+            not at the identity.
+        drift_px: how far (px, full resolution, the worst corner) a rigid ECC fit
+            started at the identity moves; ``None`` when ECC fails or ends on a weak
+            fit (too little structure), and then only the correlation speaks.
+    """
+
+    correlation: float
+    offset_px: float
+    drift_px: float | None
+
+    def agrees(self, min_correlation: float, max_offset_px: float) -> bool:
+        """The pair is registered as given: the correlation is high enough, it peaks at
+        the identity and neither measure moves more than ``max_offset_px``."""
+        return (self.correlation >= min_correlation and self.offset_px <= max_offset_px
+                and (self.drift_px is None or self.drift_px <= max_offset_px))
+
+    def to_json(self) -> dict[str, float | None]:
+        return {"correlation": round(self.correlation, 4),
+                "offset_px": self.offset_px if math.isfinite(self.offset_px) else None,
+                "drift_px": self.drift_px}
+
+
+def identity_agreement(near: np.ndarray, far: np.ndarray, max_side: int = 1024) -> Agreement:
+    """Whether a same-size pair ``(H, W, 3)`` is already registered.
+
+    Each photo's log luminance (brightness and exposure become additive), minus its
+    local mean (the flash fall-off), is compared at detection size (long side <=
+    ``max_side``) in two ways: the correlation of the two gradient fields at the
+    identity and at the eight one-pixel shifts (a shifted pair peaks elsewhere, a
+    rotated one correlates weakly), and a rigid ECC fit from the identity (which finds a
+    shift or rotation of a pixel or more where the photos have enough structure).
+    Structure, not lighting, is compared: the two shots' light differs.
+    """
+    def band(img: np.ndarray) -> np.ndarray:
+        g = np.log(luminance(downscale(img, max_side)[0]) + 1e-3)
+        return _band(g, max(4.0, max(g.shape) / 16))
+    a, b = band(near), band(far)
+    scale = max(near.shape[:2]) / max(a.shape)
+    ga, gb = (np.stack([cv2.Sobel(x, cv2.CV_32F, 1, 0), cv2.Sobel(x, cv2.CV_32F, 0, 1)])
+              for x in (a, b))
+    m = 4  # border left out, so every shifted window stays inside
+    core = ga[:, m:-m, m:-m]
+
+    def corr(dy: int, dx: int) -> float:
+        other = gb[:, m + dy:gb.shape[1] - m + dy, m + dx:gb.shape[2] - m + dx]
+        den = math.sqrt(float((core**2).sum()) * float((other**2).sum()))
+        return float((core * other).sum()) / max(den, 1e-12)
+    c = np.array([[corr(dy, dx) for dx in (-1, 0, 1)] for dy in (-1, 0, 1)])
+
+    def vertex(lo: float, mid: float, hi: float) -> float:  # parabola peak offset
+        curv = lo - 2 * mid + hi
+        return 0.5 * (lo - hi) / curv if curv < 0 else 0.0
+    offset = (float("inf") if c[1, 1] < c.max() else
+              round(math.hypot(vertex(*c[1]), vertex(*c[:, 1])) * scale, 3))
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-6)
+    try:
+        rho, warp = cv2.findTransformECC(a, b, np.eye(2, 3, dtype=np.float32),
+                                         cv2.MOTION_EUCLIDEAN, criteria, None, 3)
+    except cv2.error:
+        rho = 0.0
+    drift = None  # ECC that fails or ends on a weak fit (seen: 17 px at 0.10) has no say
+    if rho >= _ECC_MIN_RHO:
+        corners = outline(a.shape)
+        moved = apply_homography(np.r_[warp, [[0, 0, 1]]], corners) - corners
+        drift = round(float(np.linalg.norm(moved, axis=1).max()) * scale, 3)
+    return Agreement(float(c[1, 1]), offset, drift)
+
+
+def identity_registration(near: np.ndarray, far: np.ndarray, method: str,
+                          details: dict[str, Any] | None = None) -> Registration:
+    """The identity as a :class:`Registration` of a same-size pair (every pixel is a
+    correspondence), or a :class:`RegistrationError` when the sizes differ."""
+    if near.shape[:2] != far.shape[:2]:
+        (nh, nw), (fh, fw) = near.shape[:2], far.shape[:2]
+        raise RegistrationError(method, f"the photos differ in size (near {nw}x{nh}, far "
+                                f"{fw}x{fh}): a pre-aligned pair has one pixel grid; use a "
+                                "registration method (registration=sift or auto)")
+    h, w = near.shape[:2]
+    return Registration(np.eye(3), method, h * w, 0.0, details or {})
 
 
 # ---- synthetic pairs (tests, benchmarks) ------------------------------------------

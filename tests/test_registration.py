@@ -288,12 +288,61 @@ def test_auto_error_lists_every_reason():
     with pytest.raises(R.RegistrationError) as info:
         build("auto")(blank, blank)
     msg = str(info.value)
-    assert msg.startswith("auto: every method failed: sift: too few keypoints")
+    assert msg.startswith("auto: every method failed: none: the pair is not aligned as given; "
+                          "sift: too few keypoints")
     assert "; markers: 0 DICT_APRILTAG_36h11 marker(s)" in msg and "; corner_box: far photo" in msg
     with pytest.raises(ConfigError, match="not auto itself"):
         build("auto", chain=["sift", "auto"])
     with pytest.raises(NfpError, match="unknown registration 'nope'"):
         build("auto", chain=["nope"])
+
+
+# ---- pre-aligned pairs -------------------------------------------------------------
+def rendered_pair(seed: int, size: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """The ideal near/far capture of a procedural material on one pixel grid, as 8-bit
+    photos store it (linear ``(size, size, 3)``)."""
+    from nfp.render import capture_pair
+
+    svbrdf = registry.build("material", {"name": "procedural", "seed": seed})(0, size)
+    shots = capture_pair(svbrdf, 2.414, 10.0, 16.0)
+
+    def photo(t: torch.Tensor) -> np.ndarray:
+        enc = np.round(t[0].clamp(0, 1).permute(1, 2, 0).numpy() ** (1 / 2.2) * 255) / 255
+        return (enc**2.2).astype(np.float32)
+    return photo(shots[0]), photo(shots[1])
+
+
+def rotated(img: np.ndarray, degrees: float) -> np.ndarray:
+    h, w = img.shape[:2]
+    m = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
+    return cv2.warpAffine(img, m, (w, h), borderMode=cv2.BORDER_REFLECT)
+
+
+# Seeds 3, 5, 7 and 11 are smooth samples on which ECC finds no fit (only the correlation
+# speaks) and SIFT finds too few matches; on the others both work.
+@pytest.mark.parametrize("seed", range(12))
+def test_auto_keeps_the_identity_of_aligned_pairs_only(seed):
+    near, far = rendered_pair(seed)
+    auto = build("auto")
+    reg = auto(near, far)
+    assert reg.method == "none" and np.array_equal(reg.H, np.eye(3))
+    assert reg.details["tried"][0]["ok"]
+    for moved in (np.roll(far, 3, axis=1), np.roll(far, 1, axis=0), rotated(far, 2.0)):
+        agreement = R.identity_agreement(near, moved)
+        assert not agreement.agrees(0.25, 1.0), agreement
+    if seed in (0, 4):  # the chain then registers it (not the identity)
+        reg = auto(near, rotated(far, 2.0))
+        assert reg.method == "sift" and not reg.details["tried"][0]["ok"]
+
+
+def test_registration_none_is_the_identity_of_one_pixel_grid():
+    near, far = rendered_pair(2)
+    reg = build("none")(near, far)
+    assert reg.method == "none" and np.array_equal(reg.H, np.eye(3))
+    assert reg.details["agreement"]["correlation"] > 0.25
+    json.dumps(reg.to_json())
+    with pytest.raises(R.RegistrationError, match=r"differ in size \(near 256x256, far 96x256\)"):
+        build("none")(near, far[:, :96])
 
 
 # ---- loftr -------------------------------------------------------------------------
@@ -355,7 +404,7 @@ def test_loftr_forward_runs_on_a_tiny_pair(random_loftr_ckpt, wood):
 
 
 # ---- configs -----------------------------------------------------------------------
-@pytest.mark.parametrize("name", ["sift", "loftr", "corner_box", "markers", "auto"])
+@pytest.mark.parametrize("name", ["sift", "loftr", "corner_box", "markers", "auto", "none"])
 def test_config_lists_every_parameter_with_a_comment(name):
     text = (CONF / f"{name}.yaml").read_text()
     cfg = yaml.safe_load(text)

@@ -1,5 +1,11 @@
 """Try registration methods in turn; the first that succeeds wins.
 
+A pair of photos of one size is first tested as it is (``identity_first``): a tripod
+or a pre-rectified data set gives pairs that are already registered, where feature
+matching can only add error (or fail on smooth samples). The identity is kept when
+:func:`nfp.registration.identity_agreement` finds the pair agrees to within
+``identity_max_offset_px``; otherwise the chain runs.
+
 Each chain entry is a plugin name or a config mapping (``{name: markers, dictionary:
 DICT_4X4_50}``), built through the registry up front, so a bad entry fails at once.
 The result's ``details["tried"]`` lists every attempt and why the failed ones failed;
@@ -15,7 +21,13 @@ import numpy as np
 
 from nfp import registry
 from nfp.errors import ConfigError
-from nfp.registration import Registrar, Registration, RegistrationError
+from nfp.registration import (
+    Registrar,
+    Registration,
+    RegistrationError,
+    identity_agreement,
+    identity_registration,
+)
 from nfp.registry import register
 
 
@@ -23,10 +35,19 @@ from nfp.registry import register
 class AutoRegistration:
     """Args:
         chain: plugin names or config mappings, tried in order.
+        identity_first: test a same-size pair as it is before the chain.
+        identity_min_correlation: the gradient correlation a kept identity needs
+            (aligned rendered pairs: 0.38-0.98; rotated by 2 degrees: <= 0.18).
+        identity_max_offset_px: the residual shift (px) a kept identity may have.
     """
 
     def __init__(self, chain: Sequence[str | Mapping[str, Any]] = ("sift", "markers",
-                                                                  "corner_box")) -> None:
+                                                                  "corner_box"),
+                 identity_first: bool = True, identity_min_correlation: float = 0.25,
+                 identity_max_offset_px: float = 1.0) -> None:
+        self.identity_first = identity_first
+        self.identity_min_correlation = identity_min_correlation
+        self.identity_max_offset_px = identity_max_offset_px
         cfgs = [{"name": c} if isinstance(c, str) else dict(c) for c in chain]
         if not cfgs or any(c.get("name") == "auto" for c in cfgs):
             raise ConfigError("registration=auto: chain must name at least one method, and "
@@ -36,6 +57,13 @@ class AutoRegistration:
 
     def __call__(self, near: np.ndarray, far: np.ndarray) -> Registration:
         tried: list[dict[str, Any]] = []
+        if self.identity_first and near.shape[:2] == far.shape[:2]:
+            agreement = identity_agreement(near, far)
+            ok = agreement.agrees(self.identity_min_correlation, self.identity_max_offset_px)
+            tried.append({"method": "none", "ok": ok, **agreement.to_json(),
+                          **({} if ok else {"reason": "the pair is not aligned as given"})})
+            if ok:
+                return identity_registration(near, far, "none", {"tried": tried})
         for name, method in self.chain:
             try:
                 reg = method(near, far)
