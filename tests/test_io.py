@@ -283,3 +283,24 @@ def test_atomic_write_replaces_destination(tmp_path: Path) -> None:
         tmp.write_text("new")
     assert dest.read_text() == "new"
     assert list(dest.parent.iterdir()) == [dest]
+
+
+# ---- damaged files -----------------------------------------------------------------
+@pytest.mark.parametrize("name", ["empty.jpg", "empty.tif", "empty.png", "empty.exr"])
+def test_an_empty_file_is_named_not_a_decoder_assertion(tmp_path: Path, name: str) -> None:
+    path = tmp_path / name
+    path.write_bytes(b"")
+    with pytest.raises(InputError) as exc:
+        read_image(path)
+    assert_input_error(exc, path, "empty (0 bytes)")
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.05])
+def test_a_truncated_exr_is_named(tmp_path: Path, keep: float) -> None:
+    whole = write_exr(tmp_path / "whole.exr", random_image(64, 64, 3))
+    cut = tmp_path / "cut.exr"
+    data = whole.read_bytes()
+    cut.write_bytes(data[: int(len(data) * keep)])
+    with pytest.raises(InputError) as exc:
+        read_image(cut)
+    assert_input_error(exc, cut, "truncated")

@@ -108,12 +108,17 @@ def _read_cv2(path: Path) -> np.ndarray:
         data = path.read_bytes()
     except OSError as e:
         raise InputError(path, f"cannot be read ({e.strerror})") from None
+    if not data:  # imdecode asserts on an empty buffer
+        raise InputError(path, "is empty (0 bytes)")
     # libpng decodes a cut-off file partially or prints errors; refuse it up front.
     if path.suffix.lower() == ".png" and not data.endswith(_PNG_TRAILER):
         raise InputError(path, _UNREADABLE)
     # imdecode on the bytes read above (rather than imread) reads the file only once.
     with _quiet_cv2():
-        raw = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        try:
+            raw = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        except cv2.error:  # some decoders assert instead of returning None
+            raw = None
     if raw is None:
         raise InputError(path, _UNREADABLE)
     if raw.ndim == 2:
@@ -128,10 +133,12 @@ def _read_cv2(path: Path) -> np.ndarray:
 
 
 def _read_exr(path: Path) -> np.ndarray:
+    if path.stat().st_size == 0:
+        raise InputError(path, "is empty (0 bytes)")
     try:
         channels = OpenEXR.File(str(path), separate_channels=True).channels()
         planes = {name: ch.pixels for name, ch in channels.items()}
-    except RuntimeError:
+    except (RuntimeError, ValueError, OSError):  # a cut-off file: "Invalid part index '0'"
         raise InputError(path, _UNREADABLE) from None
     if {"R", "G", "B"} <= planes.keys():
         names = _EXR_NAMES[4] if "A" in planes else _EXR_NAMES[3]
