@@ -9,10 +9,13 @@ are checked against its signature when it is built (:meth:`nfp.registry.Registry
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
+
+from nfp.errors import ConfigError
 
 
 @dataclass
@@ -60,6 +63,7 @@ class NfpConfig:
     camera: Any = field(default_factory=dict)  # task=plan: the phone camera
     checkpoint: str | None = None  # a bundle (or released weights) to evaluate / run
     baseline: Any = None  # a baseline plugin to evaluate instead of a checkpoint
+    refiner: Any = field(default_factory=lambda: {"name": "none"})  # test-time refinement
     metrics: Any = field(default_factory=dict)  # metric plugins and their parameters
     eval: Any = field(default_factory=dict)  # evaluation set-up
     study: Any = None  # task=experiment: the variants of +experiment=NAME
@@ -67,6 +71,24 @@ class NfpConfig:
     device: str = "cpu"  # cpu | cuda | auto
     albedo_gamma: float = 1.0  # decode stored diffuse/specular with x^gamma at load time
     plugin_dirs: list[str] = field(default_factory=list)  # extra plugin folders
+
+
+def validate_capture(near: float, far: float,
+                     names: tuple[str, str] = ("capture.near", "capture.far")) -> None:
+    """Refuse capture distances no capture can have: ``0 < near < far``, both finite.
+
+    Every consumer of the distances (render, infer, train through :func:`nfp.app.run`;
+    :func:`nfp.inference.estimate` for the API) calls this one check; the relation map
+    divides by both distances and by ``cos_N - cos_F``, which is 0 when they are equal.
+
+    Raises:
+        ConfigError: naming both values (``names``: how the caller calls them).
+    """
+    n, f = float(near), float(far)
+    if not (math.isfinite(n) and math.isfinite(f) and 0 < n < f):
+        raise ConfigError(f"{names[0]}={n:g} and {names[1]}={f:g}: capture distances must "
+                          f"satisfy 0 < {names[0]} < {names[1]} (the flash heights in "
+                          "half-sample-widths; the near shot is the closer one)")
 
 
 def register_configs() -> None:

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from nfp.config import validate_capture
 from nfp.errors import ConfigError
-from nfp.model import MaterialModel
+from nfp.model import MaterialModel, check_captures
 from nfp.nets.interfaces import PredictorInputs
 from nfp.relation import RelationResult
 from nfp.svbrdf import SVBRDF
@@ -110,8 +111,16 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             roughness error about 5x larger (``benchmarks/capture_gap.py``).
         tile, overlap: tiling of captures larger than ``tile`` px.
 
-    The model is put in eval mode and channels-last memory format (in place).
+    The model is put in eval mode and channels-last memory format (in place); the
+    captures are moved to its device.
+
+    Raises:
+        InputError: captures :func:`nfp.model.check_captures` refuses.
+        ConfigError: distances :func:`nfp.config.validate_capture` refuses.
     """
+    validate_capture(h_near, h_far, ("h_near", "h_far"))
+    device = next(model.parameters(), torch.empty(0)).device
+    near, far = (t.to(device) for t in check_captures(near, far))
     model.eval()
     # oneDNN convolutions (depthwise 3x3 above all) run faster in channels-last memory
     # format: task=bench at 256 px on CPU, model=small 0.232 -> 0.163 s, model=paper 1.67 -> 1.22 s.

@@ -86,16 +86,53 @@ class MaterialModel(nn.Module):
 
     @torch.no_grad()
     def predict(self, near: Tensor, far: Tensor) -> SVBRDF:
-        """Linear ``(B, 3, H, W)`` captures (clipped to [0, 1] here) -> SVBRDF."""
-        for name, t in (("near", near), ("far", far)):
-            if t.dim() != 4 or t.shape[1] != 3:
-                raise InputError(None, f"{name} must be (B, 3, H, W), got {tuple(t.shape)}")
+        """Linear ``(B, 3, H, W)`` captures (clipped to [0, 1] here) -> SVBRDF.
+
+        Raises:
+            InputError: inputs :func:`check_captures` refuses.
+        """
+        near, far = check_captures(near, far)
         was_training = self.training
         self.eval()
         device = next(self.parameters(), torch.empty(0)).device
         out = self(near.to(device).clamp(0, 1), far.to(device).clamp(0, 1))
         self.train(was_training)
         return SVBRDF.from_network(out.svbrdf)
+
+
+def check_captures(near: Any, far: Any) -> tuple[Tensor, Tensor]:
+    """The API's near/far captures as float32 tensors ``(B, 3, H, W)`` of one shape.
+
+    float64 / float16 / bfloat16 are converted; anything that would silently give wrong
+    maps is refused: not a tensor (numpy arrays, lists), integer or bool values (a clamp
+    to [0, 1] would turn 0-255 into {0, 1}), another shape, an empty batch, NaN or inf.
+
+    Raises:
+        InputError: saying which input and what is wrong.
+    """
+    out = []
+    for name, t in (("near", near), ("far", far)):
+        if not isinstance(t, Tensor):
+            raise InputError(None, f"{name} must be a torch.Tensor (B, 3, H, W), got "
+                             f"{type(t).__name__} (an (H, W, 3) float array a converts with "
+                             "torch.from_numpy(a).permute(2, 0, 1)[None])")
+        if not t.is_floating_point():
+            raise InputError(None, f"{name} is a {t.dtype} tensor: expected linear float "
+                             "values in [0, 1] (an 8-bit photo x decodes as (x / 255) ** 2.2; "
+                             "nfp.photos.load_photo reads files)")
+        if t.dim() != 4 or t.shape[1] != 3:
+            raise InputError(None, f"{name} must be (B, 3, H, W), got {tuple(t.shape)}")
+        if t.numel() == 0:
+            raise InputError(None, f"{name} is empty: shape {tuple(t.shape)}")
+        bad = int((~torch.isfinite(t)).sum())
+        if bad:
+            raise InputError(None, f"{name} has {bad} NaN/inf values")
+        out.append(t.float())
+    if out[0].shape != out[1].shape:
+        raise InputError(None, f"near {tuple(out[0].shape)} and far {tuple(out[1].shape)} "
+                         "differ in shape: give as many near as far captures, registered "
+                         "onto the same pixel grid")
+    return out[0], out[1]
 
 
 def bundle_config(cfg: DictConfig | dict) -> dict[str, Any]:
@@ -202,15 +239,20 @@ def read_state_dict(path: str | Path) -> dict[str, Tensor]:
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "weights file not found")
+    if path.stat().st_size == 0:
+        raise InputError(path, "is empty (0 bytes)")
     if path.suffix == ".safetensors":
         from safetensors.torch import load_file
 
-        state: Any = load_file(str(path))
+        try:
+            state: Any = load_file(str(path))
+        except Exception as exc:  # safetensors raises its own error types
+            raise InputError(path, f"not a readable safetensors file: {_reason(exc)}") from None
     else:
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:
-            raise InputError(path, f"not a loadable torch checkpoint: {exc}") from None
+            raise InputError(path, f"not a loadable torch checkpoint: {_reason(exc)}") from None
     if isinstance(state, dict):
         for key in STATE_WRAPPERS:
             if key in state and isinstance(state[key], dict):
@@ -226,6 +268,18 @@ def read_state_dict(path: str | Path) -> dict[str, Tensor]:
             key = key.replace(prefix, "")
         clean[key] = value
     return clean
+
+
+def _reason(exc: Exception) -> str:
+    """One line for a loader's exception: torch's ``weights_only`` refusal is six lines
+    of advice around the actual reason, and some errors have no message at all."""
+    text = str(exc)
+    if "Unsupported global" in text:
+        return ("it holds Python objects other than tensors (nfp loads weights only, no code "
+                "from the file)")
+    text = text.split("WeightsUnpickler error:", 1)[-1]
+    line = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
+    return f"{type(exc).__name__}: {line}" if line else f"{type(exc).__name__} (damaged file?)"
 
 
 def load_state_strict(module: nn.Module, state: dict[str, Tensor], source: str | Path) -> None:
@@ -281,7 +335,15 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
         weights: one of our bundles, or a released ``.pth`` (raw, ``{"params"}``,
             ``{"state_dict"}``) loaded strictly into the predictor network.
     """
+    from nfp.app import resolve_device
+
+    device = resolve_device(str(device))
     path = checkpoint_path(spec)
+    if path.is_file() and not is_bundle(path):
+        raise InputError(path, "is a weights file, not a bundle (a folder with config.json "
+                         "and weights.safetensors): load released weights with "
+                         f"nfp.load_model(PREDICTOR, weights='{path}'), e.g. PREDICTOR = "
+                         "'nfplight_reference'")
     if path.exists():
         model = load_bundle(path, device)
     else:

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 
 import pytest
 import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from nfp.errors import ConfigError
+from nfp.errors import ConfigError, InputError
 from nfp.inference import blend_window, estimate, tile_starts, tiled
-from nfp.model import MaterialModel, build_model, compose_config
+from nfp.model import MaterialModel, build_model, compose_config, load_model
 from nfp.nets.interfaces import PredictorInputs
 from nfp.render import capture_pair
 from nfp.svbrdf import SVBRDF
@@ -112,3 +113,89 @@ def test_plan_follows_the_papers_geometry():
     assert narrow["closest_framing_h"] == pytest.approx(expected)
     with pytest.raises(ConfigError, match=r"camera\.fov"):
         plan(OmegaConf.create({}), 2.414, 10.0, 10.0)
+
+
+# ---- the Python API refuses what would give wrong maps --------------------------------
+@pytest.fixture(scope="module")
+def small_model() -> MaterialModel:
+    torch.manual_seed(0)
+    return build_model(compose_config(["denoiser=none"]))
+
+
+@pytest.fixture(scope="module")
+def captures() -> tuple[torch.Tensor, torch.Tensor]:
+    return capture_pair(SVBRDF.constant(d=0.4, r=0.4, s=0.05, size=32), 2.414, 10.0, 16.0)
+
+
+def bad_inputs(near: torch.Tensor, far: torch.Tensor) -> dict[str, tuple[object, object, str]]:
+    """Case -> (near, far, what the message must say)."""
+    inf = near.clone()
+    inf[0, 0, 3, 3] = math.inf
+    return {
+        "uint8": ((near * 255).to(torch.uint8), far, "torch.uint8 tensor"),
+        "int": ((near * 255).long(), far, "torch.int64 tensor"),
+        "bool": (near > 0.1, far, "torch.bool tensor"),
+        "inf": (inf, far, "near has 1 NaN/inf values"),
+        "nan": (near, far * math.nan, "far has 3072 NaN/inf values"),
+        "numpy": (near.numpy(), far, "must be a torch.Tensor (B, 3, H, W), got ndarray"),
+        "list": (near.tolist(), far, "got list"),
+        "size": (near, far[..., :16, :16], "differ in shape"),
+        "batch": (near.expand(2, -1, -1, -1), far, "differ in shape"),
+        "empty": (near[:0], far[:0], "is empty"),
+        "channels": (near[:, :1], far, "must be (B, 3, H, W)"),
+    }
+
+
+@pytest.mark.parametrize("case", ["uint8", "int", "bool", "inf", "nan", "numpy", "list", "size",
+                                  "batch", "empty", "channels"])
+def test_predict_and_estimate_refuse_bad_inputs_clearly(case, small_model, captures):
+    near, far, needle = bad_inputs(*captures)[case]
+    with pytest.raises(InputError, match=re.escape(needle)):
+        small_model.predict(near, far)
+    with pytest.raises(InputError, match=re.escape(needle)):
+        estimate(small_model, near, far, 2.414, 10.0)
+
+
+def test_float64_and_float16_captures_are_converted(small_model, captures):
+    near, far = captures
+    ref = small_model.predict(near, far).d
+    for dtype in (torch.float64, torch.float16):
+        got = small_model.predict(near.to(dtype), far.to(dtype)).d
+        assert got.dtype == torch.float32
+        torch.testing.assert_close(got, ref, atol=2e-2, rtol=0)
+        assert estimate(small_model, near.to(dtype), far.to(dtype), 2.414, 10.0).svbrdf.d.dtype \
+            == torch.float32
+
+
+@pytest.mark.parametrize("h_near, h_far", [(0.0, 10.0), (-1.0, 10.0), (10.0, 10.0), (12.0, 4.0)])
+def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captures):
+    with pytest.raises(ConfigError, match=r"0 < h_near < h_far"):
+        estimate(small_model, *captures, h_near, h_far)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_load_model_on_cuda_without_a_gpu_says_so():
+    with pytest.raises(ConfigError, match="torch sees no CUDA device"):
+        load_model("predictor_only", device="cuda")
+
+
+def test_load_model_on_a_weights_file_does_not_blame_config_json(tmp_path):
+    pth = tmp_path / "x.pth"
+    torch.save({"w": torch.zeros(1)}, pth)
+    with pytest.raises(InputError, match="is a weights file, not a bundle") as err:
+        load_model(str(pth))
+    assert "config.json" in str(err.value) and str(pth) in str(err.value)
+    assert "bundle file not found" not in str(err.value)
+
+
+@pytest.mark.parametrize("content, needle", [(b"", "is empty (0 bytes)"),
+                                             (bytes(range(256)) * 8, "not a loadable torch"),
+                                             (b"hello", "not a loadable torch")])
+def test_damaged_weights_give_one_short_reason(tmp_path, content, needle):
+    bad = tmp_path / "net_g.pth"
+    bad.write_bytes(content)
+    with pytest.raises(InputError) as err:
+        load_model("nfplight_reference", weights=bad)
+    msg = str(err.value)
+    assert msg.startswith(f"{bad}: ") and needle in msg
+    assert "\n" not in msg and "weights_only" not in msg and not msg.endswith(": ")
