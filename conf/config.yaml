@@ -16,6 +16,7 @@ defaults:
   - trainer: default
   - metrics: default
   - baseline: null  # task=eval: baseline=mean | optim instead of a checkpoint
+  - refiner: none  # test-time refinement of the estimate: none | maps | network
   - scale: cpu
 
 seed: 0

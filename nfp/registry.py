@@ -37,6 +37,7 @@ KINDS: tuple[str, ...] = (
     "dataset",
     "metric",
     "exporter",
+    "refiner",
 )
 
 T = TypeVar("T")

@@ -1,0 +1,13 @@
+# MAP optimisation of the four maps from the network's estimate (plugins/refiner/maps.py).
+name: maps
+iterations: [100, 60, 30]  # Adam steps per pyramid level, coarse to fine (length = levels)
+lr: 0.01  # Adam step in the unconstrained space (normal slopes, logits)
+time_s: 20.0  # stop after this many seconds, or after the iterations, whichever first
+prior:  # weight of each map's squared network-space distance to the estimate
+  normal: 1.0
+  diffuse: 1.0
+  roughness: 0.1
+  specular: 0.1
+target: raw  # raw: fit the photos | denoised: fit the model's denoised images
+saturation: 0.95  # input pixels brighter than this (RGB max) are over-exposed: not fitted
+max_size: 512  # finest level; larger images get the correction upsampled

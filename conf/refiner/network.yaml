@@ -1,0 +1,17 @@
+# Test-time adaptation of the predictor to the capture (plugins/refiner/network.py).
+name: network
+iterations: 20  # Adam steps on the predictor's weights
+lr: 1.0e-4
+layers: all  # all | decoder (everything but the encoders)
+time_s: 20.0  # stop after this many seconds, or after the iterations, whichever first
+prior:  # weight of each map's squared network-space distance to the original estimate
+  normal: 1.0
+  diffuse: 1.0
+  roughness: 0.1
+  specular: 0.1
+target: raw  # raw: fit the photos | denoised: fit the model's denoised images
+saturation: 0.95  # input pixels brighter than this (RGB max) are over-exposed: not fitted
+max_size: 288  # whole-image adaptation up to this size; larger: a random window per step
+tile: ${infer.tile}  # tiling of the adapted network's final estimate
+overlap: ${infer.overlap}
+seed: 0  # the windows of large captures

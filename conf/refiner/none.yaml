@@ -1,0 +1,2 @@
+# No test-time refinement: the network's estimate as it is.
+name: none

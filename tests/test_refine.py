@@ -1,0 +1,163 @@
+"""Test-time refinement (nfp.refinement, plugins/refiner): fixed point, descent, budget,
+parameters, wiring."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import torch
+
+import nfp
+from nfp import plugins, registry
+from nfp.data import quantize
+from nfp.errors import ConfigError
+from nfp.inference import Estimate, estimate
+from nfp.model import compose_config, load_model
+from nfp.refinement import CaptureFacts, build, capture_targets, data_term, from_params, to_params
+from nfp.render import capture_pair
+from nfp.svbrdf import SVBRDF
+
+FACTS = CaptureFacts(2.414, 10.0)
+
+
+def material(size: int = 32, index: int = 3) -> SVBRDF:
+    plugins.discover()
+    return registry.build("material", {"name": "procedural", "seed": 7919})(index, size)
+
+
+def captures(m: SVBRDF) -> tuple[torch.Tensor, torch.Tensor]:
+    """8-bit near/far captures ``(1, 3, H, W)`` of ``m``."""
+    return tuple(quantize(t, FACTS.gamma, FACTS.bits) for t in
+                 capture_pair(m, FACTS.h_near, FACTS.h_far))
+
+
+def start(m: SVBRDF, near: torch.Tensor, far: torch.Tensor) -> Estimate:
+    """An estimate holding ``m`` (the raw-target refiners use only its maps)."""
+    return Estimate(m, near, far, relation=None)
+
+
+@pytest.fixture(scope="module")
+def model() -> nfp.model.MaterialModel:
+    return load_model("default")
+
+
+def max_change(a: SVBRDF, b: SVBRDF) -> float:
+    return max(float((x - y).abs().max()) for x, y in zip(a.maps().values(), b.maps().values(),
+                                                          strict=True))
+
+
+def test_params_round_trip() -> None:
+    m = material()
+    assert max_change(from_params(to_params(m)), m) < 1e-4
+
+
+def test_true_maps_are_a_fixed_point(model) -> None:
+    m = material()
+    near, far = captures(m)
+    assert float(data_term(m, capture_targets(near, far, start(m, near, far), FACTS, 1.0))) == 0
+    out = build({"name": "maps", "iterations": [20, 20], "time_s": 600})(
+        model, near, far, FACTS, start(m, near, far))
+    assert max_change(out.svbrdf, m) < 1e-3
+    assert out.report["iterations"] == 40 and out.report["data_after"] == 0
+
+
+def perturbed(m: SVBRDF) -> SVBRDF:
+    return SVBRDF(m.n, (m.d * 0.7).clamp(0, 1), (m.r + 0.2).clamp(0, 1), (m.s * 1.5).clamp(0, 1))
+
+
+def test_maps_refiner_lowers_the_data_term(model) -> None:
+    m = material()
+    near, far = captures(m)
+    bad = perturbed(m)
+    out = build({"name": "maps", "iterations": [30, 30], "prior": {}, "time_s": 600})(
+        model, near, far, FACTS, start(bad, near, far))
+    rep = out.report
+    assert rep["data_after"] < 0.5 * rep["data_before"]
+    assert out.svbrdf.resolution == m.resolution
+    out.svbrdf.validate("refined")
+
+
+def test_network_refiner_lowers_the_data_term_and_leaves_the_model(model) -> None:
+    m = material()
+    near, far = captures(m)
+    est = estimate(model, near, far, FACTS.h_near, FACTS.h_far)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    out = build({"name": "network", "iterations": 5, "lr": 3e-4, "time_s": 600})(
+        model, near, far, FACTS, est)
+    assert out.report["data_after"] < out.report["data_before"]
+    assert out.report["iterations"] == 5
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
+    assert all(not p.requires_grad or p.grad is None for p in model.parameters())
+
+
+def test_decoder_only_adapts_no_encoder_weight() -> None:
+    from nfp_plugins.builtin.refiner.network import ENCODER_PARTS, trainable
+
+    net = load_model("default").predictor
+    chosen = {id(p) for p in trainable(net, "decoder")}
+    names = [n for n, p in net.named_parameters() if id(p) in chosen]
+    assert names and not any(part in n for n in names for part in ENCODER_PARTS)
+    assert len(chosen) < len(list(net.parameters()))
+
+
+@pytest.mark.parametrize("name", ["maps", "network"])
+def test_time_budget_is_honoured(model, name: str) -> None:
+    m = material(64)
+    near, far = captures(m)
+    est = estimate(model, near, far, FACTS.h_near, FACTS.h_far)
+    iters = [100_000] if name == "maps" else 100_000
+    t = time.perf_counter()
+    out = build({"name": name, "iterations": iters, "time_s": 1.0})(model, near, far, FACTS, est)
+    assert out.report["stopped"] == "time" and out.report["iterations"] > 0
+    # after the budget: at most the iteration under way and the final estimate
+    assert out.report["time_s"] < 1.0 + 4.0
+    assert time.perf_counter() - t < 1.0 + 8.0
+
+
+def test_large_images_refine_at_max_size(model) -> None:
+    m = material(64)
+    near, far = captures(m)
+    out = build({"name": "maps", "iterations": [10], "max_size": 32, "prior": {}})(
+        model, near, far, FACTS, start(perturbed(m), near, far))
+    assert out.report["data_px"] == 32 and out.report["levels"] == [32]
+    assert out.svbrdf.resolution == (64, 64)
+    assert out.report["data_after"] < out.report["data_before"]
+    out.svbrdf.validate("refined")
+
+
+@pytest.mark.parametrize("params, words", [
+    ({"name": "maps", "lr": -1.0}, "refiner.lr"),
+    ({"name": "maps", "iterations": [10, -1]}, "refiner.iterations"),
+    ({"name": "maps", "prior": {"shine": 1.0}}, "unknown maps"),
+    ({"name": "maps", "prior": {"normal": -1.0}}, ">= 0"),
+    ({"name": "maps", "target": "denoized"}, "refiner.target"),
+    ({"name": "maps", "time_s": 0}, "refiner.time_s"),
+    ({"name": "maps", "steps": 3}, "its parameters are"),
+    ({"name": "network", "layers": "encoder"}, "refiner.layers"),
+    ({"name": "network", "iterations": 2.5}, "refiner.iterations"),
+])
+def test_bad_parameters_are_config_errors(params: dict, words: str) -> None:
+    with pytest.raises(ConfigError, match=words.replace(".", r"\.").replace("(", r"\(")):
+        build(params)
+
+
+def test_python_api(model) -> None:
+    m = material()
+    near, far = captures(m)
+    out = nfp.refine(model, near, far, name="maps", iterations=[3])
+    assert out.report["refiner"] == "maps" and out.report["iterations"] == 3
+    assert {"data_before", "data_after", "time_s"} <= set(out.report)
+    assert nfp.refine(model, near, far, name="none").report == {"refiner": "none"}
+
+
+def test_eval_labels_rows_by_refiner() -> None:
+    from nfp.evaluation import RefinedMethod
+    from nfp.tasks.evaluate import build_method
+
+    method, label = build_method(compose_config(["task=eval", "checkpoint=default",
+                                                 "refiner=maps"]))
+    assert isinstance(method, RefinedMethod) and label == "default + refiner=maps"
+    assert build_method(compose_config(["task=eval", "checkpoint=default"]))[1] == "default"
+    with pytest.raises(ConfigError, match="refiner=maps refines"):
+        build_method(compose_config(["task=eval", "baseline=mean", "refiner=maps"]))
