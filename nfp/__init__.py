@@ -8,7 +8,9 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
 
+    from nfp.inference import Estimate
     from nfp.model import MaterialModel
+    from nfp.refinement import CaptureFacts, Refinement
 
 __version__ = "0.1.0"
 
@@ -19,3 +21,12 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
     from nfp.model import load_model as _load
 
     return _load(spec, weights=weights, device=device)
+
+
+def refine(model: MaterialModel, near: torch.Tensor, far: torch.Tensor,
+           estimate: Estimate | None = None, name: str = "maps",
+           facts: CaptureFacts | None = None, **params: object) -> Refinement:
+    """Fit the model's estimate to the captures: see :func:`nfp.refinement.refine`."""
+    from nfp.refinement import refine as _refine
+
+    return _refine(model, near, far, estimate, name, facts, **params)

@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import torch
 from torch import Tensor
 
+from nfp.inference import estimate
 from nfp.metrics import RenderConfigs, rerender
 from nfp.model import MaterialModel
+from nfp.refinement import CaptureFacts, Refiner
 from nfp.render import colocated, to_ldr
 from nfp.svbrdf import SVBRDF
 from nfp.viz import Tile
@@ -69,6 +71,33 @@ class ModelMethod:
         dev = next(self.model.parameters()).device
         out = self.model.denoiser(near.to(dev), far.to(dev))
         return out[0].cpu(), out[1].cpu()
+
+
+class RefinedMethod(ModelMethod):
+    """A model whose estimate ``refiner`` fits to the scene's captures; ``last_report`` is
+    the last refinement's report.
+
+    Args:
+        facts: the capture facts of the test set (distances and lamp come from each scene).
+        tile, overlap: tiling of the estimate.
+    """
+
+    def __init__(self, model: MaterialModel, refiner: Refiner, facts: CaptureFacts,
+                 tile: int = 288, overlap: int = 32) -> None:
+        super().__init__(model)
+        self.refiner, self.facts, self.tile, self.overlap = refiner, facts, tile, overlap
+        self.last_report: dict[str, Any] = {}
+
+    def __call__(self, scene: Scene) -> SVBRDF:
+        dev = next(self.model.parameters()).device
+        near, far = scene.near.to(dev), scene.far.to(dev)
+        facts = replace(self.facts, h_near=scene.h_near, h_far=scene.h_far,
+                        lamp_intensity=scene.lamp_intensity)
+        est = estimate(self.model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
+                       self.tile, self.overlap)
+        out = self.refiner(self.model, near, far, facts, est)
+        self.last_report = out.report
+        return out.svbrdf.to("cpu")
 
 
 def summarise(rows: list[dict[str, Any]], keys: list[str]) -> dict[str, float | None]:

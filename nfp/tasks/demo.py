@@ -18,7 +18,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from nfp import registry
+from nfp import refinement, registry
 from nfp.data import quantize
 from nfp.export import run_exporters
 from nfp.inference import estimate
@@ -45,6 +45,8 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     model = load_infer_model(cfg)
     est = estimate(model, near, far, cap.near, cap.far, cap.exposure_ratio,
                    int(cfg.infer.tile), int(cfg.infer.overlap))
+    est, refined = refinement.refined_estimate(refinement.build(cfg.refiner), model, near, far,
+                                               refinement.CaptureFacts.from_config(cfg), est)
     maps = est.svbrdf.to("cpu")
     has_denoiser = model.config["denoiser"]["name"] != "none"
     metrics: dict[str, Any] = {}
@@ -70,7 +72,8 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         write_png(out.path("preview.png"), sheet, bits=8)
         run_exporters(list(cfg.infer.exporters), maps, out.staging, f"nfp demo: {what}")
         record = {"material": what, "checkpoint": str(cfg.checkpoint or "default model"),
-                  "metrics": metrics, "wall_time_s": round(time.perf_counter() - start, 2)}
+                  "metrics": metrics, "refine": refined,
+                  "wall_time_s": round(time.perf_counter() - start, 2)}
         with atomic_write(out.path("metrics.json")) as tmp:
             tmp.write_text(json.dumps(record, indent=2))
     shown = " ".join(f"{k}={metrics[k]:.4f}" for k in HEADLINE if metrics.get(k) is not None)

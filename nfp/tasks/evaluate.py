@@ -10,13 +10,14 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from nfp import registry
+from nfp import refinement, registry
 from nfp.app import resolve_device
 from nfp.data import dataset
 from nfp.errors import ConfigError, NfpError
 from nfp.evaluation import (
     Method,
     ModelMethod,
+    RefinedMethod,
     Scene,
     as_material,
     first_view,
@@ -44,12 +45,21 @@ def metric_keys(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def build_method(cfg: DictConfig) -> tuple[Method, str]:
-    """The method ``cfg`` names: ``baseline=NAME`` or ``checkpoint=BUNDLE``."""
+    """The method ``cfg`` names: ``baseline=NAME`` or ``checkpoint=BUNDLE``, whose
+    estimates ``refiner=NAME`` refines (labelled ``BUNDLE + refiner=NAME``)."""
+    refiner = refinement.build(cfg.get("refiner"))
     if cfg.get("baseline"):
+        if refiner.name != "none":
+            raise ConfigError(f"refiner={refiner.name} refines a checkpoint's estimate; "
+                              f"baseline={cfg.baseline.name} has none (use refiner=none)")
         return registry.build("baseline", cfg.baseline), f"baseline={cfg.baseline.name}"
     if cfg.get("checkpoint"):
         model = load_model(cfg.checkpoint, device=resolve_device(cfg.device))
-        return ModelMethod(model), str(cfg.checkpoint)
+        if refiner.name == "none":
+            return ModelMethod(model), str(cfg.checkpoint)
+        return (RefinedMethod(model, refiner, refinement.CaptureFacts.from_config(cfg),
+                              int(cfg.infer.tile), int(cfg.infer.overlap)),
+                f"{cfg.checkpoint} + refiner={refiner.name}")
     raise ConfigError("task=eval needs checkpoint=BUNDLE or baseline=NAME "
                       f"(baselines: {', '.join(registry.registry('baseline').names())})")
 
@@ -80,6 +90,8 @@ def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any
         row: dict[str, Any] = {"index": i, "material": ds.describe(i)}
         for metric in metrics:
             row.update(metric(est, gt, i))
+        if isinstance(method, RefinedMethod):
+            row["refine"] = method.last_report
         # RMSE of the denoised captures to the ideal ones, next to the noisy inputs' own
         # (the denoiser helps where it is lower; ideal inputs would give 0 for both)
         if hasattr(method, "denoise") and ev.inputs == "handheld":

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 import nfp
 from nfp import quality as qc
-from nfp import registry
+from nfp import refinement, registry
 from nfp.app import resolve_device
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.export import run_exporters
@@ -178,6 +178,13 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
                              "total_s": time.perf_counter() - t0}
         with atomic_write(out.path(REPORT)) as tmp:
             tmp.write_text(json.dumps(report, indent=2))
+    t = time.perf_counter()
+    # No valid mask: the material square lies wholly inside the registered far photo.
+    est, refined = refinement.refined_estimate(refinement.build(cfg.refiner), model,
+                                               pair.near.to(device), pair.far.to(device),
+                                               refinement.CaptureFacts.from_config(cfg, ratio),
+                                               est)
+    timings["refine_s"] = time.perf_counter() - t
     for c in checks:
         if c.level == "warn":
             log.warning("%s: %s", near_path.parent.name or near_path.name, c.message)
@@ -188,6 +195,7 @@ def _photo_facts(p: Photo) -> dict[str, Any]:
     return {"path": str(p.path), "size": list(p.size), "exif": p.exif, "notes": p.notes}
 
 
+        "refine": refined,
 def find_pair(folder: Path) -> tuple[Path, Path]:
     """The ``near.*`` and ``far.*`` photos of a batch item folder."""
     found = {}
