@@ -155,6 +155,13 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     est = estimate(model, pair.near.to(device), pair.far.to(device), h_n, h_f, ratio,
                    int(cfg.infer.tile), int(cfg.infer.overlap))
     timings["estimate_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    # No valid mask: the material square lies wholly inside the registered far photo.
+    est, refined = refinement.refined_estimate(refinement.build(cfg.refiner), model,
+                                               pair.near.to(device), pair.far.to(device),
+                                               refinement.CaptureFacts.from_config(cfg, ratio),
+                                               est)
+    timings["refine_s"] = time.perf_counter() - t
     expected = (h_f / h_n) ** 2 * ratio
     kl = measured_kl(pair.near, pair.far, est.relation.k_theta.cpu(), q.clip_level)
     checks += [*pair.checks, qc.kl_consistency(kl, expected, q)]
@@ -165,6 +172,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
                     "exposure_ratio_source": ratio_source, "resolution": resolution},
         "quality": {"summary": qc.summary(checks), "checks": [c.to_json() for c in checks]},
         "k_l_used": float(est.relation.k_l[0]),
+        "refine": refined,
         "notes": notes,
         "model": {"checkpoint": str(checkpoint_path(cfg.checkpoint)),
                   "trained_capture": model.capture},
@@ -178,13 +186,6 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
                              "total_s": time.perf_counter() - t0}
         with atomic_write(out.path(REPORT)) as tmp:
             tmp.write_text(json.dumps(report, indent=2))
-    t = time.perf_counter()
-    # No valid mask: the material square lies wholly inside the registered far photo.
-    est, refined = refinement.refined_estimate(refinement.build(cfg.refiner), model,
-                                               pair.near.to(device), pair.far.to(device),
-                                               refinement.CaptureFacts.from_config(cfg, ratio),
-                                               est)
-    timings["refine_s"] = time.perf_counter() - t
     for c in checks:
         if c.level == "warn":
             log.warning("%s: %s", near_path.parent.name or near_path.name, c.message)
@@ -195,7 +196,6 @@ def _photo_facts(p: Photo) -> dict[str, Any]:
     return {"path": str(p.path), "size": list(p.size), "exif": p.exif, "notes": p.notes}
 
 
-        "refine": refined,
 def find_pair(folder: Path) -> tuple[Path, Path]:
     """The ``near.*`` and ``far.*`` photos of a batch item folder."""
     found = {}
