@@ -18,12 +18,14 @@ TINY = [
     "task.tiled.sizes=[32,64]", "task.tiled.repeats=1", "task.tiled.warmup=0",
     "task.renderer.sizes=[16]", "task.training.batch=2", "task.training.resolution=32",
     "task.optim.resolution=16", "task.optim.iterations=2",
+    "task.refine.resolution=16",
     "task.registration.plugins=[sift,no_such_plugin]", "task.registration.sizes=[[160,120]]",
     "task.matmul.size=64", "task.matmul.resolution=32",
     "task.targets.latency_size=32", "task.targets.tiled_size=64",
 ]
 TIMED = {"inference": "median_s", "tiled": "s_per_mpx", "renderer": "mpx_per_s",
-         "training": "it_per_s", "optim": "median_s", "registration": "median_s",
+         "training": "it_per_s", "optim": "median_s", "refine": "median_s",
+         "registration": "median_s",
          "matmul": "fraction"}
 
 
@@ -49,7 +51,7 @@ def test_bench_writes_every_section_with_positive_figures(tmp_path, capsys):
     assert plugins["no_such_plugin"].startswith("skipped")
     assert saved["sections"]["tiled"]["rows"][0]["deviation_pct"] == 0
     # Every target is measured at these sizes, and evaluated rather than asserted.
-    assert len(saved["targets"]) == 4
+    assert len(saved["targets"]) == 5
     assert all(positive(t["measured"]) and isinstance(t["met"], bool) for t in saved["targets"])
     md = (tmp_path / "bench.md").read_text()
     assert "## Targets" in md and "| model=small" in md

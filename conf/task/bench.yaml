@@ -1,7 +1,7 @@
 # Benchmark suite: python -m nfp task=bench hydra.run.dir=OUT -> bench.json, bench.md.
 # Any section below may set its own repeats / warmup (null: the global values).
 name: bench
-sections: [inference, tiled, renderer, training, optim, registration, matmul]  # run in this order
+sections: [inference, tiled, renderer, training, optim, refine, registration, matmul]  # run in this order
 repeats: 5  # timed runs per figure; the median is reported
 warmup: 1  # untimed runs before them (first-call allocations, thread pools)
 child_timeout_s: 3600  # limit for one fresh-process configuration (inference, tiled)
@@ -26,6 +26,11 @@ optim:  # the optim baseline's time per material vs model=small's estimate
   iterations: null  # null: the plugin's default
   repeats: 1  # one run: it takes about 40 s
   warmup: 0  # no untimed run
+refine:  # seconds per material of each refiner after the shipped model's estimate
+  resolution: 256  # px per side
+  refiners: [maps, network]  # conf/refiner/NAME.yaml, as configured there
+  repeats: 1  # one run: each takes up to its time_s
+  warmup: 0  # no untimed run
 registration:  # seconds per registration on synthetic phone pairs
   plugins: [sift, markers, corner_box, loftr]  # unregistered ones (or loftr without weights) are skipped
   sizes: [[1024, 768], [4032, 3024]]  # near photo [width, height]
@@ -39,3 +44,4 @@ targets:  # performance targets, evaluated and reported (not asserted)
   tiled_peak_gb: 4.0  # peak resident memory below this many GB (10^9 bytes)
   linear_pct: 10.0  # tiled s/Mpx within this many % of the smallest size's
   speedup: 10.0  # model=small at least this many times faster than model=paper
+  refine_s: 20.0  # each refiner at most this many seconds per material (refine.resolution)

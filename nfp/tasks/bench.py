@@ -3,11 +3,11 @@
 Sections (``task.sections``): end-to-end inference latency and peak memory of
 ``model=small`` and ``model=paper`` (each configuration in a fresh process), tiled
 inference up to 4096 px (time per megapixel), renderer throughput, training iterations
-per second per stage, the ``optim`` baseline against the feed-forward model, the
-registration plugins at phone resolution, and the measured matmul throughput against
-what each network achieves. ``bench.json`` and ``bench.md`` hold the figures, the
-machine and the performance targets, evaluated (not asserted). See
-``benchmarks/README.md``.
+per second per stage, the ``optim`` baseline against the feed-forward model, each test-time
+refiner's time per material, the registration plugins at phone resolution, and the
+measured matmul throughput against what each network achieves. ``bench.json`` and
+``bench.md`` hold the figures, the machine and the performance targets, evaluated (not
+asserted). See ``benchmarks/README.md``.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import default_collate
 
+from nfp import refinement, registry
 from nfp import registration as reg
-from nfp import registry
 from nfp.app import resolve_device
 from nfp.benchmarking import (
     ChildError,
@@ -338,6 +338,37 @@ def optim_section(b: Bench) -> Section:
         {"ratio": ratio})
 
 
+def refine_section(b: Bench) -> Section:
+    """Seconds per material of each refiner (``conf/refiner/NAME.yaml``) on the shipped
+    model's estimate of a test material's ideal capture."""
+    o = b.opts.refine
+    size = int(o.resolution)
+    sample = dataset(b.cfg, "test", size, 1)[0]
+    near, far = sample["near"][None].to(b.device), sample["far"][None].to(b.device)
+    model = bench_model("small", b.overrides, b.device)
+    facts = refinement.CaptureFacts.from_config(b.cfg)
+    est = estimate(model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
+                   int(b.cfg.infer.tile), int(b.cfg.infer.overlap))
+    rows = []
+    for name in (str(n) for n in o.refiners):
+        refiner = refinement.build(compose_config([f"refiner={name}"]).refiner)
+        reports: list[dict[str, Any]] = []
+        t = b.time("refine", f"refiner={name}, {size} px",
+                   lambda r=refiner, out=reports: out.append(
+                       r(model, near, far, facts, est).report))
+        rep = reports[-1]
+        rows.append({"refiner": name, "size": size, "median_s": t.median_s,
+                     "times_s": t.times_s, "iterations": rep.get("iterations"),
+                     "data_before": rep.get("data_before"), "data_after": rep.get("data_after"),
+                     "stopped": rep.get("stopped")})
+    return Section("Test-time refinement", [
+        ("refiner", "refiner"), ("px", "size"), ("s/material", "median_s"),
+        ("iterations", "iterations"), ("data before", "data_before"),
+        ("data after", "data_after"), ("stopped by", "stopped")], rows,
+        [f"After the model=small ({weights_label('small')}) estimate; the refiners' own "
+         "configs (iterations, time_s). Data term: L1 of gamma-encoded captures."])
+
+
 def registration_scene(plugin: str, sample: np.ndarray, pad: int, rng: np.random.Generator
                        ) -> np.ndarray:
     """The set-up each plugin is made for: markers or a dark frame around the sample, or
@@ -457,6 +488,7 @@ SECTIONS: dict[str, Callable[[Bench], Section]] = {
     "renderer": renderer_section,
     "training": training_section,
     "optim": optim_section,
+    "refine": refine_section,
     "registration": registration_section,
     "matmul": matmul_section,
 }
@@ -473,6 +505,7 @@ def evaluate_targets(t: DictConfig, sections: dict[str, Section]) -> list[dict[s
     latency = {(r["model"], r["size"]): r["median_s"] for r in ok_rows("inference")}
     small, paper = (latency.get((m, int(t.latency_size))) for m in ("small", "paper"))
     tiled = ok_rows("tiled")
+    refine_s = [r["median_s"] for r in (sections["refine"].rows if "refine" in sections else [])]
     big = next((r for r in tiled if r["size"] == int(t.tiled_size)), None)
     checks: list[tuple[str, float | None, str, Callable[[float], bool]]] = [
         (f"model=small end-to-end at {t.latency_size} px (s)", small, f"< {t.latency_s}",
@@ -486,6 +519,8 @@ def evaluate_targets(t: DictConfig, sections: dict[str, Section]) -> list[dict[s
         (f"model=paper time / model=small time at {t.latency_size} px",
          None if small is None or paper is None else paper / small, f">= {t.speedup}",
          lambda v: v >= t.speedup),
+        ("slowest refiner, s per material", max(refine_s) if refine_s else None,
+         f"<= {t.refine_s}", lambda v: v <= t.refine_s),
     ]
     return [{"name": name, "measured": value, "target": text,
              "met": None if value is None else bool(test(value))}

@@ -1,8 +1,8 @@
 """Per-pixel inverse rendering: Adam on the four maps to reproduce the input photos.
 
-Maps live in an unconstrained space that keeps them valid: normal = normalize(u, v, 1)
-from two free slopes, d, r, s = sigmoid(logits). The loss is L1 between
-log(x + 0.01) of the clipped renders and of the inputs, plus ``smoothness`` times the
+Maps live in an unconstrained space that keeps them valid (:func:`nfp.refine.to_params`:
+normal = normalize(u, v, 1) from two free slopes, d, r, s = sigmoid(logits)). The loss is
+L1 between log(x + 0.01) of the clipped renders and of the inputs, plus ``smoothness`` x the
 total variation of the maps and ``normal_prior`` times the mean squared slope (with two
 co-located shots, tilting the normals explains shading as well as the albedo does; the
 prior prefers flat). Inputs: the near/far pair (``inputs=near_far``) or ``n``
@@ -19,16 +19,12 @@ from torch import Tensor
 
 from nfp.errors import ConfigError
 from nfp.evaluation import Scene
+from nfp.refinement import from_params, to_params
 from nfp.registry import register
 from nfp.render import colocated, hemisphere_positions
-from nfp.svbrdf import SVBRDF, normalize
+from nfp.svbrdf import SVBRDF
 
 INPUTS = ("near_far", "near_n")
-
-
-def _logit(x: Tensor) -> Tensor:
-    x = x.clamp(1e-3, 1 - 1e-3)
-    return torch.log(x / (1 - x))
 
 
 def total_variation(t: Tensor) -> Tensor:
@@ -68,19 +64,18 @@ class OptimBaseline:
     def __call__(self, scene: Scene) -> SVBRDF:
         images, pos = self.targets(scene)
         m0 = self.start(scene)
-        slopes = (m0.n[:, :2] / m0.n[:, 2:].clamp_min(1e-3)).clone().requires_grad_(True)
-        logits = [_logit(t).clone().requires_grad_(True) for t in (m0.d, m0.r, m0.s)]
-        opt = torch.optim.Adam([slopes, *logits], lr=self.lr)
+        u = to_params(m0, eps=1e-3).requires_grad_(True)  # slopes (2) and logits (7)
+        opt = torch.optim.Adam([u], lr=self.lr)
         for _ in range(self.iterations):
-            m = self.maps(slopes, logits)
+            m = from_params(u)
             loss = (self.fit_error(m, images, pos, scene.lamp_intensity)
                     + self.smoothness * sum(total_variation(t) for t in (m.n, m.d, m.r, m.s))
-                    + self.normal_prior * slopes.pow(2).mean())
+                    + self.normal_prior * u[:, :2].pow(2).mean())
             opt.zero_grad()
             loss.backward()
             opt.step()
         with torch.no_grad():
-            return self.maps(slopes, logits)
+            return from_params(u)
 
     @staticmethod
     def fit_error(m: SVBRDF, images: Tensor, pos: Tensor, lamp_intensity: float) -> Tensor:
@@ -88,9 +83,3 @@ class OptimBaseline:
         many = SVBRDF(*(t.expand(len(images), -1, -1, -1) for t in (m.n, m.d, m.r, m.s)))
         img = colocated(many, pos, lamp_intensity).clamp(0, 1)
         return (torch.log(img + 0.01) - torch.log(images + 0.01)).abs().mean()
-
-    @staticmethod
-    def maps(slopes: Tensor, logits: list[Tensor]) -> SVBRDF:
-        n = normalize(torch.cat([slopes, torch.ones_like(slopes[:, :1])], dim=1))
-        d, r, s = (torch.sigmoid(t) for t in logits)
-        return SVBRDF(n, d, r, s)
