@@ -40,7 +40,8 @@ camera:  # task=plan: camera.fov (diagonal, degrees) or camera.focal_mm + camera
   focal_mm: null
   sensor_mm: null  # the sensor's short side
   sample_cm: 10.0  # side of the sample square
-quality: {}  # capture check thresholds (nfp.quality.QualityConfig), e.g. quality.min_inliers=60
+quality:  # capture check thresholds (nfp.quality.QualityConfig), e.g. quality.min_inliers=60
+  gamma: ${capture.gamma}  # display encoding the level checks use
 eval:
   resolution: 256  # test crops (the protocol's 256)
   inputs: ideal  # ideal | handheld: the captures the methods receive
@@ -57,11 +58,17 @@ train:
   render_weight: 1.0  # joint stage: weight of the rendering loss
   render_views: 3  # joint stage: random light/view configurations per sample
   denoise_weight: 0.0  # joint stage: weight of the denoiser's L1 to the clean captures
+  normal_weight: 0.0  # predictor/joint stages: weight of the normals' angular loss (1 - cos)
+  stage1_render_weight: 0.0  # predictor stage: weight of the rendering loss
+  ema: 0.0  # decay of the weights' moving average used for validation and the bundle (0: off)
+  max_minutes: null  # stop after this many minutes (then bundle, like a finished run)
+  threads: null  # torch threads of the training process (null: torch's default)
   init:  # joint stage: stage-1 results (bundle folders or .ckpt files)
     denoiser: null
     predictor: null
 
 hydra:
+  output_subdir: null  # nfp writes .hydra/ itself, after the task accepts the run folder
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:

@@ -3,22 +3,43 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from nfp import app, plugins
 from nfp._resources import CONF_DIR
 from nfp.config import register_configs
 from nfp.errors import NfpError
+from nfp.io import atomic_write
 
 register_configs()
 
 
+def _record_hydra(cfg: DictConfig) -> Callable[[Path], None]:
+    """Writes Hydra's ``.hydra/`` (config, hydra, overrides) into a run folder.
+
+    ``conf/config.yaml`` sets ``hydra.output_subdir: null`` so that Hydra does not write
+    it before the task runs: :func:`nfp.app.run` calls this only once the task's
+    preflight has accepted the folder, so a refused re-run leaves the earlier run's
+    record as it was.
+    """
+    def record(out_dir: Path) -> None:
+        full = HydraConfig.instance().cfg
+        files = {"config.yaml": cfg, "hydra.yaml": full,
+                 "overrides.yaml": OmegaConf.create(list(HydraConfig.get().overrides.task))}
+        for name, conf in files.items():
+            with atomic_write(out_dir / ".hydra" / name) as tmp:
+                tmp.write_text(OmegaConf.to_yaml(conf))
+    return record
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def _hydra_main(cfg: DictConfig) -> None:
-    app.run_cli(cfg, HydraConfig.get().runtime.output_dir)
+    app.run_cli(cfg, HydraConfig.get().runtime.output_dir, _record_hydra(cfg))
 
 
 def main() -> None:

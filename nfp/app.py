@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import random
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from nfp import plugins, registry
+from nfp.config import validate_capture
 from nfp.errors import ConfigError, NfpError
 from nfp.io import atomic_write
 
@@ -42,11 +44,15 @@ def save_resolved_config(cfg: DictConfig, out_dir: Path) -> Path:
     return dest
 
 
-def run(cfg: DictConfig, out_dir: str | Path) -> Any:
+def run(cfg: DictConfig, out_dir: str | Path,
+        record: Callable[[Path], None] | None = None) -> Any:
     """Run the task ``cfg.task.name`` with outputs in ``out_dir``.
 
-    Discovers plugins (also ``cfg.plugin_dirs``), seeds every RNG with ``cfg.seed``,
-    saves and logs the resolved config, then calls the task function
+    Discovers plugins (also ``cfg.plugin_dirs``), checks the capture distances, runs the
+    task's ``preflight(cfg, out_dir)`` when it has one (a refusal there leaves
+    ``out_dir`` untouched: nothing is written before it), seeds every RNG with
+    ``cfg.seed``, saves and logs the resolved config, calls ``record(out_dir)`` (the
+    command line writes Hydra's ``.hydra/`` there), then calls the task function
     ``task(cfg, out_dir) -> result``.
     """
     from nfp import tasks  # noqa: F401  (registers the built-in tasks; imports this module)
@@ -54,16 +60,23 @@ def run(cfg: DictConfig, out_dir: str | Path) -> Any:
     out_dir = Path(out_dir)
     plugins.discover(cfg.plugin_dirs)
     task = registry.get("task", cfg.task.name)
+    validate_capture(cfg.capture.near, cfg.capture.far)
+    preflight = getattr(task, "preflight", None)
+    if preflight is not None:
+        preflight(cfg, out_dir)
     seed_everything(cfg.seed)
     save_resolved_config(cfg, out_dir)
+    if record is not None:
+        record(out_dir)
     log.info("resolved config:\n%s", OmegaConf.to_yaml(cfg, resolve=True))
     return task(cfg, out_dir)
 
 
-def run_cli(cfg: DictConfig, out_dir: str | Path) -> Any:
+def run_cli(cfg: DictConfig, out_dir: str | Path,
+            record: Callable[[Path], None] | None = None) -> Any:
     """:func:`run` for the command line: user errors become one line and exit code 2."""
     try:
-        return run(cfg, out_dir)
+        return run(cfg, out_dir, record)
     except NfpError as exc:
         print(f"nfp: error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+        raise SystemExit(getattr(exc, "exit_code", 2)) from None

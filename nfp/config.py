@@ -16,6 +16,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 
 from nfp.errors import ConfigError
+from nfp.quality import QualityConfig
 
 
 @dataclass
@@ -58,7 +59,8 @@ class NfpConfig:
     train: Any = field(default_factory=dict)  # optimisation, checkpoints, initialisation
     trainer: Any = field(default_factory=dict)  # passed to lightning.Trainer
     registration: Any = field(default_factory=lambda: {"name": "sift"})  # far -> near
-    quality: Any = field(default_factory=dict)  # capture quality check thresholds
+    # Capture check thresholds: a schema, so quality.NAME=VALUE overrides work and typos fail.
+    quality: QualityConfig = field(default_factory=QualityConfig)
     infer: Any = field(default_factory=dict)  # task=infer: resolution, tiling, outputs
     camera: Any = field(default_factory=dict)  # task=plan: the phone camera
     checkpoint: str | None = None  # a bundle (or released weights) to evaluate / run

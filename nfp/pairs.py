@@ -51,10 +51,17 @@ class AlignedPair:
 
 
 def photo_checks(near: Photo, far: Photo, q: qc.QualityConfig) -> list[qc.Check]:
-    """Checks on each photo alone (exposure, blur)."""
-    checks = []
+    """Checks on the photos before registration: size, exposure, blur, one photo twice.
+
+    Raises:
+        InputError: a photo too small to use, naming it (the other checks would only
+            report its symptoms).
+    """
+    checks = [qc.identical(near.linear, far.linear, q)]
     for name, photo in (("near", near), ("far", far)):
-        checks += [qc.saturation(name, photo.linear, q), qc.darkness(name, photo.linear, q),
+        size = qc.photo_size(name, photo.linear, q)
+        qc.raise_on_errors([size], str(photo.path))
+        checks += [size, qc.saturation(name, photo.linear, q), qc.darkness(name, photo.linear, q),
                    qc.sharpness(name, photo.linear, q)]
     return checks
 

@@ -48,6 +48,9 @@ class QualityConfig:
     blur_warn: float = 0.05  # sharpness (Laplacian over gradient energy, ~1/blur px at 512 px)
     min_inliers: int = 20  # registration inliers below this
     similarity_error: float = 0.15  # structure correlation of the registered pair below this
+    swap_error: float | None = 0.3  # near/far fall-off contrast below this share of the
+    # expected one: swapped or identical photos (null: not checked)
+    min_side: int = 64  # a photo's short side below this (px) is an error
     gamma: float = 2.2  # display encoding used for the level checks
 
 
@@ -90,13 +93,70 @@ def darkness(name: str, linear: np.ndarray, q: QualityConfig) -> Check:
     return Check(f"dark_{name}", "ok", median, q.dark_warn, "ok")
 
 
+def _smooth_ratio(near: np.ndarray, far: np.ndarray) -> np.ndarray:
+    """Near over far linear luminance ``(h, w)``, at 128 px and smoothed, of a registered
+    pair ``(H, W, 3)``: the albedo divides out, the two flashes' fall-offs remain."""
+    def smooth(img: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(_gray(img, 1.0, 128), (0, 0), 4) + 1e-4
+    return smooth(near) / smooth(far)
+
+
+def photo_size(name: str, linear: np.ndarray, q: QualityConfig) -> Check:
+    """A photo too small to hold a material sample (and to register) is an error."""
+    h, w = linear.shape[:2]
+    if min(h, w) < q.min_side:
+        return Check(f"size_{name}", "error", float(min(h, w)), float(q.min_side),
+                     f"the {name} photo is only {w}x{h} px: a capture needs at least "
+                     f"{q.min_side} px on its short side (quality.min_side)")
+    return Check(f"size_{name}", "ok", float(min(h, w)), float(q.min_side), "ok")
+
+
+def identical(near: np.ndarray, far: np.ndarray, q: QualityConfig) -> Check:
+    """The same photo given twice (``quality.swap_error=null`` lets it through)."""
+    if q.swap_error is not None and near.shape == far.shape and np.array_equal(near, far):
+        return Check("identical_photos", "error", 1.0, None,
+                     "the near and far photos are the same image: give the near-field and "
+                     "the far-field shot (quality.swap_error=null to run anyway)")
+    return Check("identical_photos", "ok", 0.0, None, "ok")
+
+
+def near_far_order(near: np.ndarray, far: np.ndarray, h_near: float, h_far: float,
+                   q: QualityConfig) -> Check:
+    """Is the near photo the closer shot? On the registered pair ``(H, W, 3)`` the log
+    of near / far drops from the centre (radius < 0.3 half-widths) to the rim (> 0.8) by
+    about the flat sample's ``log((h_N / d_N^3) / (h_F / d_F^3))`` drop, since the
+    closer flash falls off faster. The value is the measured drop over that expected
+    one: about 1 (or more, with a specular highlight under the flash) for a good pair,
+    0 for two identical shots, -1 for a swapped pair; below ``q.swap_error`` is an
+    error."""
+    if q.swap_error is None:
+        return Check("near_far_order", "ok", None, None, "not checked (quality.swap_error=null)")
+    log_ratio = np.log(_smooth_ratio(near, far))
+    h, w = log_ratio.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    r2 = (2 * xs / (w - 1) - 1) ** 2 + (2 * ys / (h - 1) - 1) ** 2
+    centre, rim = r2 < 0.3**2, r2 > 0.8**2
+
+    def drop(values: np.ndarray) -> float:
+        return float(values[centre].mean() - values[rim].mean())
+
+    def falloff(height: float) -> np.ndarray:  # log of h / d^3 on the flat sample
+        return np.log(height) - 1.5 * np.log(height**2 + r2)
+
+    score = drop(log_ratio) / max(drop(falloff(h_near) - falloff(h_far)), 1e-9)
+    if score < q.swap_error:
+        return Check("near_far_order", "error", score, q.swap_error,
+                     f"the near photo does not fall off like the closer shot (near/far "
+                     f"fall-off {score:.2f} of the expected, -1 means swapped, 0 identical): "
+                     "were near and far swapped? (quality.swap_error=null to run anyway)")
+    return Check("near_far_order", "ok", score, q.swap_error, "ok")
+
+
 def highlight_offset(near: np.ndarray, far: np.ndarray, q: QualityConfig) -> Check:
     """Distance of the flash's peak from the image centre, in half-sizes, on the
     registered pair ``(H, W, 3)``: the near/far ratio divides the albedo out, leaving the
     near shot's fall-off, whose peak sits under the flash."""
-    def smooth(img: np.ndarray) -> np.ndarray:
-        return cv2.GaussianBlur(_gray(img, 1.0, 128), (0, 0), 4) + 1e-4
-    ratio = smooth(near) / smooth(far)
+    ratio = _smooth_ratio(near, far)
     y, x = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
     h, w = ratio.shape
     off = math.hypot((x - (w - 1) / 2) / (w / 2), (y - (h - 1) / 2) / (h / 2))

@@ -10,7 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nfp import app
+from nfp.errors import ConfigError
 from nfp.io import load_maps_folder, read_image, write_png
+from nfp.model import compose_config
 from nfp.render import capture
 from tests.test_plugins import write_fake_distribution, write_plugin_dir
 
@@ -185,3 +188,20 @@ def test_multirun_sweep_on_capture_distance(tmp_path):
     assert fars[0] > fars[1]  # the flash at 6 lights the sample more than at 8
     for p in runs:
         assert "far: " in (p / "config_resolved.yaml").read_text()
+
+
+def test_a_capture_distance_of_zero_is_one_line(tmp_path):
+    out = tmp_path / "out"
+    res = nfp("task=render", "capture.near=0", "capture.resolution=32", f"hydra.run.dir={out}")
+    assert_clean_failure(res, "capture.near=0 and capture.far=10", "0 < capture.near < capture.far")
+    assert not (out / "config_resolved.yaml").exists() and not (out / "near.exr").exists()
+
+
+@pytest.mark.parametrize("task", ["render", "infer", "train"])
+@pytest.mark.parametrize("distances", [["capture.near=-1"], ["capture.near=12", "capture.far=4"],
+                                       ["capture.far=2.414"]])
+def test_impossible_capture_distances_stop_every_task(task, distances, tmp_path):
+    cfg = compose_config([f"task={task}", *distances, "trainer.max_steps=1"])
+    with pytest.raises(ConfigError, match=r"0 < capture\.near < capture\.far"):
+        app.run(cfg, tmp_path / "out")
+    assert not (tmp_path / "out").exists()  # refused before anything is written

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import re
+import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -10,13 +15,16 @@ import numpy as np
 import pytest
 import torch
 
+import nfp.outputs as staged_outputs
 from nfp import app, registry
-from nfp.errors import ConfigError, NfpError
-from nfp.io import read_image
+from nfp.errors import ConfigError, InputError, NfpError
+from nfp.io import read_image, write_exr, write_png
 from nfp.model import build_model, compose_config, save_bundle
 from nfp.plugins import discover
 from nfp.registration import corner_error
+from nfp.render import capture_pair, to_ldr
 from nfp.simulate import handheld_photos
+from nfp.tasks.infer import CORE_OUTPUTS
 from tests.test_cli import assert_clean_failure, nfp
 
 discover()
@@ -67,6 +75,8 @@ def test_infer_writes_every_output(bundle, pair, tmp_path):
     assert corner_error(np.array(reg["H"]), H_true, (256, 256)) < 1.0
     saved = json.loads((out / "report.json").read_text())
     assert saved["quality"]["checks"] and saved["timings"]["total_s"] > 0
+    order = next(c for c in saved["quality"]["checks"] if c["name"] == "near_far_order")
+    assert order["level"] == "ok" and order["value"] > 0.5  # a hand-held pair is in order
     assert saved["capture"]["exposure_ratio"] == pytest.approx(1 / 8)
     assert saved["capture"]["exposure_ratio_source"].startswith("EXIF")
     gl, dx = read_image(out / "normal.png"), read_image(out / "normal_directx.png")
@@ -145,12 +155,25 @@ def bad_case(case: str, near: Path, far: Path, tmp: Path) -> tuple[Path, Path, s
         flat = np.full((480, 640, 3), 120, np.uint8)
         flat += np.random.default_rng(0).integers(0, 3, flat.shape, dtype=np.uint8)
         return near, save_rgb(tmp / "flat.png", flat), "cannot be registered"
+    if case in ("empty_jpg", "empty_tif"):
+        empty = tmp / f"empty.{case[-3:]}"
+        empty.write_bytes(b"")
+        return near, empty, f"{empty}: is empty (0 bytes)"
+    if case == "cut_exr":
+        whole = write_exr(tmp / "whole.exr", read_image(far))
+        cut = tmp / "cut.exr"
+        cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
+        return near, cut, f"{cut}: not a readable image"
+    if case == "tiny":
+        return save_rgb(tmp / "tiny.png", np.full((16, 16, 3), 128, np.uint8)), far, \
+            "the near photo is only 16x16 px"
     other = handheld_photos(material(9, "wood"), 2.414, 10.0, seed=2)
     return near, save_rgb(tmp / "other.jpg", other.far), "other.jpg"
 
 
 @pytest.mark.parametrize("case", ["missing", "truncated", "saturated", "black", "unregistrable",
-                                  "different_material"])
+                                  "different_material", "empty_jpg", "empty_tif", "cut_exr",
+                                  "tiny"])
 def test_bad_captures_fail_with_one_clear_line(case, bundle, pair, tmp_path):
     near, far, _ = pair
     n, f, needle = bad_case(case, near, far, tmp_path)
@@ -181,3 +204,147 @@ def test_unknown_checkpoint_lists_the_shipped_models(pair, tmp_path):
         infer(tmp_path / "out", f"input.near={near}", f"input.far={far}",
               "checkpoint=predictr_only")
     assert "shipped models: default, predictor_only" in str(err.value)
+
+
+class Killed(BaseException):
+    """A kill arriving mid-run (not an Exception: nothing catches it)."""
+
+
+def batch_root(tmp: Path, near: Path, far: Path, names: tuple[str, ...]) -> Path:
+    root = tmp / "pairs"
+    for name in names:
+        (root / name).mkdir(parents=True)
+        (root / name / "near.jpg").write_bytes(near.read_bytes())
+        (root / name / "far.jpg").write_bytes(far.read_bytes())
+    return root
+
+
+def test_batch_pairs_appear_whole_and_leftovers_are_redone(bundle, pair, tmp_path, monkeypatch):
+    near, far, _ = pair
+    root = batch_root(tmp_path, near, far, ("a", "b", "c"))
+    (root / "c" / "far.jpg").write_bytes(b"")
+    out = tmp_path / "out"
+    # Leftovers of runs killed mid-commit by an nfp that moved files one by one: "a" got
+    # its report.json but not its maps, "b" some maps but no report.json.
+    (out / "a").mkdir(parents=True)
+    (out / "a" / "report.json").write_text(json.dumps({"exported": []}))
+    (out / "b").mkdir()
+    (out / "b" / "diffuse.png").write_bytes(b"half")
+    # Staging folders of a killed run (its process is gone) and of an older nfp.
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    for stale in (f".staging-{gone}@{socket.gethostname()}-x1", ".staging-k2j3h4"):
+        (out / stale).mkdir()
+        (out / stale / "report.json").write_text("{}")
+    args = [f"input.dir={root}", f"checkpoint={bundle}", "infer.exporters=[]"]
+    with pytest.raises(NfpError, match="1 pair"):
+        infer(out, *args)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["done"] == ["a", "b"] and list(summary["failed"]) == ["c"]
+    assert f"{root / 'c' / 'far.jpg'}: is empty (0 bytes)" in summary["failed"]["c"]
+    for name in ("a", "b"):
+        assert all((out / name / f).is_file() for f in (*CORE_OUTPUTS, "report.json"))
+    assert (out / "a.incomplete" / "report.json").is_file()  # set aside, not deleted
+    assert (out / "b.incomplete" / "diffuse.png").read_bytes() == b"half"
+    assert not list(out.glob(".staging-*"))
+    # A kill while a pair is being moved into place leaves no part of it behind.
+    (root / "c" / "far.jpg").write_bytes(far.read_bytes())
+    real_replace = staged_outputs.os.replace
+    calls = []
+
+    def replace_then_die(src: object, dst: object) -> None:
+        if ".staging-" not in str(dst):  # a move into place, not a write into staging
+            calls.append(dst)
+            if len(calls) == 3:
+                raise Killed
+        real_replace(src, dst)
+    monkeypatch.setattr(staged_outputs.os, "replace", replace_then_die)
+    with contextlib.suppress(Killed):
+        infer(out, *args)
+    assert not (out / "c").exists() or all((out / "c" / f).is_file() for f in CORE_OUTPUTS)
+    monkeypatch.undo()
+    infer(out, *args)
+    assert all((out / "c" / f).is_file() for f in CORE_OUTPUTS)
+
+
+def test_refused_rerun_into_an_infer_folder_changes_nothing(pair, tmp_path):
+    near, far, _ = pair
+    out = tmp_path / "out"
+    (out / ".hydra").mkdir(parents=True)
+    earlier = {"report.json": "{}", "config_resolved.yaml": "earlier: run\n",
+               ".hydra/config.yaml": "earlier: run\n"}
+    for name, text in earlier.items():
+        (out / name).write_text(text)
+    # A checkpoint that does not exist: the refusal must come before the model is loaded.
+    res = nfp("task=infer", f"input.near={near}", f"input.far={far}", "checkpoint=/no/bundle",
+              f"hydra.run.dir={out}")
+    assert_clean_failure(res, f"{out / 'report.json'} already exists from an earlier run")
+    assert {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} == set(earlier) | {
+        "__main__.log"}
+    for name, text in earlier.items():
+        assert (out / name).read_text() == text, name
+    fresh = tmp_path / "fresh"  # a run that is not refused still records .hydra/
+    assert nfp("task=plugins", f"hydra.run.dir={fresh}").returncode == 0
+    assert "task=plugins" in (fresh / ".hydra" / "overrides.yaml").read_text()
+    assert all((fresh / ".hydra" / f).is_file() for f in ("config.yaml", "hydra.yaml"))
+
+
+@pytest.mark.parametrize("case, error, needle", [
+    ("dir_missing", InputError, "input.dir not found"),
+    ("dir_is_file", InputError, "input.dir is a file"),
+    ("resolution_abc", ConfigError, "infer.resolution=abc: expected a whole number"),
+    ("resolution_0", ConfigError, "infer.resolution=0: expected a whole number"),
+])
+def test_bad_infer_options_are_refused_before_anything_runs(case, error, needle, pair, tmp_path):
+    near, far, _ = pair
+    overrides = {"dir_missing": [f"input.dir={tmp_path / 'nope'}"],
+                 "dir_is_file": [f"input.dir={near}"],
+                 "resolution_abc": [f"input.near={near}", f"input.far={far}",
+                                    "infer.resolution=abc"],
+                 "resolution_0": [f"input.near={near}", f"input.far={far}",
+                                  "infer.resolution=0"]}[case]
+    out = tmp_path / "out"
+    with pytest.raises(error, match=re.escape(needle)):
+        infer(out, *overrides, "checkpoint=/no/bundle")  # refused before the model loads
+    assert not (out / "config_resolved.yaml").exists()
+
+
+@pytest.fixture(scope="module")
+def aligned(tmp_path_factory) -> tuple[Path, Path]:
+    """An ideal rendered near/far pair on one pixel grid (16-bit PNGs), as a tripod or a
+    pre-rectified data set gives it."""
+    folder = tmp_path_factory.mktemp("aligned")
+    shots = capture_pair(material(3, "leather"), 2.414, 10.0, 16.0)
+    paths = folder / "near.png", folder / "far.png"
+    for path, shot in zip(paths, shots, strict=True):
+        write_png(path, to_ldr(shot[0], 2.2), bits=16)
+    return paths
+
+
+def test_aligned_pairs_infer_and_swapped_or_identical_pairs_are_errors(bundle, aligned, tmp_path):
+    near, far = aligned
+    base = [f"checkpoint={bundle}", "infer.exporters=[]"]
+    report = infer(tmp_path / "auto", f"input.near={near}", f"input.far={far}",
+                   "registration=auto", *base)
+    assert report["registration"]["method"] == "none"
+    assert report["registration"]["H"] == np.eye(3).tolist()
+    order = next(c for c in report["quality"]["checks"] if c["name"] == "near_far_order")
+    assert order["level"] == "ok" and order["value"] > 0.7
+    with pytest.raises(InputError, match="were near and far swapped"):
+        infer(tmp_path / "swapped", f"input.near={far}", f"input.far={near}", "registration=none",
+              *base)
+    with pytest.raises(InputError, match="the near and far photos are the same image"):
+        infer(tmp_path / "twice", f"input.near={near}", f"input.far={near}", *base)
+    report = infer(tmp_path / "override", f"input.near={far}", f"input.far={near}",
+                   "registration=none", "quality.swap_error=null", *base)
+    assert (tmp_path / "override" / "report.json").is_file()
+    with pytest.raises(InputError, match="differ in size"):
+        infer(tmp_path / "sizes", f"input.near={near}", f"input.far={pair_far_of(far, tmp_path)}",
+              "registration=none", *base)
+
+
+def pair_far_of(far: Path, tmp: Path) -> Path:
+    """``far`` cut to 3/4 of its width."""
+    img = read_image(far)
+    return write_png(tmp / "narrow.png", img[:, : img.shape[1] * 3 // 4], bits=16)
+

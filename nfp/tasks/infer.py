@@ -41,7 +41,7 @@ from nfp.model import (
     read_state_dict,
     shipped_models,
 )
-from nfp.outputs import StagedOutputs
+from nfp.outputs import StagedOutputs, overwrite_error
 from nfp.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.photos import Photo, exposure_ratio, load_photo
 from nfp.registry import register
@@ -51,6 +51,11 @@ from nfp.viz import contact_sheet, robust_normalize
 
 log = logging.getLogger("nfp.infer")
 REPORT = "report.json"
+# What every finished pair holds besides report.json and its report's "exported" files.
+CORE_OUTPUTS = (*(f"{m}.{ext}" for m in ("normal", "diffuse", "roughness", "specular")
+                  for ext in ("png", "exr")), "normal_directx.png", "preview.png", "overlay.png")
+# Below this working resolution the networks' downsampling leaves nothing to see.
+MIN_RESOLUTION = 32
 # Preview lights: raking from three sides, so relief and gloss both show.
 RELIGHT = torch.tensor([[1.6, 1.2, 1.8], [-1.8, 0.4, 1.6], [0.2, -1.4, 2.2]])
 
@@ -134,9 +139,24 @@ def write_outputs(out: StagedOutputs, svbrdf: SVBRDF, pair: AlignedPair, est: Es
     report["exported"] = [str(p.relative_to(out.staging)) for p in written]
 
 
+def working_resolution(cfg: DictConfig) -> int:
+    """``infer.resolution`` as a pixel count, or a ConfigError saying what it must be."""
+    value = cfg.infer.resolution
+    try:
+        res = int(value) if not isinstance(value, bool) else -1
+    except (TypeError, ValueError):
+        res = -1
+    if res < MIN_RESOLUTION or str(res) != str(value).strip():
+        raise ConfigError(f"infer.resolution={value}: expected a whole number of pixels "
+                          f">= {MIN_RESOLUTION} (e.g. 256, 1024)")
+    return res
+
+
 def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialModel,
-               registrar: Any, cfg: DictConfig, notes: list[str]) -> dict[str, Any]:
-    """One pair end to end; outputs appear in ``out_dir`` only when all succeeded."""
+               registrar: Any, cfg: DictConfig, notes: list[str],
+               whole: bool = False) -> dict[str, Any]:
+    """One pair end to end; outputs appear in ``out_dir`` only when all succeeded
+    (``whole``: ``out_dir`` is the pair's own folder and appears in one rename)."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     gamma, q = float(cfg.capture.gamma), quality_config(cfg)
@@ -145,11 +165,14 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     checks = photo_checks(near, far, q)
     qc.raise_on_errors(checks, f"{near_path} / {far_path}")
     t = time.perf_counter()
-    resolution = int(cfg.infer.resolution)
+    resolution = working_resolution(cfg)
     pair = align(near, far, registrar, resolution, q)
     timings["register_s"] = time.perf_counter() - t
     ratio, ratio_source = exposure_ratio(near, far, float(cfg.capture.exposure_ratio))
     h_n, h_f = float(cfg.capture.near), float(cfg.capture.far)
+    order = qc.near_far_order(pair.near[0].permute(1, 2, 0).numpy(),
+                              pair.far[0].permute(1, 2, 0).numpy(), h_n, h_f, q)
+    qc.raise_on_errors([order], f"{near_path} / {far_path}")
     device = next(model.parameters(), torch.empty(0)).device
     t = time.perf_counter()
     est = estimate(model, pair.near.to(device), pair.far.to(device), h_n, h_f, ratio,
@@ -164,7 +187,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     timings["refine_s"] = time.perf_counter() - t
     expected = (h_f / h_n) ** 2 * ratio
     kl = measured_kl(pair.near, pair.far, est.relation.k_theta.cpu(), q.clip_level)
-    checks += [*pair.checks, qc.kl_consistency(kl, expected, q)]
+    checks += [*pair.checks, order, qc.kl_consistency(kl, expected, q)]
     report = {
         "inputs": {"near": _photo_facts(near), "far": _photo_facts(far)},
         **pair.report(),
@@ -180,7 +203,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
                      "python": platform.python_version()},
     }
     t = time.perf_counter()
-    with StagedOutputs(out_dir) as out:
+    with StagedOutputs(out_dir, whole=whole, last=(REPORT,)) as out:
         write_outputs(out, est.svbrdf, pair, est, cfg, report)
         report["timings"] = {**timings, "write_s": time.perf_counter() - t,
                              "total_s": time.perf_counter() - t0}
@@ -209,20 +232,47 @@ def find_pair(folder: Path) -> tuple[Path, Path]:
     return found["near"], found["far"]
 
 
+def finished(folder: Path) -> bool:
+    """``folder`` holds a whole pair result: a readable report.json and every file it
+    implies (:data:`CORE_OUTPUTS` and its ``exported`` list)."""
+    try:
+        report = json.loads((folder / REPORT).read_text())
+    except (OSError, ValueError):
+        return False
+    exported = report.get("exported", []) if isinstance(report, dict) else []
+    return all((folder / f).is_file() for f in (*CORE_OUTPUTS, *exported))
+
+
+def set_aside(folder: Path) -> Path:
+    """Rename an unfinished pair folder (left by a killed run of an older nfp) to a free
+    ``NAME.incomplete[-k]`` beside it, so the pair is redone and nothing is deleted."""
+    dest, k = folder.with_name(f"{folder.name}.incomplete"), 1
+    while dest.exists():
+        k += 1
+        dest = folder.with_name(f"{folder.name}.incomplete-{k}")
+    folder.rename(dest)
+    return dest
+
+
 def infer_batch(root: Path, out_dir: Path, model: MaterialModel, registrar: Any,
                 cfg: DictConfig, notes: list[str]) -> dict[str, Any]:
+    """Every pair folder of ``root`` into ``out_dir/<name>/``, each appearing whole (staged
+    beside it, then renamed): a finished one is skipped, an unfinished leftover set aside."""
     items = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
     if not items:
         raise InputError(root, "holds no sub-folders (one per near/far pair)")
     summary: dict[str, Any] = {"done": [], "skipped": [], "failed": {}}
     for item in tqdm(items, desc="infer", unit="pair"):
         dest = out_dir / item.name
-        if (dest / REPORT).is_file():
+        if finished(dest):
             summary["skipped"].append(item.name)
             continue
+        if dest.exists():
+            log.warning("%s: unfinished result of an earlier run set aside as %s", item.name,
+                        set_aside(dest).name)
         try:
             near, far = find_pair(item)
-            infer_pair(near, far, dest, model, registrar, cfg, notes)
+            infer_pair(near, far, dest, model, registrar, cfg, notes, whole=True)
             summary["done"].append(item.name)
         except NfpError as e:
             summary["failed"][item.name] = str(e)
@@ -235,15 +285,41 @@ def infer_batch(root: Path, out_dir: Path, model: MaterialModel, registrar: Any,
     return summary
 
 
-@register("task", "infer")
-def infer_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
-    """``input.near`` + ``input.far``, or ``input.dir`` (a folder of pair folders)."""
+def single_pair(cfg: DictConfig) -> bool:
+    """Whether ``cfg`` names one pair (else a batch folder); a ConfigError when neither
+    or both are given."""
     single = bool(cfg.input.near or cfg.input.far)
     if single == bool(cfg.input.dir):
         raise ConfigError("task=infer needs input.near=FILE input.far=FILE, or input.dir=DIR "
                           "(a folder with one sub-folder per pair), not both")
     if single and not (cfg.input.near and cfg.input.far):
         raise ConfigError("task=infer needs both input.near and input.far")
+    return single
+
+
+def infer_preflight(cfg: DictConfig, out_dir: Path) -> None:
+    """What can be refused before the run folder is touched or a model loaded: the
+    options, the batch folder, and a single-pair run into a folder that already holds
+    an earlier result (a batch re-run into its folder resumes instead)."""
+    single = single_pair(cfg)
+    working_resolution(cfg)
+    if single:
+        earlier = [out_dir / n for n in (REPORT, *CORE_OUTPUTS) if (out_dir / n).exists()]
+        if earlier:
+            raise overwrite_error(earlier[0], len(earlier) - 1)
+        return
+    root = Path(cfg.input.dir).expanduser()
+    if not root.exists():
+        raise InputError(root, "input.dir not found (a folder with one sub-folder per pair)")
+    if not root.is_dir():
+        raise InputError(root, "input.dir is a file; expected a folder with one sub-folder "
+                         "per pair (for one pair use input.near=... input.far=...)")
+
+
+@register("task", "infer")
+def infer_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
+    """``input.near`` + ``input.far``, or ``input.dir`` (a folder of pair folders)."""
+    single = single_pair(cfg)
     model = load_infer_model(cfg)
     notes = check_distances(model, cfg)
     registrar = registry.build("registration", cfg.registration)
@@ -267,3 +343,6 @@ def infer_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         raise NfpError(f"{len(summary['failed'])} pair(s) failed: "
                        + "; ".join(f"{k}: {v}" for k, v in summary["failed"].items()))
     return summary
+
+
+infer_task.preflight = infer_preflight  # type: ignore[attr-defined]  (nfp.app.run calls it)
