@@ -32,6 +32,7 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from nfp import plugins, registry
+from nfp.bank import MaterialBank
 from nfp.errors import ConfigError, InputError
 from nfp.io import load_deschaintre
 from nfp.render import colocated
@@ -109,6 +110,7 @@ class FolderSource:
             raise InputError(self.root, f"holds no files for part={part} "
                                         f"(test_every={test_every}, {len(files)} files)")
         self.albedo_gamma = albedo_gamma
+        self._cache: dict[Path, SVBRDF] = {}
 
     def __len__(self) -> int:
         return len(self.files)
@@ -122,7 +124,10 @@ class FolderSource:
         the centre crop (the test protocol) otherwise. The files are stationary textures
         at the test's pixel scale, so where the crop sits in its sample (``window``) does
         not change which part of the file is taken."""
-        m = load_deschaintre(self.files[index % len(self.files)], self.albedo_gamma)
+        path = self.files[index % len(self.files)]
+        if path not in self._cache:  # decoding a PNG costs more than the crop it gives
+            self._cache[path] = load_deschaintre(path, self.albedo_gamma)
+        m = self._cache[path]
         h, w = m.resolution
         if min(h, w) < resolution:
             raise InputError(self.files[index % len(self.files)],
@@ -135,12 +140,20 @@ class FolderSource:
 
 
 class ProceduralSource:
-    """A ``material`` plugin as a source (its index is the sample index)."""
+    """A ``material`` plugin as a source (its index is the sample index).
 
-    def __init__(self, spec: dict[str, Any]) -> None:
+    Args:
+        spec: the material plugin config.
+        bank: > 0: serve materials of ``bank_size`` px from a :class:`~nfp.bank.MaterialBank`
+            of this many materials (index ``i`` is material ``i mod bank``), generated once.
+    """
+
+    def __init__(self, spec: dict[str, Any], bank: int = 0, bank_size: int = 0,
+                 bank_workers: int = 2) -> None:
         plugins.discover()
         self.material = registry.build("material", spec)
         self.label = f"{spec.get('name')} (seed {spec.get('seed')})"
+        self.bank = MaterialBank(spec, bank_size, bank, bank_workers) if bank > 0 else None
 
     def describe(self, index: int) -> str:
         return f"{self.label} #{index}"
@@ -149,13 +162,18 @@ class ProceduralSource:
             window: tuple[int, int, int] | None = None) -> SVBRDF:
         """Material ``index``; with ``window`` = (top, left, size), its crop at (top, left)
         of the material generated at ``size`` (the texture scale of a whole sample)."""
-        if window is None or window[2] == resolution:
+        top, left, size = window if window is not None else (0, 0, resolution)
+        if self.bank is not None and size == self.bank.size:
+            return self.bank.get(index, top, left, resolution)
+        if size == resolution:
             return self.material(index, resolution)
-        top, left, size = window
         return self.material(index, size).crop(top, left, resolution)
 
 
-def build_source(spec: dict[str, Any], albedo_gamma: float) -> ProceduralSource | FolderSource:
+def build_source(spec: dict[str, Any], albedo_gamma: float, bank: int = 0, bank_size: int = 0,
+                 bank_workers: int = 2) -> ProceduralSource | FolderSource:
+    """A data source from its config; ``bank`` > 0 banks a procedural source
+    (:class:`ProceduralSource`)."""
     spec = dict(spec)
     kind = spec.pop("kind", None)
     spec.pop("weight", None)
@@ -165,7 +183,7 @@ def build_source(spec: dict[str, Any], albedo_gamma: float) -> ProceduralSource 
         return FolderSource(spec["root"], albedo_gamma, spec.get("part", "all"),
                             int(spec.get("test_every", 4)))
     if kind == "material":
-        return ProceduralSource(spec)
+        return ProceduralSource(spec, bank, bank_size, bank_workers)
     raise ConfigError(f"data source kind must be 'material' or 'folder', got '{kind}'")
 
 
@@ -232,15 +250,22 @@ class MaterialDataset(Dataset):
 
     def __init__(self, sources: list[tuple[Any, float]], spec: SampleSpec, noise: Any,
                  resolution: int, seed: int, length: int, fixed: bool = False,
-                 sample_size: int = 0) -> None:
+                 sample_size: int = 0, clean_fraction: float = 0.0,
+                 curriculum: list[tuple[int, int]] | None = None) -> None:
         if not sources:
             raise ConfigError("data.sources is empty")
         self.sources, self.spec, self.noise = sources, spec, noise
         self.resolution, self.seed, self.length, self.fixed = resolution, seed, length, fixed
-        if 0 < sample_size < resolution:
+        if not 0.0 <= clean_fraction <= 1.0:
+            raise ConfigError(f"data.clean_fraction must be in [0, 1], got {clean_fraction}")
+        self.clean_fraction = clean_fraction
+        # (first sample index, crop size) pairs, ascending; the first starts at 0.
+        self.curriculum = sorted(curriculum or [(0, resolution)])
+        sizes = [size for _, size in self.curriculum]
+        if 0 < sample_size < max(sizes):
             raise ConfigError(f"data.sample_size={sample_size} is smaller than the crops "
-                              f"(data.resolution={resolution})")
-        self.sample_size = max(sample_size, resolution)
+                              f"({max(sizes)} px)")
+        self.sample_size = max(sample_size, *sizes)
         weights = torch.tensor([w for _, w in sources], dtype=torch.float64)
         if (weights < 0).any() or weights.sum() <= 0:
             raise ConfigError(f"data source weights must be >= 0 and not all 0, got "
@@ -259,9 +284,13 @@ class MaterialDataset(Dataset):
     def describe(self, index: int) -> str:
         return self._pick(index)[0].describe(index)
 
+    def crop_size(self, index: int) -> int:
+        """The crop size of sample ``index`` under the curriculum."""
+        return [size for start, size in self.curriculum if start <= index][-1]
+
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         source, gen = self._pick(index)
-        res, size = self.resolution, self.sample_size
+        res, size = self.crop_size(index), self.sample_size
         if self.fixed:
             top = left = (size - res) // 2
         else:
@@ -272,6 +301,10 @@ class MaterialDataset(Dataset):
             m = augment(m, gen)
         crop = torch.tensor([[top, left, size, size]])
         sample = make_sample(m, self.spec, self.noise, gen, crop)
+        # Clean captures among the "noisy" ones teach the denoiser to leave them clean
+        # (drawn only when asked for, so earlier runs keep their random streams).
+        if self.clean_fraction > 0 and float(torch.rand(1, generator=gen)) < self.clean_fraction:
+            sample["noisy_near"], sample["noisy_far"] = sample["near"], sample["far"]
         sample["index"] = torch.tensor(index)
         return sample
 
@@ -314,16 +347,44 @@ def dataset(cfg: DictConfig, split: str, resolution: int, length: int | None = N
     plugins.discover()
     d = cfg.data
     key = "sources" if split == "train" else "eval_sources"
-    sources = [(build_source(s, float(cfg.albedo_gamma)), float(s.get("weight", 1.0)))
+    # Only training banks its procedural sources: evaluation sets are small and fixed.
+    bank = int(d.get("bank") or 0) if split == "train" else 0
+    bank_size = int(d.get("sample_size") or resolution)
+    sources = [(build_source(s, float(cfg.albedo_gamma), bank, bank_size,
+                             int(d.get("bank_workers", 2))), float(s.get("weight", 1.0)))
                for s in OmegaConf.to_container(d[key], resolve=True)]
     seed = {"train": d.seed, "val": d.val_seed, "test": d.test_seed}[split]
     if length is None:
         size = d.val_size if split == "val" else d.test_size
         length = int(size) if size else len(sources[0][0])
     sample_size = 0 if split == "test" else int(d.get("sample_size") or 0)
+    train = split == "train"
     return MaterialDataset(sources, sample_spec(cfg), registry.build("noise", cfg.noise),
-                           resolution, int(seed), length, fixed=split != "train",
-                           sample_size=sample_size)
+                           resolution, int(seed), length, fixed=not train,
+                           sample_size=sample_size,
+                           clean_fraction=float(d.get("clean_fraction") or 0) if train else 0.0,
+                           curriculum=curriculum(d.get("curriculum"), resolution, length,
+                                                 int(d.batch_size)) if train else None)
+
+
+def curriculum(spec: Any, resolution: int, length: int, batch_size: int
+               ) -> list[tuple[int, int]]:
+    """``data.curriculum`` ``[[fraction of training, crop px], ...]`` (e.g. ``[[0.7, 128]]``)
+    as (first sample index, crop px) pairs; starts are whole batches, so a batch has one
+    size."""
+    steps = max(1, length // max(1, batch_size))
+    out = [(0, resolution)]
+    try:
+        pairs = sorted((float(f), int(v)) for f, v in list(spec or []))
+    except (TypeError, ValueError):
+        raise ConfigError(f"data.curriculum must be [[fraction, crop px], ...], got {spec}"
+                          ) from None
+    for frac, size in pairs:
+        if not 0.0 <= frac < 1.0 or size < 1:
+            raise ConfigError(f"data.curriculum maps fractions in [0, 1) to crop sizes, got "
+                              f"[{frac}, {size}]")
+        out.append((round(frac * steps) * batch_size, size))
+    return out
 
 
 class NfpDataModule(L.LightningDataModule):

@@ -68,6 +68,20 @@ def rendering_loss(pred: Tensor, target: Tensor, n_views: int, gen: torch.Genera
     return loss / n_views
 
 
+def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
+    """Mean 1 - cos of the angle between estimated and true normals.
+
+    Network-space L1 on (n_x, n_y, n_z) is small for small bumps (a 10 deg tilt moves n_x
+    by 0.17 and n_z by 0.015); the angle sees them in proportion (CONVENTIONS section 6
+    scores normals by angle too).
+
+    Args:
+        pred, target: network-space SVBRDFs ``(B, 10, H, W)``.
+    """
+    cos = F.cosine_similarity(pred[:, 0:3], target[:, 0:3], dim=1, eps=1e-6)
+    return (1 - cos).mean()
+
+
 def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor]) -> Tensor:
     """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones."""
     return F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
@@ -83,16 +97,24 @@ class NfpModule(L.LightningModule):
         render_weight, render_views: rendering-loss weight and views (joint stage).
         denoise_weight: joint stage: weight of the denoiser's L1 to the clean captures,
             which keeps its output an image (0: the maps' losses alone steer it).
+        normal_weight: predictor and joint stages: weight of :func:`normal_angle_loss`.
+        stage1_render_weight: predictor stage: weight of the rendering loss (the paper
+            uses it in the joint stage only).
+        ema: decay of an exponential moving average of the trained weights (0: none);
+            validation and the exported bundle use the average.
         grid_dir: where validation image grids are written.
     """
 
     def __init__(self, model: MaterialModel, stage: str, lr: float, lr_min: float,
                  max_steps: int, render_weight: float = 1.0, render_views: int = 3,
-                 denoise_weight: float = 0.0, grid_dir: str | None = None,
-                 seed: int = 0) -> None:
+                 denoise_weight: float = 0.0, normal_weight: float = 0.0,
+                 stage1_render_weight: float = 0.0, ema: float = 0.0,
+                 grid_dir: str | None = None, seed: int = 0) -> None:
         super().__init__()
         if stage not in STAGES:
             raise ConfigError(f"stage must be one of {', '.join(STAGES)}, got '{stage}'")
+        if not 0.0 <= ema < 1.0:
+            raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
         self.save_hyperparameters(ignore=["model"])
         self.model = model
         self._render_gen = torch.Generator().manual_seed(seed)
@@ -101,6 +123,45 @@ class NfpModule(L.LightningModule):
         trainable = {id(p) for p in self.trainable()}
         for p in self.model.parameters():
             p.requires_grad_(id(p) in trainable)
+        self._ema: list[Tensor] = [p.detach().clone() for p in self.trainable()] if ema else []
+        self._live: list[Tensor] = []  # the live weights while the average is swapped in
+
+    # ---- EMA ---------------------------------------------------------------------------
+    def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
+        if self._ema:
+            with torch.no_grad():
+                params = self.trainable()
+                for avg, p in zip(self._ema, params, strict=True):
+                    avg.lerp_(p.detach().to(avg.device), 1 - self.hparams.ema)
+
+    def swap_ema(self) -> None:
+        """Exchange the live weights and their average (a second call swaps back)."""
+        if not self._ema:
+            return
+        with torch.no_grad():
+            for avg, p in zip(self._ema, self.trainable(), strict=True):
+                live = p.detach().clone()
+                p.copy_(avg)
+                avg.copy_(live)
+
+    def on_validation_epoch_start(self) -> None:
+        if not self.trainer.sanity_checking:
+            self.swap_ema()
+
+    def on_validation_epoch_end(self) -> None:
+        if not self.trainer.sanity_checking:
+            self.swap_ema()
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self._ema:
+            checkpoint["ema"] = [t.cpu() for t in self._ema]
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self._ema and "ema" in checkpoint:
+            self._ema = [t.to(self._ema[0].device) for t in checkpoint["ema"]]
+
+    def on_fit_start(self) -> None:
+        self._ema = [t.to(self.device) for t in self._ema]
 
     # ---- optimisation ----------------------------------------------------------------
     def trainable(self) -> list[torch.nn.Parameter]:
@@ -130,11 +191,17 @@ class NfpModule(L.LightningModule):
             out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
         loss = F.l1_loss(out.svbrdf, batch["maps"])
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
-        if stage == "joint" and self.hparams.render_weight > 0:
+        if self.hparams.normal_weight > 0:
+            nl = normal_angle_loss(out.svbrdf, batch["maps"])
+            extras["normal_loss"] = nl
+            loss = loss + self.hparams.normal_weight * nl
+        render_weight = (self.hparams.render_weight if stage == "joint"
+                         else self.hparams.stage1_render_weight)
+        if render_weight > 0:
             rl = rendering_loss(out.svbrdf, batch["maps"], self.hparams.render_views,
                                 self._render_gen)
             extras["render_loss"] = rl
-            loss = loss + self.hparams.render_weight * rl
+            loss = loss + render_weight * rl
         if stage == "joint" and self.hparams.denoise_weight > 0:
             dl = denoise_loss(out.near, out.far, batch)
             extras["denoise_loss"] = dl
@@ -144,7 +211,7 @@ class NfpModule(L.LightningModule):
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         loss, extras = self._forward(batch)
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["maps"]))
-        for key in ("render_loss", "denoise_loss"):
+        for key in ("render_loss", "denoise_loss", "normal_loss"):
             if key in extras:
                 self.log(f"train/{key}", extras[key], batch_size=len(batch["maps"]))
         return loss

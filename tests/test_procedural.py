@@ -178,3 +178,14 @@ def test_tile_layout_joints() -> None:
     assert float(lay.inside.max()) == pytest.approx(0.225, abs=0.01)
     row = round((1 - 0.5) / 2 * 127)
     assert float(lay.inside[row].max()) < 0.01
+
+
+def test_fine_relief_kinds_are_opt_in_and_bumpy():
+    extra = sys.modules[Procedural.__module__].EXTRA_KINDS
+    default = build("material", {"name": "procedural", "seed": 0})
+    assert not {default.describe(i)[0] for i in range(200)} & set(extra)
+    for kind in extra:
+        m = build("material", {"name": "procedural", "seed": 1, "kinds": [kind]})
+        tilt = sum(float(torch.rad2deg(torch.acos(m(i, 128).n[:, 2].clamp(-1, 1))).mean())
+                   for i in range(6)) / 6
+        assert 3 < tilt < 25, kind  # fine relief: visible, not a spiky field

@@ -12,12 +12,14 @@ import pytest
 import torch
 
 from nfp import app
-from nfp.errors import InputError
+from nfp.errors import ConfigError, InputError
 from nfp.model import compose_config, load_bundle
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = ["model.width=4", "data.resolution=16", "data.batch_size=2", "data.val_size=2",
-        "trainer.enable_progress_bar=false", "trainer.accelerator=cpu"]
+# Samples of 32 px (not the default 256 px) for 16-px crops: the materials are generated
+# per sample, and at 256 px that costs more than the tiny step.
+TINY = ["model.width=4", "data.resolution=16", "data.sample_size=32", "data.batch_size=2",
+        "data.val_size=2", "trainer.enable_progress_bar=false", "trainer.accelerator=cpu"]
 
 
 def train(tmp: Path, stage: str, steps: int, *extra: str) -> dict:
@@ -80,6 +82,51 @@ def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
         train(tmp_path, "predictor", 2, "train.resume=true")
 
 
+def test_training_into_a_run_folder_is_refused(tmp_path):
+    train(tmp_path, "predictor", 2)
+    before = {p: p.read_bytes() for p in (tmp_path / "bundle").iterdir()}
+    with pytest.raises(ConfigError, match="holds a finished training run"):
+        train(tmp_path, "predictor", 1)
+    assert {p: p.read_bytes() for p in (tmp_path / "bundle").iterdir()} == before
+    (tmp_path / "train_summary.json").unlink()  # as an interrupted run leaves it
+    with pytest.raises(ConfigError, match=r"add train\.resume=true"):
+        train(tmp_path, "predictor", 1)
+
+
+def test_every_run_ends_validated(tmp_path):
+    train(tmp_path, "predictor", 3, "train.val_every=2")
+    assert (tmp_path / "val" / "val_step0000003.png").is_file()
+
+
+def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
+    import signal
+    import time
+
+    run = [sys.executable, "-m", "nfp", "task=train", "stage=predictor",
+           "train.steps.predictor=60", "train.val_every=60", "train.ckpt_every=5",
+           "trainer.log_every_n_steps=1", *TINY,
+           f"hydra.run.dir={tmp_path}"]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen(run, env=env, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while not list((tmp_path / "checkpoints").glob("step*.ckpt")) and time.time() < deadline:
+        time.sleep(0.1)  # the first periodic checkpoint: steps 1-4 are logged
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "train.resume=true" in err
+    step = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=False)["global_step"]
+    assert 5 <= step < 60 and not (tmp_path / "train_summary.json").exists()
+    rows = (tmp_path / "logs" / "metrics.csv").read_text().splitlines()
+    res = subprocess.run([*run, "train.resume=true"], env=env, cwd=REPO, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads((tmp_path / "train_summary.json").read_text())["steps"] == 60
+    after = (tmp_path / "logs" / "metrics.csv").read_text().splitlines()
+    assert len(rows) > 1 and after[: len(rows)] == rows and len(after) > len(rows)  # kept
+
+
 def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     res = subprocess.run(
@@ -117,3 +164,39 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
     want = 2.5 * l1
     assert float(want) > 0 and "denoise_loss" in extras[2.5] and "denoise_loss" not in extras[0.0]
     torch.testing.assert_close(losses[2.5] - losses[0.0], want)
+
+
+def test_normal_angle_loss_is_one_minus_the_cosine():
+    from nfp.training import normal_angle_loss
+
+    maps = torch.zeros(1, 10, 4, 4)
+    maps[:, 2] = 1  # flat
+    tilted = maps.clone()
+    theta = torch.tensor(0.3)
+    tilted[:, 0], tilted[:, 2] = torch.sin(theta), torch.cos(theta)
+    assert float(normal_angle_loss(maps, maps)) == pytest.approx(0, abs=1e-6)
+    assert float(normal_angle_loss(tilted, maps)) == pytest.approx(1 - float(torch.cos(theta)))
+
+
+def test_ema_weights_are_validated_and_exported(tmp_path):
+    """With train.ema the bundle holds the average: between the initial and the final live
+    weights, not equal to the live ones."""
+    facts = train(tmp_path / "ema", "predictor", 4, "train.ema=0.5")
+    live = torch.load(tmp_path / "ema" / "checkpoints" / "last.ckpt", weights_only=False)
+    assert facts["steps"] == 4 and "ema" in live
+    exported = load_bundle(tmp_path / "ema" / "bundle").predictor.state_dict()
+    key = next(k for k in exported if k.endswith("weight"))
+    state = {k.removeprefix("model.predictor."): v for k, v in live["state_dict"].items()}
+    assert not torch.equal(exported[key], state[key])
+
+
+def test_clean_fraction_and_curriculum(tmp_path):
+    from nfp.data import dataset
+
+    cfg = compose_config(["data.clean_fraction=1.0", "data.curriculum=[[0.5,32]]", *TINY])
+    ds = dataset(cfg, "train", 16, length=8)  # 4 steps of 2: the last two at 32 px
+    sizes = [ds[i]["near"].shape[-1] for i in range(8)]
+    assert sizes == [16, 16, 16, 16, 32, 32, 32, 32]
+    assert all(torch.equal(ds[i]["noisy_far"], ds[i]["far"]) for i in range(8))
+    noisy = dataset(compose_config(TINY), "train", 16, length=2)
+    assert not torch.equal(noisy[0]["noisy_far"], noisy[0]["far"])

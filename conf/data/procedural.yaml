@@ -15,6 +15,12 @@ resolution: ${capture.resolution}  # training/validation crop size in pixels
 sample_size: ${capture.resolution}
 batch_size: 8
 num_workers: 0
+# > 0: training's procedural sources come from a bank of this many materials of
+# data.sample_size px, generated once and cached on disk (nfp/bank.py; $NFP_CACHE/banks).
+bank: 0
+bank_workers: 2  # processes that build a missing bank
+clean_fraction: 0.0  # fraction of training samples whose "hand-held" captures are ideal
+curriculum: []  # crop px by training progress, e.g. [[0.6, 128], [0.9, 256]] (data.resolution before)
 inputs: near_far  # near_far | near_near | far_far (Sec. 5.2.1)
 second_offset: 0.5  # x of the second shot in the single-distance input modes
 quantize_bits: 8  # LDR captures are 8-bit (0 keeps floats)

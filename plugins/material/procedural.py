@@ -320,6 +320,49 @@ def _flagstone(cv: _Canvas) -> _Surface:
                     joint_rough=tx.rand(g, 0.85, 0.93))
 
 
+def _fabric(cv: _Canvas) -> _Surface:
+    """Woven fabric: over/under threads of two colours, with fibre fuzz (fine relief)."""
+    g = cv.gen
+    x, y = tx.rotate(cv.x, cv.y, tx.rand(g, 0.0, math.pi))
+    freq = tx.rand(g, 25.0, 70.0) * math.pi  # threads per half-width times pi
+    wx, wy = torch.sin(freq * x), torch.sin(freq * y)
+    # Plain weave: warp threads lie on top where the weft dips, and the other way round.
+    warp = (0.5 + 0.5 * torch.cos(freq * y)) * (wx > 0).float()
+    weft = (0.5 + 0.5 * torch.cos(freq * x)) * (wx <= 0).float()
+    thread = torch.maximum(warp * (0.6 + 0.4 * wy.abs()), weft * (0.6 + 0.4 * wy.abs()))
+    fuzz = tx.fbm(cv.x, cv.y, 160, g, 2)
+    first, second = tx.palette_color(g, "leather", 0.3), tx.palette_color(g, "stone", 0.3)
+    is_warp = (warp > weft).float()
+    color = (first.view(3, 1, 1) * is_warp + second.view(3, 1, 1) * (1 - is_warp))
+    return _Surface(
+        height=(0.4 + 0.6 * thread) * (math.pi / freq) * tx.rand(g, 0.15, 0.35)
+        + 0.0002 * fuzz,
+        albedo=color * (0.5 + 0.5 * thread) * (1 + 0.1 * fuzz),
+        roughness=tx.rand(g, 0.55, 0.85) + 0.1 * (1 - thread),
+        specular=0.5 + 0.5 * thread,
+    )
+
+
+def _pitted(cv: _Canvas) -> _Surface:
+    """Foam, pumice or pitted stone and cast metal: dense small round pits in a rough,
+    gently undulating body."""
+    g = cv.gen
+    pits = tx.voronoi(cv.x, cv.y, tx.randint(g, 30, 90), g)
+    depth = tx.rand(g, 0.1, 0.25) * pits.size
+    # A spherical cap per cell whose radius is a random fraction of the cell.
+    radius = tx.per_id(pits.ids, pits.count, g, 0.25, 0.6) * pits.size
+    cap = (1 - (pits.f1 / radius) ** 2).clamp_min(0)
+    undulation = tx.fbm(cv.x, cv.y, 4, g, 4)
+    grain = tx.fbm(cv.x, cv.y, 96, g, 3)
+    color = tx.palette_color(g, "stone", 0.2).view(3, 1, 1)
+    return _Surface(
+        height=-depth * cap + 0.006 * undulation + 0.0005 * grain,
+        albedo=color * (0.85 - 0.35 * cap) * (1 + 0.1 * grain),
+        roughness=tx.rand(g, 0.45, 0.8) + 0.1 * cap + 0.05 * grain,
+        specular=0.9 - 0.3 * cap,
+    )
+
+
 @dataclass(frozen=True)
 class _Kind:
     """A material kind and its weights in dielectric and in metallic draws (0 = never)."""
@@ -346,6 +389,14 @@ _KINDS: dict[str, _Kind] = {
     "flagstone": _Kind(_flagstone, 1.0, 0.0),
 }
 KINDS: tuple[str, ...] = tuple(_KINDS)
+# Fine-relief kinds, drawn only when named in ``kinds`` (adding them to the default draw
+# would change every seeded test set): the small bumps real samples have.
+_EXTRA_KINDS: dict[str, _Kind] = {
+    "fabric": _Kind(_fabric, 1.0, 0.0),
+    "pitted": _Kind(_pitted, 1.0, 0.5),
+}
+_KINDS.update(_EXTRA_KINDS)
+EXTRA_KINDS: tuple[str, ...] = tuple(_EXTRA_KINDS)
 
 
 def _shade(surf: _Surface, metal: Tensor | None, gen: torch.Generator,
@@ -374,7 +425,7 @@ class ProceduralMaterial:
 
     Args:
         seed: base seed; material ``index`` uses ``seed * 1_000_003 + index``.
-        kinds: kinds to draw from (``KINDS``), ``None`` for all.
+        kinds: kinds to draw from (``KINDS`` and ``EXTRA_KINDS``), ``None`` for ``KINDS``.
         metallic_fraction: probability that a material is metallic. Metal kinds are
             always metallic, tiles and leather either, the others never; when none of
             ``kinds`` fits the drawn choice, the kinds decide.
@@ -386,7 +437,7 @@ class ProceduralMaterial:
         unknown = [k for k in names if k not in _KINDS]
         if unknown or not names:
             raise ConfigError(f"material=procedural: unknown kinds {unknown or names}; "
-                              f"known kinds: {', '.join(KINDS)}")
+                              f"known kinds: {', '.join(KINDS + EXTRA_KINDS)}")
         if not 0.0 <= metallic_fraction <= 1.0:
             raise ConfigError(f"material=procedural: metallic_fraction must be in [0, 1], "
                               f"got {metallic_fraction}")

@@ -1,0 +1,41 @@
+"""The material bank: generated once, reused, rebuilt when its inputs change."""
+
+from __future__ import annotations
+
+import torch
+
+from nfp import registry
+from nfp.bank import MaterialBank
+from nfp.plugins import discover
+
+discover()
+SPEC = {"name": "procedural", "seed": 3}
+
+
+def test_bank_holds_the_sources_materials_and_is_reused(tmp_path):
+    bank = MaterialBank(SPEC, 32, 3, workers=0, folder=tmp_path)
+    direct = registry.build("material", SPEC)
+    for i in range(3):
+        want = direct(i, 32).to_network()
+        got = bank.get(i).to_network()
+        torch.testing.assert_close(got, want, atol=2e-3, rtol=0)  # float16 storage
+    crop = bank.get(4, 8, 4, 16)  # index 4 is material 1 (mod 3), a window of it
+    torch.testing.assert_close(crop.d, bank.get(1).d[..., 8:24, 4:20])
+    stamp = bank.path.stat().st_mtime_ns
+    assert MaterialBank(SPEC, 32, 3, workers=0, folder=tmp_path).path.stat().st_mtime_ns \
+        == stamp  # loaded, not rebuilt
+    other = MaterialBank({**SPEC, "seed": 4}, 32, 3, workers=0, folder=tmp_path)
+    assert other.path != bank.path and len(list(tmp_path.glob("*.npy"))) == 2
+    assert not list(tmp_path.glob(".*tmp*"))  # no half-written files left
+
+
+def test_banked_training_samples_are_crops_of_the_bank(tmp_path, monkeypatch):
+    from nfp.data import dataset
+    from nfp.model import compose_config
+
+    monkeypatch.setenv("NFP_CACHE", str(tmp_path))
+    cfg = compose_config(["data.bank=2", "data.bank_workers=0", "data.sample_size=32",
+                          "data.resolution=16"])
+    ds = dataset(cfg, "train", 16, length=4)
+    assert list((tmp_path / "banks").glob("procedural-32px-2-*.npy"))
+    assert ds[0]["maps"].shape == (10, 16, 16)
