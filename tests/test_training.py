@@ -200,3 +200,19 @@ def test_clean_fraction_and_curriculum(tmp_path):
     assert all(torch.equal(ds[i]["noisy_far"], ds[i]["far"]) for i in range(8))
     noisy = dataset(compose_config(TINY), "train", 16, length=2)
     assert not torch.equal(noisy[0]["noisy_far"], noisy[0]["far"])
+
+
+def test_gpu_recipe_runs_at_toy_scale_on_cpu(tmp_path, monkeypatch, shared_dir):
+    """+experiment=gpu_default as the device machine runs it, shrunk to two CPU steps:
+    it starts from the shipped default and leaves a loadable bundle."""
+    monkeypatch.setenv("NFP_CACHE", str(tmp_path / "cache"))
+    cfg = compose_config([
+        "task=train", "+experiment=gpu_default", "device=cpu", "trainer.accelerator=cpu",
+        "trainer.precision=32-true", "data.batch_size=2", "data.resolution=32",
+        "data.sample_size=32", "data.bank=4", "data.bank_workers=0", "data.num_workers=0",
+        "data.val_size=2", "train.steps.joint=2", "trainer.enable_progress_bar=false",
+        f"data.root={shared_dir / 'data' / 'deschaintre2018'}"])
+    facts = app.run(cfg, tmp_path / "run")
+    assert facts["steps"] == 2
+    assert facts["initialised_from"] == ["denoiser <- default", "predictor <- default"]
+    assert load_bundle(tmp_path / "run" / "bundle").capture["near"] == pytest.approx(2.414)

@@ -17,10 +17,12 @@ tiled:  # tiled model=small inference; s/Mpx against the smallest size
   warmup: 1  # untimed runs per size
 renderer:  # capture_pair throughput, without and with gradients
   sizes: [256, 1024]  # px per side
-training:  # training_step + backward + optimiser step, model=small
+training:  # data preparation and training_step + backward + optimiser step, model=small
   stages: [denoiser, predictor, joint]  # the stages timed
   batch: 8  # samples per step
-  resolution: 256  # crop size, px
+  resolution: 64  # crop size, px
+  sample_size: 256  # crops are windows of samples this wide (the training recipe's)
+  bank: 64  # materials of the bank measured against per-sample generation (0: no bank)
 optim:  # the optim baseline's time per material vs model=small's estimate
   resolution: 256  # px per side
   iterations: null  # null: the plugin's default

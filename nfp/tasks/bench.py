@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from torch import Tensor
 from torch.utils.data import default_collate
 
 from nfp import refinement, registry
@@ -271,12 +272,27 @@ def renderer_section(b: Bench) -> Section:
 
 
 def training_section(b: Bench) -> Section:
-    """Optimisation steps per second of each stage (data preparation excluded)."""
+    """Training throughput per stage: the optimisation step on a prepared batch, the data
+    preparation of a batch (materials generated per sample, as before the bank, and from a
+    material bank), and crops per second end to end (data + step, one process)."""
     t_opts = b.opts.training
     batch_size, size = int(t_opts.batch), int(t_opts.resolution)
-    items = dataset(b.cfg, "train", size, batch_size)
-    batch = {k: v.to(b.device) for k, v in
-             default_collate([items[i] for i in range(batch_size)]).items()}
+    sample_size = int(t_opts.get("sample_size") or size)
+    cfg = OmegaConf.merge(b.cfg, {"data": {"sample_size": sample_size}})
+    sources = {"generated": dataset(cfg, "train", size, 10**6)}
+    if int(t_opts.get("bank") or 0):
+        sources["bank"] = dataset(OmegaConf.merge(cfg, {"data": {"bank": int(t_opts.bank)}}),
+                                  "train", size, 10**6)
+    data_s, batch = {}, None
+    for name, ds in sources.items():
+        counter = iter(range(10**6))
+
+        def prepare(d: Any = ds, c: Any = counter) -> dict[str, Tensor]:
+            return default_collate([d[next(c)] for _ in range(batch_size)])
+
+        data_s[name] = b.time("training", f"data: {batch_size} x {size} px crops of "
+                              f"{sample_size} px samples, {name}", prepare).median_s
+        batch = batch or {k: v.to(b.device) for k, v in prepare().items()}
     model = architecture("small", b.overrides).to(b.device)
     rows = []
     with tempfile.TemporaryDirectory() as grid_dir, warnings.catch_warnings():
@@ -299,14 +315,24 @@ def training_section(b: Bench) -> Section:
 
             t = b.time("training", f"stage={stage}, batch {batch_size} x {size} px",
                        iteration)
-            rows.append({"stage": str(stage), "batch": batch_size, "size": size,
-                         "median_s": t.median_s, "times_s": t.times_s,
-                         "it_per_s": 1 / t.median_s})
+            for name, d in data_s.items():
+                rows.append({"stage": str(stage), "data": name, "batch": batch_size,
+                             "size": size, "median_s": t.median_s, "times_s": t.times_s,
+                             "data_s": d, "crops_per_s": batch_size / (d + t.median_s)})
+    summary = {}
+    if "bank" in data_s:
+        gen = {r["stage"]: r["crops_per_s"] for r in rows if r["data"] == "generated"}
+        summary["bank_speedup"] = {r["stage"]: r["crops_per_s"] / gen[r["stage"]]
+                                   for r in rows if r["data"] == "bank"}
     return Section("Training (model=small)", [
-        ("stage", "stage"), ("batch", "batch"), ("px", "size"), ("s/it", "median_s"),
-        ("it/s", "it_per_s")], rows,
-        ["training_step + backward + Adam step + scheduler step on one prepared batch; "
-         "random initial weights."])
+        ("stage", "stage"), ("data", "data"), ("batch", "batch"), ("px", "size"),
+        ("step s", "median_s"), ("data s/batch", "data_s"), ("crops/s", "crops_per_s")],
+        rows,
+        [f"step = training_step + backward + Adam step + scheduler step on one prepared "
+         f"batch (random initial weights, {b.threads} torch threads); data = building one "
+         f"batch of crops from materials generated per sample ('generated') or cut from a "
+         f"{t_opts.get('bank')}-material bank ('bank'); crops/s = batch / (data + step)."],
+        summary)
 
 
 def optim_section(b: Bench) -> Section:
@@ -351,7 +377,7 @@ def refine_section(b: Bench) -> Section:
                    int(b.cfg.infer.tile), int(b.cfg.infer.overlap))
     rows = []
     for name in (str(n) for n in o.refiners):
-        refiner = refinement.build(compose_config([f"refiner={name}"]).refiner)
+        refiner = refinement.build(refinement.configured(name))
         reports: list[dict[str, Any]] = []
         t = b.time("refine", f"refiner={name}, {size} px",
                    lambda r=refiner, out=reports: out.append(
