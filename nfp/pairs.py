@@ -50,18 +50,26 @@ class AlignedPair:
                 "material_square_px": {"x0": x0, "y0": y0, "side": side}}
 
 
-def photo_checks(near: Photo, far: Photo, q: qc.QualityConfig) -> list[qc.Check]:
-    """Checks on the photos before registration: size, exposure, blur, one photo twice.
+def size_checks(near: Photo, far: Photo, q: qc.QualityConfig) -> list[qc.Check]:
+    """Each photo's size against ``q.min_side``.
 
     Raises:
-        InputError: a photo too small to use, naming it (the other checks would only
-            report its symptoms).
+        InputError: a photo too small to use, naming it (registration and the other
+            checks would only report its symptoms, e.g. too few keypoints).
     """
-    checks = [qc.identical(near.linear, far.linear, q)]
+    checks = []
     for name, photo in (("near", near), ("far", far)):
-        size = qc.photo_size(name, photo.linear, q)
-        qc.raise_on_errors([size], str(photo.path))
-        checks += [size, qc.saturation(name, photo.linear, q), qc.darkness(name, photo.linear, q),
+        checks.append(qc.photo_size(name, photo.linear, q))
+        qc.raise_on_errors(checks[-1:], str(photo.path))
+    return checks
+
+
+def photo_checks(near: Photo, far: Photo, q: qc.QualityConfig) -> list[qc.Check]:
+    """Checks on the photos before registration: size (:func:`size_checks`, raising),
+    exposure, blur, one photo twice."""
+    checks = [*size_checks(near, far, q), qc.identical(near.linear, far.linear, q)]
+    for name, photo in (("near", near), ("far", far)):
+        checks += [qc.saturation(name, photo.linear, q), qc.darkness(name, photo.linear, q),
                    qc.sharpness(name, photo.linear, q)]
     return checks
 

@@ -348,3 +348,11 @@ def pair_far_of(far: Path, tmp: Path) -> Path:
     img = read_image(far)
     return write_png(tmp / "narrow.png", img[:, : img.shape[1] * 3 // 4], bits=16)
 
+
+
+def test_register_refuses_a_tiny_photo_for_its_size(pair, tmp_path):
+    _, far, _ = pair
+    tiny = save_rgb(tmp_path / "tiny.png", np.full((16, 16, 3), 128, np.uint8))
+    with pytest.raises(InputError, match=r"tiny\.png: the near photo is only 16x16 px"):
+        app.run(compose_config(["task=register", f"input.near={tiny}", f"input.far={far}"]),
+                tmp_path / "out")

@@ -12,10 +12,11 @@ from nfp import registry
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write, write_png
 from nfp.outputs import StagedOutputs
-from nfp.pairs import overlay
+from nfp.pairs import overlay, size_checks
 from nfp.photos import load_photo
 from nfp.registration import RegistrationError, warp_to_near
 from nfp.registry import register
+from nfp.tasks.infer import quality_config
 
 
 @register("task", "register")
@@ -26,6 +27,7 @@ def register_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     gamma = float(cfg.capture.gamma)
     near = load_photo(cfg.input.near, gamma)
     far = load_photo(cfg.input.far, gamma)
+    size_checks(near, far, quality_config(cfg))
     registrar = registry.build("registration", cfg.registration)
     try:
         reg = registrar(near.linear, far.linear)
