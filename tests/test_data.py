@@ -93,11 +93,15 @@ def test_input_modes():
 
 
 def test_quantize_is_an_8bit_camera():
-    x = torch.linspace(0, 1.5, 1000)
-    q = quantize(x, 2.2, 8)
-    codes = torch.round(q ** (1 / 2.2) * 255)
-    torch.testing.assert_close(codes, torch.round(codes))
-    assert len(torch.unique(codes)) <= 256 and q.max() == 1
+    # Closed-form codes: 0.5 ** (1 / 2.2) * 255 = 186.08 -> 186; 0.001 -> 11.05 -> 11.
+    x = torch.tensor([0.0, 0.001, 0.5, 1.0, 1.5])
+    want = torch.tensor([0.0, (11 / 255) ** 2.2, (186 / 255) ** 2.2, 1.0, 1.0])
+    torch.testing.assert_close(quantize(x, 2.2, 8), want)
+    dense = quantize(torch.linspace(0, 1, 100_000), 2.2, 8)
+    codes = torch.round(dense.double() ** (1 / 2.2) * 255)
+    assert torch.equal(torch.unique(codes), torch.arange(256.0, dtype=torch.float64))
+    # every value is one of the 256 levels (up to float32 rounding of the power)
+    torch.testing.assert_close(dense.double(), (codes / 255) ** 2.2, rtol=1e-6, atol=1e-7)
     assert torch.equal(quantize(x, 2.2, 0), x.clamp(0, 1))
 
 

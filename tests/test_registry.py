@@ -6,6 +6,7 @@ import pytest
 
 from nfp import registry
 from nfp.errors import ConfigError
+from nfp.plugins import discover
 from nfp.registry import DuplicatePluginError, Registry, UnknownPluginError
 
 
@@ -59,7 +60,25 @@ def test_build_checks_parameters():
         reg.build({"size": 3})
 
 
-def test_all_kinds_of_the_issue_exist():
-    for kind in ("registration", "denoiser", "relation", "predictor", "baseline", "material",
-                 "dataset", "metric", "exporter", "noise", "task"):
-        assert registry.registry(kind).kind == kind
+def test_every_config_group_option_names_a_registered_plugin():
+    """Each option file of a plugin kind's config group builds an existing registry entry,
+    and each built-in plugin folder is a known kind with entries: a renamed plugin or a
+    stray YAML fails here."""
+    from omegaconf import OmegaConf
+
+    from nfp import tasks  # noqa: F401  (registers the built-in tasks)
+    from nfp._resources import CONF_DIR, PLUGINS_DIR
+
+    discover()
+    checked = 0
+    for kind in registry.KINDS:
+        group = CONF_DIR / kind
+        for option in sorted(group.glob("*.yaml")) if group.is_dir() else []:
+            name = OmegaConf.load(option).get("name")
+            assert name in registry.registry(kind), f"{option}: '{name}' is not a {kind}"
+            checked += 1
+    assert checked >= 20
+    for folder in sorted(p for p in PLUGINS_DIR.iterdir() if p.is_dir()
+                         and not p.name.startswith(("_", "."))):
+        assert folder.name in registry.KINDS, folder
+        assert registry.registry(folder.name).names(), f"{folder}: nothing registered"
