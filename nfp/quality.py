@@ -3,7 +3,7 @@
 Each check returns a :class:`Check` with a level: ``ok``, ``warn`` (the maps are made,
 the report says what to improve) or ``error`` (the result would be meaningless: the
 run stops and the message says what to re-shoot). Thresholds are the ``quality``
-config section; the defaults below are documented in ``conf/quality/default.yaml``.
+config section, whose schema is :class:`QualityConfig` (``quality.NAME=VALUE``).
 """
 
 from __future__ import annotations
