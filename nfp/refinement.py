@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 NETWORK_SLICES = {"normal": slice(0, 3), "diffuse": slice(3, 6), "roughness": slice(6, 7),
                   "specular": slice(7, 10)}
 TARGETS = ("raw", "denoised")
+DEFAULT_PRIOR = {"normal": 1.0, "diffuse": 1.0, "roughness": 0.1, "specular": 0.1}
 # The darkest value the data term distinguishes: x^(1/2.2) has an infinite slope at 0.
 BLACK = 1e-5
 
@@ -283,7 +284,7 @@ class Refiner(ABC):
 
     def __init__(self, time_s: float = 20.0, prior: Mapping[str, float] | None = None,
                  target: str = "raw", saturation: float = 0.95, max_size: int = 512) -> None:
-        prior = dict(prior or {})
+        prior = dict(DEFAULT_PRIOR if prior is None else prior)
         unknown = sorted(set(prior) - set(MAP_NAMES))
         if unknown:
             raise ConfigError(f"refiner.prior: unknown maps {unknown}; known: "
@@ -327,6 +328,16 @@ def positive_ints(name: str, values: Sequence[int] | int) -> list[int]:
     return items
 
 
+def configured(name: str, **params: Any) -> dict[str, Any]:
+    """The config of ``refiner=name`` (``conf/refiner/NAME.yaml``) with ``params`` over it."""
+    from omegaconf import OmegaConf
+
+    from nfp.model import compose_config
+
+    node = OmegaConf.to_container(compose_config([f"refiner={name}"]).refiner, resolve=True)
+    return {**node, **params}
+
+
 def build(node: Mapping[str, Any] | DictConfig | None) -> Refiner:
     """The refiner a config node (``cfg.refiner``) selects."""
     from omegaconf import DictConfig, OmegaConf
@@ -344,7 +355,7 @@ def refine(model: MaterialModel, near: Tensor, far: Tensor, est: Estimate | None
         est: the network's estimate (:func:`nfp.inference.estimate`); ``None``: made here.
         name: the refiner plugin (``maps``, ``network``, ``none``).
         facts: the capture; ``None``: the model's training capture (8-bit, gamma 2.2).
-        params: the refiner's parameters (``conf/refiner/NAME.yaml``).
+        params: the refiner's parameters over those of ``conf/refiner/NAME.yaml``.
     """
     from nfp.inference import estimate
 
@@ -354,7 +365,7 @@ def refine(model: MaterialModel, near: Tensor, far: Tensor, est: Estimate | None
                              float(c.get("exposure_ratio", 1.0)))
     if est is None:
         est = estimate(model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio)
-    return build({"name": name, **params})(model, near, far, facts, est)
+    return build(configured(name, **params))(model, near, far, facts, est)
 
 
 def refined_estimate(refiner: Refiner, model: MaterialModel, near: Tensor, far: Tensor,

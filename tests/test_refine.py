@@ -126,6 +126,19 @@ def test_large_images_refine_at_max_size(model) -> None:
     out.svbrdf.validate("refined")
 
 
+def test_chain_runs_its_steps_in_order(model) -> None:
+    m = material()
+    near, far = captures(m)
+    est = estimate(model, near, far, FACTS.h_near, FACTS.h_far)
+    steps = [{"name": "network", "iterations": 2, "time_s": 600},
+             {"name": "maps", "iterations": [5], "time_s": 600}]
+    out = build({"name": "chain", "steps": steps})(model, near, far, FACTS, est)
+    rep = out.report
+    assert [r["refiner"] for r in rep["steps"]] == ["network", "maps"]
+    assert rep["iterations"] == 7 and rep["data_after"] < rep["data_before"]
+    assert rep["steps"][1]["data_before"] == pytest.approx(rep["steps"][0]["data_after"])
+
+
 @pytest.mark.parametrize("params, words", [
     ({"name": "maps", "lr": -1.0}, "refiner.lr"),
     ({"name": "maps", "iterations": [10, -1]}, "refiner.iterations"),
@@ -136,6 +149,8 @@ def test_large_images_refine_at_max_size(model) -> None:
     ({"name": "maps", "steps": 3}, "its parameters are"),
     ({"name": "network", "layers": "encoder"}, "refiner.layers"),
     ({"name": "network", "iterations": 2.5}, "refiner.iterations"),
+    ({"name": "chain", "steps": []}, "refiner.steps"),
+    ({"name": "chain", "steps": [{"name": "maps", "lr": 0}]}, "refiner.lr"),
 ])
 def test_bad_parameters_are_config_errors(params: dict, words: str) -> None:
     with pytest.raises(ConfigError, match=words.replace(".", r"\.").replace("(", r"\(")):
