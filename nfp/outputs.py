@@ -67,6 +67,15 @@ def overwrite_error(first: str | Path, more: int = 0) -> NfpError:
                     "a run: choose another hydra.run.dir")
 
 
+def refuse_existing(out_dir: str | Path, names: Sequence[str]) -> None:
+    """Raise :func:`overwrite_error` when ``out_dir`` already holds any of ``names`` (a
+    task's preflight: refusing there, before the run writes anything, leaves an earlier
+    run's folder as it was)."""
+    earlier = [Path(out_dir) / n for n in names if (Path(out_dir) / n).exists()]
+    if earlier:
+        raise overwrite_error(earlier[0], len(earlier) - 1)
+
+
 class StagedOutputs:
     """Context manager collecting a run's output files.
 

@@ -80,11 +80,15 @@ def test_demo_is_the_default(tmp_path):
 
 def test_a_run_never_overwrites_an_earlier_one(tmp_path):
     out = tmp_path / "out"
-    assert nfp("task=render", "capture.resolution=32", f"hydra.run.dir={out}").returncode == 0
+    assert nfp("task=render", "capture.resolution=32", "material.seed=3",
+               f"hydra.run.dir={out}").returncode == 0
     before = (out / "near.exr").read_bytes()
     res = nfp("task=render", "capture.resolution=32", "material.seed=9", f"hydra.run.dir={out}")
     assert_clean_failure(res, "already exists from an earlier run")
     assert (out / "near.exr").read_bytes() == before
+    # ... refused before anything is written: the earlier run's config is as it was
+    assert "seed: 3" in (out / "config_resolved.yaml").read_text()
+    assert "material.seed=3" in (out / ".hydra" / "overrides.yaml").read_text()
 
 
 @pytest.mark.parametrize("case", ["missing", "truncated", "four_panels", "too_small"])
@@ -205,3 +209,25 @@ def test_impossible_capture_distances_stop_every_task(task, distances, tmp_path)
     with pytest.raises(ConfigError, match=r"0 < capture\.near < capture\.far"):
         app.run(cfg, tmp_path / "out")
     assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_unquoted_semicolon_gets_a_hint():
+    from nfp.__main__ import unquoted_semicolons
+
+    hint = unquoted_semicolons(["task=render", "input.maps=0001;a;b.png"])
+    assert hint is not None and "\"input.maps='0001;a;b.png'\"" in hint
+    assert unquoted_semicolons(["input.maps='0001;a;b.png'", "capture.far=8"]) is None
+
+
+def test_console_shows_the_resolved_config_only_when_verbose(tmp_path, caplog):
+    import logging
+
+    from nfp import app
+    from nfp.model import compose_config
+
+    for verbose in (False, True):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="nfp"):
+            app.run(compose_config(["task=plugins", f"verbose={verbose}"]), tmp_path / str(verbose))
+        assert ("resolved config" in caplog.text) == verbose
+        assert (tmp_path / str(verbose) / "config_resolved.yaml").is_file()

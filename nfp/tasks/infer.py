@@ -41,7 +41,7 @@ from nfp.model import (
     read_state_dict,
     shipped_models,
 )
-from nfp.outputs import StagedOutputs, overwrite_error
+from nfp.outputs import StagedOutputs, refuse_existing
 from nfp.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.photos import Photo, exposure_ratio, load_photo
 from nfp.registry import register
@@ -304,9 +304,7 @@ def infer_preflight(cfg: DictConfig, out_dir: Path) -> None:
     single = single_pair(cfg)
     working_resolution(cfg)
     if single:
-        earlier = [out_dir / n for n in (REPORT, *CORE_OUTPUTS) if (out_dir / n).exists()]
-        if earlier:
-            raise overwrite_error(earlier[0], len(earlier) - 1)
+        refuse_existing(out_dir, (REPORT, *CORE_OUTPUTS))
         return
     root = Path(cfg.input.dir).expanduser()
     if not root.exists():

@@ -14,7 +14,7 @@ from nfp import registry
 from nfp.app import resolve_device
 from nfp.errors import InputError
 from nfp.io import load_material, save_maps_folder, write_exr, write_png
-from nfp.outputs import StagedOutputs
+from nfp.outputs import StagedOutputs, refuse_existing
 from nfp.registry import register
 from nfp.relation import RelationResult
 from nfp.render import capture_pair, to_ldr
@@ -84,6 +84,11 @@ def preview(svbrdf: SVBRDF, r: Rendered, gamma: float) -> list[list]:
     ]
 
 
+# Written by every render (maps/ holds the maps as used).
+RENDER_FILES = ("near.exr", "far.exr", "near.png", "far.png", "relation.exr", "mask.png",
+                "preview.png", "maps")
+
+
 @register("task", "render")
 def render_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """Write near/far EXR and PNG captures, relation.exr, mask.png, maps/ and preview.png."""
@@ -111,3 +116,11 @@ def render_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     log.info("rendered %s: K_L = %.3f, %.1f%% over-exposed; outputs in %s", what,
              summary["k_l"], 100 * summary["saturated_fraction"], out_dir)
     return summary
+
+
+def render_preflight(cfg: DictConfig, out_dir: Path) -> None:
+    """A re-run into a rendered folder is refused before config_resolved.yaml is rewritten."""
+    refuse_existing(out_dir, RENDER_FILES)
+
+
+render_task.preflight = render_preflight  # type: ignore[attr-defined]  (nfp.app.run calls it)
