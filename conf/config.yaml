@@ -23,6 +23,7 @@ seed: 0
 device: cpu
 albedo_gamma: 1.0
 plugin_dirs: []
+verbose: false  # true: print the resolved config (always saved as config_resolved.yaml)
 stage: predictor  # training stage: denoiser | predictor | joint
 
 checkpoint: null  # task=eval: a bundle folder to evaluate (or use baseline=NAME)

@@ -42,8 +42,23 @@ def _hydra_main(cfg: DictConfig) -> None:
     app.run_cli(cfg, HydraConfig.get().runtime.output_dir, _record_hydra(cfg))
 
 
+def unquoted_semicolons(argv: list[str]) -> str | None:
+    """A hint for the first ``key=value`` whose value holds a ``;`` unquoted (Deschaintre
+    file names do): Hydra's override grammar rejects it with a lexer error."""
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if sep and ";" in value and value[:1] not in "'\"":
+            return (f"'{arg}': Hydra reads ';' as syntax, so quote the value inside the "
+                    f"argument: \"{key}='{value}'\" (the outer quotes are for the shell)")
+    return None
+
+
 def main() -> None:
     argv = sys.argv[1:]
+    hint = unquoted_semicolons(argv)
+    if hint:
+        print(f"nfp: error: {hint}", file=sys.stderr)
+        raise SystemExit(2)
     try:
         config_dirs = plugins.discover(plugins.override_plugin_dirs(argv))
     except NfpError as exc:

@@ -68,7 +68,9 @@ def run(cfg: DictConfig, out_dir: str | Path,
     save_resolved_config(cfg, out_dir)
     if record is not None:
         record(out_dir)
-    log.info("resolved config:\n%s", OmegaConf.to_yaml(cfg, resolve=True))
+    # Saved as config_resolved.yaml already; the console shows it on request only.
+    log.log(logging.INFO if cfg.get("verbose") else logging.DEBUG, "resolved config:\n%s",
+            OmegaConf.to_yaml(cfg, resolve=True))
     return task(cfg, out_dir)
 
 

@@ -73,6 +73,7 @@ class NfpConfig:
     device: str = "cpu"  # cpu | cuda | auto
     albedo_gamma: float = 1.0  # decode stored diffuse/specular with x^gamma at load time
     plugin_dirs: list[str] = field(default_factory=list)  # extra plugin folders
+    verbose: bool = False  # print the resolved config at the start of a run
 
 
 def validate_capture(near: float, far: float,

@@ -84,10 +84,11 @@ def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
 
 def test_training_into_a_run_folder_is_refused(tmp_path):
     train(tmp_path, "predictor", 2)
-    before = {p: p.read_bytes() for p in (tmp_path / "bundle").iterdir()}
+    files = [*(tmp_path / "bundle").iterdir(), tmp_path / "config_resolved.yaml"]
+    before = {p: p.read_bytes() for p in files}
     with pytest.raises(ConfigError, match="holds a finished training run"):
         train(tmp_path, "predictor", 1)
-    assert {p: p.read_bytes() for p in (tmp_path / "bundle").iterdir()} == before
+    assert {p: p.read_bytes() for p in files} == before  # the run's config too
     (tmp_path / "train_summary.json").unlink()  # as an interrupted run leaves it
     with pytest.raises(ConfigError, match=r"add train\.resume=true"):
         train(tmp_path, "predictor", 1)

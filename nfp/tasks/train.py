@@ -200,7 +200,6 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
                     "weights (the paper fine-tunes the stage-1 networks)")
     if stage == "denoiser" and cfg.denoiser.name == "none":
         raise ConfigError("stage=denoiser needs a trainable denoiser (denoiser=nafnet)")
-    check_run_dir(out_dir, bool(cfg.train.resume))
     if cfg.train.get("threads"):
         torch.set_num_threads(int(cfg.train.threads))
     max_steps = int(cfg.train.max_steps)
@@ -253,3 +252,11 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
             f"val/rmse_{k}={v:.4f}" for k, v in facts["val_mean_baseline"].items()))
     print(f"  bundle: {out_dir / 'bundle'}  checkpoints: {ckpt.dirpath}")
     return facts
+
+
+def train_preflight(cfg: DictConfig, out_dir: Path) -> None:
+    """Before anything is written to ``out_dir`` (nfp.app.run calls it)."""
+    check_run_dir(out_dir, bool(cfg.train.resume))
+
+
+train_task.preflight = train_preflight  # type: ignore[attr-defined]
