@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 NETWORK_SLICES = {"normal": slice(0, 3), "diffuse": slice(3, 6), "roughness": slice(6, 7),
                   "specular": slice(7, 10)}
 TARGETS = ("raw", "denoised")
+REPORT_PX = 512  # data terms are reported at most at this size (comparable across refiners)
 DEFAULT_PRIOR = {"normal": 1.0, "diffuse": 1.0, "roughness": 0.1, "specular": 0.1}
 # The darkest value the data term distinguishes: x^(1/2.2) has an infinite slope at 0.
 BLACK = 1e-5
@@ -276,8 +277,9 @@ class Refiner(ABC):
         prior: weight of each map's squared network-space distance to the estimate.
         target: ``raw`` | ``denoised`` (:func:`capture_targets`).
         saturation: over-exposure threshold of the inputs.
-        max_size: the largest resolution refined as a whole image (and at which the data
-            term is reported); larger images are refined at this size or tile-wise.
+        max_size: the largest resolution refined as a whole image; larger images are
+            refined at this size or tile-wise (the data term is reported at
+            ``REPORT_PX``).
     """
 
     name = "?"
@@ -310,8 +312,10 @@ class Refiner(ABC):
                                float(model.capture.get("exposure_ratio", 1.0)), self.target,
                                self.saturation)
 
-    def report_size(self, height: int) -> int:
-        return min(height, self.max_size)
+    @staticmethod
+    def report_size(height: int) -> int:
+        """The resolution at which every refiner reports its data term."""
+        return min(height, REPORT_PX)
 
     @abstractmethod
     def __call__(self, model: MaterialModel, near: Tensor, far: Tensor, facts: CaptureFacts,

@@ -120,7 +120,7 @@ def test_large_images_refine_at_max_size(model) -> None:
     near, far = captures(m)
     out = build({"name": "maps", "iterations": [10], "max_size": 32, "prior": {}})(
         model, near, far, FACTS, start(perturbed(m), near, far))
-    assert out.report["data_px"] == 32 and out.report["levels"] == [32]
+    assert out.report["levels"] == [32] and out.report["data_px"] == 64  # reported at full size
     assert out.svbrdf.resolution == (64, 64)
     assert out.report["data_after"] < out.report["data_before"]
     out.svbrdf.validate("refined")

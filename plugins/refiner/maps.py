@@ -63,7 +63,7 @@ class MapsRefiner(Refiner):
         m0 = est.svbrdf
         full = self.targets(model, near, far, facts, est)
         height = m0.resolution[0]
-        sizes = pyramid(self.report_size(height), len(self.iterations))
+        sizes = pyramid(min(height, self.max_size), len(self.iterations))
         delta, tgt, done, stopped = None, None, 0, "iterations"
         with tqdm(total=sum(self.iterations), desc="refine maps", unit="it", leave=False,
                   disable=None) as bar:
@@ -93,8 +93,9 @@ class MapsRefiner(Refiner):
                 if stopped == "time":
                     break
         refined = m0 if delta is None else apply_correction(m0, delta.detach())
-        if tgt is None or tgt.size != sizes[-1]:  # stopped before the finest level
-            tgt = level_targets(full, m0, sizes[-1])
+        level = self.report_size(height)
+        if tgt is None or tgt.size != level:  # stopped early, or refined at another size
+            tgt = level_targets(full, m0, level)
         return Refinement(refined, {
             "refiner": self.name, "data_before": measured_data(m0, tgt),
             "data_after": measured_data(refined, tgt), "data_px": tgt.size,
