@@ -85,7 +85,7 @@ def main() -> None:
             rep = out.report
             scores.setdefault(json.dumps(spec), []).append(
                 {**score(out.svbrdf), "data": rep["data_after"] / rep["data_before"],
-                 "s": seconds})
+                 "s": seconds, "iterations": rep.get("iterations", 0)})
         print(f"{i}: {ds.describe(i)}", flush=True)
         if args.json:  # after every material: a run cut short keeps what it measured
             with open(args.json, "w") as f:
