@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -119,13 +120,17 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
     assert "train.resume=true" in err
     step = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=False)["global_step"]
     assert 5 <= step < 60 and not (tmp_path / "train_summary.json").exists()
-    rows = (tmp_path / "logs" / "metrics.csv").read_text().splitlines()
+    def rows() -> list[tuple[str, str]]:  # (step, train/loss); new columns may be added
+        with (tmp_path / "logs" / "metrics.csv").open() as f:
+            return [(r["step"], r["train/loss"]) for r in csv.DictReader(f)]
+
+    before = rows()
     res = subprocess.run([*run, "train.resume=true"], env=env, cwd=REPO, capture_output=True,
                          text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     assert json.loads((tmp_path / "train_summary.json").read_text())["steps"] == 60
-    after = (tmp_path / "logs" / "metrics.csv").read_text().splitlines()
-    assert len(rows) > 1 and after[: len(rows)] == rows and len(after) > len(rows)  # kept
+    after = rows()
+    assert len(before) > 1 and after[: len(before)] == before and len(after) > len(before)
 
 
 def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):
