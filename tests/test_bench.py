@@ -17,6 +17,7 @@ TINY = [
     "task.inference.repeats=1", "task.inference.warmup=0",
     "task.tiled.sizes=[32,64]", "task.tiled.repeats=1", "task.tiled.warmup=0",
     "task.renderer.sizes=[16]", "task.training.batch=2", "task.training.resolution=32",
+    "task.training.sample_size=32", "task.training.bank=2", "data.bank_workers=0",
     "task.optim.resolution=16", "task.optim.iterations=2",
     "task.refine.resolution=16",
     "task.registration.plugins=[sift,no_such_plugin]", "task.registration.sizes=[[160,120]]",
@@ -24,7 +25,7 @@ TINY = [
     "task.targets.latency_size=32", "task.targets.tiled_size=64",
 ]
 TIMED = {"inference": "median_s", "tiled": "s_per_mpx", "renderer": "mpx_per_s",
-         "training": "it_per_s", "optim": "median_s", "refine": "median_s",
+         "training": "crops_per_s", "optim": "median_s", "refine": "median_s",
          "registration": "median_s",
          "matmul": "fraction"}
 
@@ -33,8 +34,10 @@ def positive(x: object) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
 
 
-def test_bench_writes_every_section_with_positive_figures(tmp_path, capsys):
-    record = app.run(compose_config(TINY), tmp_path)
+def test_bench_writes_every_section_with_positive_figures(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("NFP_CACHE", str(tmp_path / "cache"))  # the training section's bank
+    record = app.run(compose_config(TINY), tmp_path / "run")
+    tmp_path = tmp_path / "run"
     saved = json.loads((tmp_path / "bench.json").read_text())
     assert saved["sections"].keys() == TIMED.keys() == record["sections"].keys()
     assert {"cpu", "cores", "torch_threads", "torch", "device", "python"} <= saved["machine"].keys()
@@ -46,6 +49,8 @@ def test_bench_writes_every_section_with_positive_figures(tmp_path, capsys):
         assert row["status"] == "ok"
         assert positive(row["setup_rss_mib"]) and row["peak_rss_mib"] >= row["setup_rss_mib"]
     assert positive(saved["sections"]["optim"]["ratio"])
+    assert {r["data"] for r in saved["sections"]["training"]["rows"]} == {"generated", "bank"}
+    assert all(positive(v) for v in saved["sections"]["training"]["bank_speedup"].values())
     assert positive(saved["sections"]["matmul"]["matmul_gflops"])
     plugins = {r["plugin"]: r["status"] for r in saved["sections"]["registration"]["rows"]}
     assert plugins["no_such_plugin"].startswith("skipped")
