@@ -151,3 +151,17 @@ def test_handheld_eval_reports_the_denoiser_against_its_noisy_inputs():
     assert {"denoise_rmse", "noisy_rmse"} <= set(record["mean"])
     ideal, _ = evaluate(method, "identity", tiny_cfg("data.test_size=1"))
     assert "noisy_rmse" not in ideal["mean"]  # ideal inputs: nothing to denoise
+
+
+def test_eval_warns_when_its_captures_differ_from_the_models(caplog):
+    import logging
+
+    from nfp.model import compose_config
+    from nfp.tasks.evaluate import warn_capture_mismatch
+
+    trained = {"near": 2.414, "far": 10.0, "exposure_ratio": 1.0}
+    with caplog.at_level(logging.WARNING, logger="nfp.eval"):
+        assert not warn_capture_mismatch(compose_config([]), trained, "default")
+        assert not caplog.text
+        assert warn_capture_mismatch(compose_config(["capture.far=14"]), trained, "default")
+    assert "capture.near=2.414, far=14" in caplog.text and "default" in caplog.text

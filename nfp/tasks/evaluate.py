@@ -44,6 +44,21 @@ def metric_keys(rows: list[dict[str, Any]]) -> list[str]:
     return KEYS + ([DENOISE_KEY, NOISY_KEY] if any(DENOISE_KEY in r for r in rows) else [])
 
 
+def warn_capture_mismatch(cfg: DictConfig, trained: dict[str, float], name: str) -> bool:
+    """Warn when the test captures are rendered at other distances than ``name`` was
+    trained for (the model is told its own, so its relation geometry would be wrong)."""
+    keys = ("near", "far", "exposure_ratio")
+    test = {k: float(cfg.capture[k]) for k in keys}
+    model = {k: float(trained.get(k, 1.0 if k == "exposure_ratio" else test[k])) for k in keys}
+    if all(abs(test[k] - model[k]) <= 1e-6 * max(1.0, abs(model[k])) for k in keys):
+        return False
+    log.warning("the test captures (capture.near=%g, far=%g, exposure_ratio=%g) differ from "
+                "those %s was trained for (%g, %g, %g): expect worse maps", test["near"],
+                test["far"], test["exposure_ratio"], name, model["near"], model["far"],
+                model["exposure_ratio"])
+    return True
+
+
 def build_method(cfg: DictConfig) -> tuple[Method, str]:
     """The method ``cfg`` names: ``baseline=NAME`` or ``checkpoint=BUNDLE``, whose
     estimates ``refiner=NAME`` refines (labelled ``BUNDLE + refiner=NAME``)."""
@@ -55,6 +70,7 @@ def build_method(cfg: DictConfig) -> tuple[Method, str]:
         return registry.build("baseline", cfg.baseline), f"baseline={cfg.baseline.name}"
     if cfg.get("checkpoint"):
         model = load_model(cfg.checkpoint, device=resolve_device(cfg.device))
+        warn_capture_mismatch(cfg, model.capture, str(cfg.checkpoint))
         if refiner.name == "none":
             return ModelMethod(model), str(cfg.checkpoint)
         return (RefinedMethod(model, refiner, refinement.CaptureFacts.from_config(cfg),
