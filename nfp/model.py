@@ -344,6 +344,8 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
                          "and weights.safetensors): load released weights with "
                          f"nfp.load_model(PREDICTOR, weights='{path}'), e.g. PREDICTOR = "
                          "'nfplight_reference'")
+    wpath = Path(weights) if weights is not None else None
+    released = read_state_dict(wpath) if wpath is not None and not is_bundle(wpath) else None
     if path.exists():
         model = load_bundle(path, device)
     else:
@@ -354,13 +356,14 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
                 raise InputError(path, f"checkpoint not found (expected a bundle folder, or a "
                                  f"predictor name: {known})")
             registry.get("predictor", str(spec))  # raises, listing the known names
-        cfg = compose_config([f"predictor={spec}", *PRESETS.get(str(spec), [])])
+        # A predictor may read its configuration off released weights (e.g. which variant).
+        fit = getattr(registry.get("predictor", str(spec)), "config_from_weights", None)
+        fitted = fit(released) if fit is not None and released is not None else []
+        cfg = compose_config([f"predictor={spec}", *PRESETS.get(str(spec), []), *fitted])
         model = build_model(cfg)
-    if weights is not None:
-        wpath = Path(weights)
-        if is_bundle(wpath):
-            model.load_state_dict(load_bundle(wpath).state_dict())
-        else:
-            target = getattr(model.predictor, "net", model.predictor)
-            load_state_strict(target, read_state_dict(wpath), wpath)
+    if wpath is not None and released is None:
+        model.load_state_dict(load_bundle(wpath).state_dict())
+    elif wpath is not None:
+        target = getattr(model.predictor, "net", model.predictor)
+        load_state_strict(target, released, wpath)
     return model.to(device)

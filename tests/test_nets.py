@@ -135,6 +135,15 @@ def test_load_model_by_name_released_weights_and_bundle(tmp_path):
     again = load_model("nfplight_reference", weights=pth)
     torch.testing.assert_close(again.predictor.net.intro_albedo.weight,
                                ref.predictor.net.intro_albedo.weight)
+    # net_g_real.pth: the variant is read off the weights (30 albedo input channels)
+    from nfp import registry
+    real = registry.build("predictor", {"name": "nfplight_reference", "variant": "real",
+                                        "sizes": dict(ref.config["predictor"]["sizes"])})
+    torch.save({"params": real.net.state_dict()}, tmp_path / "net_g_real.pth")
+    loaded_real = load_model("nfplight_reference", weights=tmp_path / "net_g_real.pth")
+    assert loaded_real.predictor.variant == "real"
+    torch.testing.assert_close(loaded_real.predictor.net.intro_albedo.weight,
+                               real.net.intro_albedo.weight)
     small = load_model("two_branch")
     svbrdf = small.predict(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32) * 0.1)
     assert svbrdf.shape == (1, 32, 32)

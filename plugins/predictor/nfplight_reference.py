@@ -36,6 +36,15 @@ class NFPLightReference(Predictor):
         self.variant = variant
         self.net = TwoBranchNet(ALBEDO_CHANNELS[variant], 3, sizes)
 
+    @staticmethod
+    def config_from_weights(state: Mapping[str, Tensor]) -> list[str]:
+        """Config overrides that fit a released state dict: the variant, read from the
+        albedo branch's input channels (18: ``syn``, 30: ``real``)."""
+        weight = state.get("intro_albedo.weight")
+        by_channels = {c: v for v, c in ALBEDO_CHANNELS.items()}
+        variant = by_channels.get(int(weight.shape[1])) if weight is not None else None
+        return [f"predictor.variant={variant}"] if variant else []
+
     def features(self, x: PredictorInputs) -> Tensor:
         """The release's network input, ``(B, 21 | 33, H, W)`` in [-1, 1]."""
         gained = (x.relation.k_l.view(-1, 1, 1, 1) * x.far).clamp(0, 1)
