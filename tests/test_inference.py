@@ -199,3 +199,24 @@ def test_damaged_weights_give_one_short_reason(tmp_path, content, needle):
     msg = str(err.value)
     assert msg.startswith(f"{bad}: ") and needle in msg
     assert "\n" not in msg and "weights_only" not in msg and not msg.endswith(": ")
+
+
+@pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a ring/disc "
+                   "under a saturated highlight (measured: diffuse 0.107, roughness 0.101 "
+                   "RMSE to their means inside the disc of a d=0.3, r=0.3 material)")
+def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
+    from nfp.data import quantize
+    from nfp.inference import estimate
+    from nfp.model import load_model
+    from nfp.render import capture_pair
+    from nfp.svbrdf import SVBRDF
+
+    model = load_model("default")
+    for d, r, s in ((0.3, 0.3, 0.04), (0.05, 0.25, 0.6)):
+        near, far = capture_pair(SVBRDF.constant(d=d, r=r, s=s, size=256), 2.414, 10.0, 16.0)
+        disc = (near.amax(1) > 0.99)[0]
+        assert disc.any()  # the near centre saturates
+        est = estimate(model, quantize(near, 2.2, 8), quantize(far, 2.2, 8), 2.414, 10.0).svbrdf
+        for t in (est.n, est.d, est.r, est.s):
+            dev = (t[0] - t[0].mean((1, 2), keepdim=True)).pow(2).mean(0).sqrt()
+            assert float(dev[disc].mean()) < 0.02 and float(dev[~disc].mean()) < 0.02
