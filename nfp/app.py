@@ -19,6 +19,7 @@ from nfp.errors import ConfigError, NfpError
 from nfp.io import atomic_write
 
 log = logging.getLogger("nfp")
+RESOLVED_CONFIG = "config_resolved.yaml"
 
 
 def seed_everything(seed: int) -> None:
@@ -38,7 +39,7 @@ def resolve_device(name: str) -> torch.device:
 def save_resolved_config(cfg: DictConfig, out_dir: Path) -> Path:
     """Write ``config_resolved.yaml`` (interpolations resolved) into the run directory."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    dest = out_dir / "config_resolved.yaml"
+    dest = out_dir / RESOLVED_CONFIG
     with atomic_write(dest) as tmp:
         tmp.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     return dest
@@ -64,6 +65,11 @@ def run(cfg: DictConfig, out_dir: str | Path,
     preflight = getattr(task, "preflight", None)
     if preflight is not None:
         preflight(cfg, out_dir)
+    elif not getattr(task, "resumable", False) and (out_dir / RESOLVED_CONFIG).is_file():
+        # Tasks without a preflight of their own: an earlier run's folder is refused here,
+        # before its config is rewritten (resumable tasks continue the folder's run).
+        raise ConfigError(f"{out_dir} already exists and holds an earlier run "
+                          f"({RESOLVED_CONFIG}): choose a new hydra.run.dir")
     seed_everything(cfg.seed)
     save_resolved_config(cfg, out_dir)
     if record is not None:

@@ -231,3 +231,17 @@ def test_console_shows_the_resolved_config_only_when_verbose(tmp_path, caplog):
             app.run(compose_config(["task=plugins", f"verbose={verbose}"]), tmp_path / str(verbose))
         assert ("resolved config" in caplog.text) == verbose
         assert (tmp_path / str(verbose) / "config_resolved.yaml").is_file()
+
+
+def test_a_refused_rerun_leaves_the_earlier_config(tmp_path):
+    """Tasks without a preflight of their own (here task=plan) refuse an earlier run's
+    folder before rewriting its config_resolved.yaml."""
+    from nfp import app
+    from nfp.errors import ConfigError
+    from nfp.model import compose_config
+
+    app.run(compose_config(["task=plan", "camera.fov=79"]), tmp_path)
+    before = (tmp_path / "config_resolved.yaml").read_bytes()
+    with pytest.raises(ConfigError, match="holds an earlier run"):
+        app.run(compose_config(["task=plan", "camera.fov=60"]), tmp_path)
+    assert (tmp_path / "config_resolved.yaml").read_bytes() == before

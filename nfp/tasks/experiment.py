@@ -115,3 +115,6 @@ def experiment_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     print(table, end="")
     print(f"outputs: {out_dir}")
     return {"study": str(study.name), "results": {n: results[n]["mean"] for n in names}}
+
+
+experiment_task.resumable = True  # type: ignore[attr-defined]  (re-runs skip finished variants)
