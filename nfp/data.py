@@ -156,6 +156,8 @@ class ProceduralSource:
         self.bank = MaterialBank(spec, bank_size, bank, bank_workers) if bank > 0 else None
 
     def describe(self, index: int) -> str:
+        if self.bank is not None:  # the bank repeats its materials
+            return f"{self.label} #{index % len(self.bank)} (bank)"
         return f"{self.label} #{index}"
 
     def get(self, index: int, resolution: int, gen: torch.Generator | None,

@@ -39,3 +39,5 @@ def test_banked_training_samples_are_crops_of_the_bank(tmp_path, monkeypatch):
     ds = dataset(cfg, "train", 16, length=4)
     assert list((tmp_path / "banks").glob("procedural-32px-2-*.npy"))
     assert ds[0]["maps"].shape == (10, 16, 16)
+    source = ds.sources[0][0]
+    assert source.describe(5) == source.describe(3) == "procedural (seed 0) #1 (bank)"
