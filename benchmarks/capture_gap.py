@@ -2,7 +2,7 @@
 
 For each material (centre crops of a Deschaintre-format folder), the same model runs
 (a) on the ideal rendered near/far pair and (b) on simulated phone photos of it
-(:mod:`nfp.simulate`: the far shot re-framed by a random homography on a table,
+(:mod:`nfp.testing.simulate`: the far shot re-framed by a random homography on a table,
 auto-exposed, noisy, JPEG) through the real-capture path: decode, register, cut the
 material square, resample, estimate. The gap is the RMSE between (a) and (b); both are
 also scored against the true maps.
@@ -22,18 +22,19 @@ from pathlib import Path
 import torch
 
 from nfp import registry
-from nfp.data import quantize, split_files
-from nfp.evaluation import markdown_table, summarise
-from nfp.inference import estimate
+from nfp.app.loading import load_model
+from nfp.capture.pairs import align
+from nfp.capture.quality import QualityConfig
+from nfp.evaluation.protocol import markdown_table, summarise
 from nfp.io import atomic_write, load_deschaintre
-from nfp.metrics import map_rmse
-from nfp.model import DEFAULT_MODEL, load_model
-from nfp.pairs import align
-from nfp.photos import exposure_ratio, load_photo
+from nfp.io.photos import exposure_ratio, load_photo
+from nfp.learn.data import quantize, split_files
+from nfp.learn.inference import estimate
+from nfp.learn.model import DEFAULT_MODEL
+from nfp.physics.metrics import map_rmse
+from nfp.physics.render import capture_pair
 from nfp.plugins import discover
-from nfp.quality import QualityConfig
-from nfp.render import capture_pair
-from nfp.simulate import handheld_photos
+from nfp.testing.simulate import handheld_photos
 
 MAPS = ("N", "D", "R", "S")
 

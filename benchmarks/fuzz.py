@@ -157,9 +157,9 @@ def prepare(root: Path) -> None:
     of another material, and batch folders."""
     from nfp import registry
     from nfp.io import write_exr, write_png
+    from nfp.physics.render import capture_pair, to_ldr
     from nfp.plugins import discover
-    from nfp.render import capture_pair, to_ldr
-    from nfp.simulate import handheld_photos
+    from nfp.testing.simulate import handheld_photos
 
     discover()
 
@@ -290,8 +290,8 @@ def model() -> Any:
 
 
 def captures(size: int = 32) -> tuple[torch.Tensor, torch.Tensor]:
-    from nfp.render import capture_pair
-    from nfp.svbrdf import SVBRDF
+    from nfp.physics.render import capture_pair
+    from nfp.physics.svbrdf import SVBRDF
 
     return capture_pair(SVBRDF.constant(d=0.4, r=0.4, s=0.05, size=size), 2.414, 10.0, 16.0)
 
@@ -303,7 +303,7 @@ def predict(transform: Callable[[torch.Tensor, torch.Tensor], tuple[Any, Any]]
 
 def estimate(transform: Callable[[torch.Tensor, torch.Tensor], tuple[Any, Any]]
              ) -> Callable[[Path], Any]:
-    from nfp.inference import estimate as est
+    from nfp.learn.inference import estimate as est
 
     return lambda work: est(model(), *transform(*captures()), 2.414, 10.0)
 

@@ -23,11 +23,12 @@ import time
 
 import torch
 
-from nfp import refinement, registry
-from nfp.data import dataset
-from nfp.evaluation import as_material
-from nfp.inference import estimate
-from nfp.model import compose_config, load_model
+from nfp import registry
+from nfp.app.loading import compose_config, configured, load_model
+from nfp.evaluation.protocol import as_material
+from nfp.learn import refinement
+from nfp.learn.data import dataset
+from nfp.learn.inference import estimate
 
 KEYS = ("N", "D", "R", "S", "render_rmse")
 
@@ -62,7 +63,7 @@ def main() -> None:
     metrics = [registry.build("metric", {"name": n}) for n in ("map_rmse", "render_rmse")]
     facts = refinement.CaptureFacts.from_config(cfg)
     specs = [json.loads(r) for r in args.refiners]
-    nodes = [refinement.configured(**s) for s in specs]
+    nodes = [configured(**s) for s in specs]
     scores: dict[str, list[dict[str, float]]] = {"none": []}
     for i in indices:
         sample = ds[i]

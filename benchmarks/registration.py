@@ -6,7 +6,7 @@ Textures: the rendering and diffuse panels of the Deschaintre 2018 files in the 
 folder (one file per material mix, panels alternating), upsampled to ``--size``; they
 stand in for photographs of real samples (procedural materials when the shared folder
 is absent). Each texture is photographed ``--trials`` times from random hand-held far
-views (nfp.registration.random_view: scale change 0.5-2x, rotation up to 30 deg,
+views (nfp.testing.synthetic.random_view: scale change 0.5-2x, rotation up to 30 deg,
 perspective, a table around the sample; the far shot frames about the same area), with
 an exposure change, the flash falloff, sensor noise and JPEG compression. Setups:
 ``table`` (the sample on a table: sift, sift without its final ECC polish, loftr, and
@@ -34,9 +34,10 @@ import cv2
 import numpy as np
 
 import nfp.plugins
-from nfp import registration as R
 from nfp import registry
+from nfp.capture import registration as R
 from nfp.io import atomic_write, load_deschaintre_panels
+from nfp.testing import synthetic as synth
 
 GROSS_PX = 5.0
 # A method maps (near, far, what the setup drew) to a far -> near H, or raises.
@@ -116,7 +117,7 @@ def scene(setup: str, sample: np.ndarray, pad: int, rng: np.random.Generator,
           trial: int) -> tuple[np.ndarray, dict[str, str]]:
     """The world to photograph, and what was drawn (the frame's colour)."""
     if setup == "markers":
-        return R.marker_scene(sample, pad, rng), {}
+        return synth.marker_scene(sample, pad, rng), {}
     if setup == "frame":
         # The frame just outside the near photo (even trials) or visible at its edges;
         # dark on a light ground, or light on a dark ground, whichever contrasts more
@@ -127,36 +128,36 @@ def scene(setup: str, sample: np.ndarray, pad: int, rng: np.random.Generator,
                                lum[:, -band:].ravel()])
         dark = np.percentile(edge, 5) / 0.02 >= 0.95 / max(np.percentile(edge, 95), 1e-3)
         levels = (0.02, 0.6) if dark else (0.95, 0.05)
-        world = R.framed_scene(sample, pad, rng, frame_px=band,
+        world = synth.framed_scene(sample, pad, rng, frame_px=band,
                                inset_px=0 if trial % 2 == 0 else band // 3,
                                frame_level=levels[0], ground_level=levels[1])
         return world, {"frame": "dark" if dark else "light"}
-    return R.table_scene(sample, pad, rng), {}
+    return synth.table_scene(sample, pad, rng), {}
 
 
 def make_pair(setup: str, texture: np.ndarray, shape: tuple[int, int], seed: list[int],
-              trial: int) -> tuple[R.SyntheticPair, dict[str, str]]:
+              trial: int) -> tuple[synth.SyntheticPair, dict[str, str]]:
     rng = np.random.default_rng(seed)
-    H, far_shape = R.random_view(rng, shape)
-    pad = max(R.preimage_pad(H, far_shape, shape), shape[1] // 8)
-    world, drawn = scene(setup, R.fit_texture(texture, shape), pad, rng, trial)
-    return R.synthetic_pair(world, pad, shape, H, far_shape, rng), drawn
+    H, far_shape = synth.random_view(rng, shape)
+    pad = max(synth.preimage_pad(H, far_shape, shape), shape[1] // 8)
+    world, drawn = scene(setup, synth.fit_texture(texture, shape), pad, rng, trial)
+    return synth.synthetic_pair(world, pad, shape, H, far_shape, rng), drawn
 
 
 def full_size_pair(setup: str, texture: np.ndarray, full: tuple[int, int],
-                   seed: int) -> tuple[R.SyntheticPair, dict[str, str]]:
+                   seed: int) -> tuple[synth.SyntheticPair, dict[str, str]]:
     """A near and a far photo both of ``full`` ``(h, w)`` (a camera's frame)."""
     rng = np.random.default_rng([seed, 99])
-    H, far_shape = R.random_view(rng, full, scale=(0.8, 0.8), rotation_deg=10,
+    H, far_shape = synth.random_view(rng, full, scale=(0.8, 0.8), rotation_deg=10,
                                  margin=(0.05, 0.05))
     to_full = R.scale_matrix(far_shape, full)  # the far frame resized to the camera's
     H = H @ np.linalg.inv(to_full)
-    pad = R.preimage_pad(H, full, full)
-    world, drawn = scene(setup, R.fit_texture(texture, full), pad, rng, 1)
-    return R.synthetic_pair(world, pad, full, H, full, rng), drawn
+    pad = synth.preimage_pad(H, full, full)
+    world, drawn = scene(setup, synth.fit_texture(texture, full), pad, rng, 1)
+    return synth.synthetic_pair(world, pad, full, H, full, rng), drawn
 
 
-def run(method: Method, case: tuple[R.SyntheticPair, dict[str, str]]
+def run(method: Method, case: tuple[synth.SyntheticPair, dict[str, str]]
         ) -> tuple[float | None, float, str]:
     """Corner error (``None``: failed), seconds, and the failure reason."""
     pair, drawn = case

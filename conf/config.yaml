@@ -41,7 +41,7 @@ camera:  # task=plan: camera.fov (diagonal, degrees) or camera.focal_mm + camera
   focal_mm: null
   sensor_mm: null  # the sensor's short side
   sample_cm: 10.0  # side of the sample square
-quality:  # capture check thresholds (nfp.quality.QualityConfig), e.g. quality.min_inliers=60
+quality:  # capture check thresholds (nfp.capture.quality.QualityConfig), e.g. quality.min_inliers=60
   gamma: ${capture.gamma}  # display encoding the level checks use
 eval:
   resolution: 256  # test crops (the protocol's 256)

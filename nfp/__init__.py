@@ -8,17 +8,17 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
 
-    from nfp.inference import Estimate
-    from nfp.model import MaterialModel
-    from nfp.refinement import CaptureFacts, Refinement
+    from nfp.learn.inference import Estimate
+    from nfp.learn.model import MaterialModel
+    from nfp.learn.refinement import CaptureFacts, Refinement
 
 __version__ = "0.1.0"
 
 
 def load_model(spec: str | Path, weights: str | Path | None = None,
                device: str | torch.device = "cpu") -> MaterialModel:
-    """Load an estimator: see :func:`nfp.model.load_model` (imported lazily: torch is heavy)."""
-    from nfp.model import load_model as _load
+    """Load an estimator: see :func:`nfp.app.loading.load_model` (imported lazily)."""
+    from nfp.app.loading import load_model as _load
 
     return _load(spec, weights=weights, device=device)
 
@@ -26,7 +26,7 @@ def load_model(spec: str | Path, weights: str | Path | None = None,
 def refine(model: MaterialModel, near: torch.Tensor, far: torch.Tensor,
            estimate: Estimate | None = None, name: str = "maps",
            facts: CaptureFacts | None = None, **params: object) -> Refinement:
-    """Fit the model's estimate to the captures: see :func:`nfp.refinement.refine`."""
-    from nfp.refinement import refine as _refine
+    """Fit the model's estimate to the captures: see :func:`nfp.app.loading.refine`."""
+    from nfp.app.loading import refine as _refine
 
     return _refine(model, near, far, estimate, name, facts, **params)

@@ -1,4 +1,4 @@
-"""``python -m nfp``: a thin Hydra wrapper over :func:`nfp.app.run`."""
+"""``python -m nfp``: a thin Hydra wrapper over :func:`nfp.app.runner.run`."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from nfp import app, plugins
+from nfp import plugins
 from nfp._resources import CONF_DIR
-from nfp.config import register_configs
+from nfp.app import runner as app
+from nfp.app.config import register_configs
 from nfp.errors import NfpError
 from nfp.io import atomic_write
 
@@ -23,7 +24,7 @@ def _record_hydra(cfg: DictConfig) -> Callable[[Path], None]:
     """Writes Hydra's ``.hydra/`` (config, hydra, overrides) into a run folder.
 
     ``conf/config.yaml`` sets ``hydra.output_subdir: null`` so that Hydra does not write
-    it before the task runs: :func:`nfp.app.run` calls this only once the task's
+    it before the task runs: :func:`nfp.app.runner.run` calls this only once the task's
     preflight has accepted the folder, so a refused re-run leaves the earlier run's
     record as it was.
     """

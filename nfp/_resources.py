@@ -23,3 +23,4 @@ def _locate(name: str) -> Path:
 
 CONF_DIR = _locate("conf")
 PLUGINS_DIR = _locate("plugins")
+MODELS_DIR = PACKAGE_DIR / "models"  # the shipped models (MODEL_CARD.md); wheels carry them

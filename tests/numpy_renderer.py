@@ -1,5 +1,5 @@
 """An independent numpy renderer of CONVENTIONS section 3, written from the formulas
-(not from nfp.render), for cross-checking the torch renderer and the relation maps."""
+(not from nfp.physics.render), for cross-checking the torch renderer and the relation maps."""
 
 from __future__ import annotations
 

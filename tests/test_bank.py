@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from nfp import registry
-from nfp.bank import MaterialBank
+from nfp.learn.bank import MaterialBank
 from nfp.plugins import discover
 
 discover()
@@ -30,8 +30,8 @@ def test_bank_holds_the_sources_materials_and_is_reused(tmp_path):
 
 
 def test_banked_training_samples_are_crops_of_the_bank(tmp_path, monkeypatch):
-    from nfp.data import dataset
-    from nfp.model import compose_config
+    from nfp.app.loading import compose_config
+    from nfp.learn.data import dataset
 
     monkeypatch.setenv("NFP_CACHE", str(tmp_path))
     cfg = compose_config(["data.bank=2", "data.bank_workers=0", "data.sample_size=32",

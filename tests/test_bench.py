@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from nfp import app
+from nfp.app import runner as app
+from nfp.app.loading import compose_config
 from nfp.errors import ConfigError
-from nfp.model import compose_config
 
 TINY = [
     "task=bench", "task.repeats=1", "task.warmup=0", "infer.tile=32", "infer.overlap=8",

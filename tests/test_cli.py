@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nfp import app
+from nfp.app import runner as app
+from nfp.app.loading import compose_config
 from nfp.errors import ConfigError
 from nfp.io import load_maps_folder, read_image, write_png
-from nfp.model import compose_config
-from nfp.render import capture
+from nfp.physics.render import capture
 from tests.test_plugins import write_fake_distribution, write_plugin_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -222,8 +222,8 @@ def test_unquoted_semicolon_gets_a_hint():
 def test_console_shows_the_resolved_config_only_when_verbose(tmp_path, caplog):
     import logging
 
-    from nfp import app
-    from nfp.model import compose_config
+    from nfp.app import runner as app
+    from nfp.app.loading import compose_config
 
     for verbose in (False, True):
         caplog.clear()
@@ -236,9 +236,9 @@ def test_console_shows_the_resolved_config_only_when_verbose(tmp_path, caplog):
 def test_a_refused_rerun_leaves_the_earlier_config(tmp_path):
     """Tasks without a preflight of their own (here task=plan) refuse an earlier run's
     folder before rewriting its config_resolved.yaml."""
-    from nfp import app
+    from nfp.app import runner as app
+    from nfp.app.loading import compose_config
     from nfp.errors import ConfigError
-    from nfp.model import compose_config
 
     app.run(compose_config(["task=plan", "camera.fov=79"]), tmp_path)
     before = (tmp_path / "config_resolved.yaml").read_bytes()

@@ -7,7 +7,8 @@ import torch
 from torch.utils.data import DataLoader
 
 from nfp import registry
-from nfp.data import (
+from nfp.errors import ConfigError
+from nfp.learn.data import (
     FolderSource,
     MaterialDataset,
     OffsetSampler,
@@ -19,10 +20,9 @@ from nfp.data import (
     rot90,
     split_files,
 )
-from nfp.errors import ConfigError
+from nfp.physics.render import capture, colocated, render
+from nfp.physics.svbrdf import SVBRDF
 from nfp.plugins import discover
-from nfp.render import capture, colocated, render
-from nfp.svbrdf import SVBRDF
 
 discover()
 SPEC = SampleSpec(near=2.414, far=10.0, lamp_intensity=16.0, gamma=2.2)

@@ -9,14 +9,15 @@ import math
 import pytest
 import torch
 
-from nfp import app, registry
+from nfp import registry
+from nfp.app import runner as app
+from nfp.app.loading import compose_config
+from nfp.app.tasks.evaluate import evaluate
 from nfp.errors import InputError, NfpError
-from nfp.evaluation import Scene
-from nfp.metrics import RENDER_DISTANCE, map_rmse, render_configs
-from nfp.model import compose_config
+from nfp.evaluation.protocol import Scene
+from nfp.physics.metrics import RENDER_DISTANCE, map_rmse, render_configs
+from nfp.physics.svbrdf import SVBRDF
 from nfp.plugins import discover
-from nfp.svbrdf import SVBRDF
-from nfp.tasks.evaluate import evaluate
 
 discover()
 
@@ -58,7 +59,7 @@ def test_render_rmse_zero_for_identical_and_grows_with_error():
 
 def test_lpips_is_null_without_weights_and_says_so_once(caplog, monkeypatch, tmp_path):
     monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
-    with caplog.at_level(logging.WARNING, logger="nfp.metrics"):
+    with caplog.at_level(logging.WARNING, logger="nfp.physics.metrics"):
         metric = registry.build("metric", {"name": "lpips", "n_views": 2})
         values = [metric(material(), material(), i)["lpips"] for i in range(3)]
     assert values == [None, None, None]
@@ -108,7 +109,7 @@ def test_a_failing_material_does_not_lose_the_others(tmp_path):
 
 
 def test_optim_baseline_fits_its_inputs():
-    from nfp.render import capture
+    from nfp.physics.render import capture
 
     gt = registry.build("material", {"name": "procedural", "seed": 5})(3, 16)
     near, far = capture(gt, 2.414).clamp(0, 1), capture(gt, 10.0).clamp(0, 1)
@@ -138,8 +139,8 @@ def test_eval_needs_a_method(tmp_path):
 
 
 def test_handheld_eval_reports_the_denoiser_against_its_noisy_inputs():
-    from nfp.evaluation import ModelMethod
-    from nfp.model import build_model
+    from nfp.evaluation.protocol import ModelMethod
+    from nfp.learn.model import build_model
 
     cfg = tiny_cfg("eval.inputs=handheld", "data.test_size=2")
     # no denoiser: the "denoised" captures are the noisy ones, so the two columns agree
@@ -156,8 +157,8 @@ def test_handheld_eval_reports_the_denoiser_against_its_noisy_inputs():
 def test_eval_warns_when_its_captures_differ_from_the_models(caplog):
     import logging
 
-    from nfp.model import compose_config
-    from nfp.tasks.evaluate import warn_capture_mismatch
+    from nfp.app.loading import compose_config
+    from nfp.app.tasks.evaluate import warn_capture_mismatch
 
     trained = {"near": 2.414, "far": 10.0, "exposure_ratio": 1.0}
     with caplog.at_level(logging.WARNING, logger="nfp.eval"):

@@ -19,10 +19,10 @@ from omegaconf import OmegaConf
 
 import nfp.plugins
 from nfp import registry
-from nfp.export import srgb_decode
 from nfp.io import read_image
-from nfp.render import render, to_ldr
-from nfp.svbrdf import SVBRDF, normalize
+from nfp.io.export import srgb_decode
+from nfp.physics.render import render, to_ldr
+from nfp.physics.svbrdf import SVBRDF, normalize
 
 SIZE = 64
 CAMERA = (0.0, 0.0, 2.414)
@@ -224,17 +224,17 @@ def test_viewer_in_headless_chromium(viewer: Path, maps: SVBRDF, tmp_path: Path)
         want = to_ldr(render(source, light, CAMERA, E))[0].permute(1, 2, 0).numpy()
         return np.abs(shots[light] - want)
 
-    # nfp.render on the very textures the page shows matches every pixel to within one
+    # nfp.physics.render on the very textures the page shows matches every pixel to within one
     # output level (the page's value is 8-bit), where the grazing light makes the
     # Smith k and Fresnel's form show; the marker's few pixels only move the mean.
     textures = embedded_maps(viewer)
     worst = error(textures, grazing).max()
-    assert worst <= 1 / 255 + 1e-4, f"viewer vs nfp.render, same textures: max {worst:.4f}"
+    assert worst <= 1 / 255 + 1e-4, f"viewer vs nfp.physics.render, same textures: max {worst:.4f}"
     mean = error(textures, over).mean()
-    assert mean < 0.005, f"viewer vs nfp.render, same textures: mean {mean:.4f}"
+    assert mean < 0.005, f"viewer vs nfp.physics.render, same textures: mean {mean:.4f}"
     # And the original maps, through the viewer's 8-bit textures: a few % at most.
     mean = error(maps, over).mean()
-    assert mean < 0.02, f"viewer vs nfp.render of the maps: mean {mean:.4f}"
+    assert mean < 0.02, f"viewer vs nfp.physics.render of the maps: mean {mean:.4f}"
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium/chromium-browser binary on PATH")

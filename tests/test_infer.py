@@ -15,16 +15,18 @@ import numpy as np
 import pytest
 import torch
 
-import nfp.outputs as staged_outputs
-from nfp import app, registry
+import nfp.io.outputs as staged_outputs
+from nfp import registry
+from nfp.app import runner as app
+from nfp.app.loading import compose_config
+from nfp.app.tasks.infer import CORE_OUTPUTS
+from nfp.capture.registration import corner_error
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import read_image, write_exr, write_png
-from nfp.model import build_model, compose_config, save_bundle
+from nfp.learn.model import build_model, save_bundle
+from nfp.physics.render import capture_pair, to_ldr
 from nfp.plugins import discover
-from nfp.registration import corner_error
-from nfp.render import capture_pair, to_ldr
-from nfp.simulate import handheld_photos
-from nfp.tasks.infer import CORE_OUTPUTS
+from nfp.testing.simulate import handheld_photos
 from tests.test_cli import assert_clean_failure, nfp
 
 discover()

@@ -11,13 +11,14 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
+from nfp.app.loading import compose_config, load_model
+from nfp.app.tasks.plan import plan
 from nfp.errors import ConfigError, InputError
-from nfp.inference import blend_window, estimate, tile_starts, tiled
-from nfp.model import MaterialModel, build_model, compose_config, load_model
-from nfp.nets.interfaces import PredictorInputs
-from nfp.render import capture_pair
-from nfp.svbrdf import SVBRDF
-from nfp.tasks.plan import plan
+from nfp.learn.inference import blend_window, estimate, tile_starts, tiled
+from nfp.learn.model import MaterialModel, build_model
+from nfp.learn.nets.interfaces import PredictorInputs
+from nfp.physics.render import capture_pair
+from nfp.physics.svbrdf import SVBRDF
 
 
 @pytest.mark.parametrize("size, tile, overlap", [(256, 256, 32), (600, 256, 32), (1000, 128, 16)])
@@ -205,11 +206,11 @@ def test_damaged_weights_give_one_short_reason(tmp_path, content, needle):
                    "under a saturated highlight (measured: diffuse 0.107, roughness 0.101 "
                    "RMSE to their means inside the disc of a d=0.3, r=0.3 material)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
-    from nfp.data import quantize
-    from nfp.inference import estimate
-    from nfp.model import load_model
-    from nfp.render import capture_pair
-    from nfp.svbrdf import SVBRDF
+    from nfp.app.loading import load_model
+    from nfp.learn.data import quantize
+    from nfp.learn.inference import estimate
+    from nfp.physics.render import capture_pair
+    from nfp.physics.svbrdf import SVBRDF
 
     model = load_model("default")
     for d, r, s in ((0.3, 0.3, 0.04), (0.05, 0.25, 0.6)):

@@ -23,7 +23,7 @@ from nfp.io import (
     write_exr,
     write_png,
 )
-from nfp.svbrdf import SVBRDF, normalize
+from nfp.physics.svbrdf import SVBRDF, normalize
 
 EPS = 1e-6  # float32 slack on top of the quantisation bound
 

@@ -6,11 +6,12 @@ import pytest
 import torch
 
 from nfp import registry
+from nfp.app.loading import load_model
 from nfp.errors import InputError
-from nfp.model import load_model, load_state_strict, read_state_dict, save_bundle
-from nfp.nets.interfaces import PredictorInputs
-from nfp.nets.nafnet import NAFUNet, TwoBranchNet
-from nfp.nets.profile import count_macs, count_parameters
+from nfp.learn.model import load_state_strict, read_state_dict, save_bundle
+from nfp.learn.nets.interfaces import PredictorInputs
+from nfp.learn.nets.nafnet import NAFUNet, TwoBranchNet
+from nfp.learn.nets.profile import count_macs, count_parameters
 from nfp.plugins import discover
 
 discover()
@@ -159,7 +160,7 @@ def test_load_model_by_name_released_weights_and_bundle(tmp_path):
 
 
 def test_shipped_models_are_found_by_name(tmp_path, monkeypatch):
-    import nfp.model as m
+    import nfp.learn.model as m
 
     monkeypatch.setattr(m, "MODELS_DIR", tmp_path / "models")
     monkeypatch.setattr(m, "DEFAULT_MODEL", tmp_path / "models" / "default")

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from nfp import registry
-from nfp.noise import lognormal
+from nfp.physics.noise import lognormal
+from nfp.physics.render import capture
+from nfp.physics.svbrdf import SVBRDF
 from nfp.plugins import discover
-from nfp.render import capture
-from nfp.svbrdf import SVBRDF
 
 discover()
 H_N, H_F, E = 2.414, 10.0, 16.0

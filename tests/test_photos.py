@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from PIL import Image, ImageOps
 
-from nfp import quality as qc
+from nfp.capture import quality as qc
+from nfp.capture.pairs import material_square, measured_kl
 from nfp.errors import InputError
 from nfp.io import write_exr, write_png
-from nfp.pairs import material_square, measured_kl
-from nfp.photos import Photo, apply_orientation, exposure_ratio, load_photo
-from nfp.relation import flat_cosines
+from nfp.io.photos import Photo, apply_orientation, exposure_ratio, load_photo
+from nfp.physics.relation import flat_cosines
 
 
 def gradient(h: int = 6, w: int = 9) -> np.ndarray:
@@ -105,8 +105,8 @@ def test_saturation_and_darkness_levels():
 
 
 def test_highlight_and_blur_checks():
-    from nfp.render import colocated
-    from nfp.svbrdf import SVBRDF
+    from nfp.physics.render import colocated
+    from nfp.physics.svbrdf import SVBRDF
     m = SVBRDF.constant(d=0.5, r=0.4, s=0.04, size=128)
     m.d[..., :, ::16] = 0.05  # dark stripes: an albedo pattern the check must ignore
     far = colocated(m, (0.0, 0.0, 10.0))[0].permute(1, 2, 0).numpy()
@@ -140,8 +140,8 @@ def test_kl_check_against_expected():
 
 
 def test_measured_kl_is_exact_on_a_flat_diffuse_pair():
-    from nfp.render import capture_pair
-    from nfp.svbrdf import SVBRDF
+    from nfp.physics.render import capture_pair
+    from nfp.physics.svbrdf import SVBRDF
     m = SVBRDF.constant(d=0.3, r=0.9, s=0.0, size=64)
     near, far = capture_pair(m, 3.0, 9.0, 16.0)
     cos_n, cos_f, _ = flat_cosines(64, 64, 3.0, 9.0)
@@ -152,8 +152,8 @@ def test_measured_kl_is_exact_on_a_flat_diffuse_pair():
 def test_measured_kl_holds_for_a_glossy_pair():
     # A glossy material: off the centre the specular lobes of the two shots differ, so a
     # ratio over the whole image is off by 3x (the K_L check warned on our own renders).
-    from nfp.render import capture_pair
-    from nfp.svbrdf import SVBRDF
+    from nfp.physics.render import capture_pair
+    from nfp.physics.svbrdf import SVBRDF
     cos_n, cos_f, _ = flat_cosines(256, 256, 2.414, 10.0)
     for d, r, s, measurable in ((0.3, 0.6, 0.04, True), (0.02, 0.4, 0.1, True),
                                 (0.05, 0.5, 0.3, False), (0.05, 0.2, 0.02, False)):

@@ -41,7 +41,7 @@ def write_plugin_dir(root: Path, name: str) -> Path:
     (root / "relation" / f"{name}.py").write_text(textwrap.dedent(f"""
         import torch
         from nfp.registry import register
-        from nfp.relation import RelationExtractor
+        from nfp.physics.relation import RelationExtractor
 
         @register("relation", "{name}")
         class Constant(RelationExtractor):

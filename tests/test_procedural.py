@@ -1,4 +1,4 @@
-"""The procedural material source (plugins/material/procedural.py) and nfp.textures."""
+"""The procedural material source (plugins/material/procedural.py) and nfp.physics.textures."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from nfp import textures as tx
 from nfp.errors import ConfigError
+from nfp.physics import textures as tx
 from nfp.plugins import builtin_config_dir, discover
 from nfp.registry import build, get
 

@@ -1,4 +1,4 @@
-"""Test-time refinement (nfp.refinement, plugins/refiner): fixed point, descent, budget,
+"""Test-time refinement (nfp.learn.refinement, plugins/refiner): fixed point, descent, budget,
 parameters, wiring."""
 
 from __future__ import annotations
@@ -10,13 +10,20 @@ import torch
 
 import nfp
 from nfp import plugins, registry
-from nfp.data import quantize
+from nfp.app.loading import compose_config, load_model
 from nfp.errors import ConfigError
-from nfp.inference import Estimate, estimate
-from nfp.model import compose_config, load_model
-from nfp.refinement import CaptureFacts, build, capture_targets, data_term, from_params, to_params
-from nfp.render import capture_pair
-from nfp.svbrdf import SVBRDF
+from nfp.learn.data import quantize
+from nfp.learn.inference import Estimate, estimate
+from nfp.learn.refinement import (
+    CaptureFacts,
+    build,
+    capture_targets,
+    data_term,
+    from_params,
+    to_params,
+)
+from nfp.physics.render import capture_pair
+from nfp.physics.svbrdf import SVBRDF
 
 FACTS = CaptureFacts(2.414, 10.0)
 
@@ -38,7 +45,7 @@ def start(m: SVBRDF, near: torch.Tensor, far: torch.Tensor) -> Estimate:
 
 
 @pytest.fixture(scope="module")
-def model() -> nfp.model.MaterialModel:
+def model() -> nfp.learn.model.MaterialModel:
     return load_model("default")
 
 
@@ -167,8 +174,8 @@ def test_python_api(model) -> None:
 
 
 def test_eval_labels_rows_by_refiner() -> None:
-    from nfp.evaluation import RefinedMethod
-    from nfp.tasks.evaluate import build_method
+    from nfp.app.tasks.evaluate import build_method
+    from nfp.evaluation.protocol import RefinedMethod
 
     method, label = build_method(compose_config(["task=eval", "checkpoint=default",
                                                  "refiner=maps"]))

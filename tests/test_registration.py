@@ -1,6 +1,6 @@
 """Registration plugins on synthetic photo pairs with a known far -> near homography.
 
-The pairs (nfp.registration.synthetic_pair) put a texture on a table, view it from a
+The pairs (nfp.testing.synthetic.synthetic_pair) put a texture on a table, view it from a
 random hand-held far position (scale change, rotation, perspective), and add an exposure
 change, the flash falloff, sensor noise and a JPEG round trip.
 """
@@ -18,10 +18,11 @@ import torch
 import yaml
 
 import nfp.plugins
-from nfp import registration as R
 from nfp import registry
+from nfp.capture import registration as R
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import load_deschaintre_panels
+from nfp.testing import synthetic as synth
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "registration"
 SHAPE = (512, 512)
@@ -55,21 +56,21 @@ def wood() -> np.ndarray:
 
 
 def make_pair(texture: np.ndarray, seed: int, shape: tuple[int, int] = SHAPE,
-              scene: str = "table", **view: object) -> R.SyntheticPair:
+              scene: str = "table", **view: object) -> synth.SyntheticPair:
     rng = np.random.default_rng(seed)
-    H, far_shape = R.random_view(rng, shape, **view)
-    pad = max(R.preimage_pad(H, far_shape, shape), 64)
-    sample = R.fit_texture(texture, shape)
+    H, far_shape = synth.random_view(rng, shape, **view)
+    pad = max(synth.preimage_pad(H, far_shape, shape), 64)
+    sample = synth.fit_texture(texture, shape)
     if scene == "markers":
-        world = R.marker_scene(sample, pad, rng)
+        world = synth.marker_scene(sample, pad, rng)
     elif scene.startswith("frame"):  # frame-dark-INSET / frame-light-INSET
         _, colour, inset = scene.split("-")
         levels = (0.02, 0.6) if colour == "dark" else (0.95, 0.05)
-        world = R.framed_scene(sample, pad, rng, frame_px=48, inset_px=int(inset),
+        world = synth.framed_scene(sample, pad, rng, frame_px=48, inset_px=int(inset),
                                frame_level=levels[0], ground_level=levels[1])
     else:
-        world = R.table_scene(sample, pad, rng)
-    return R.synthetic_pair(world, pad, shape, H, far_shape, rng)
+        world = synth.table_scene(sample, pad, rng)
+    return synth.synthetic_pair(world, pad, shape, H, far_shape, rng)
 
 
 # ---- shared machinery --------------------------------------------------------------
@@ -102,7 +103,7 @@ def test_fit_matches_composes_the_scaling_matrices():
     """Exact matches found at detection sizes give the full-resolution H exactly."""
     rng = np.random.default_rng(0)
     near_shape = (768, 1024)
-    H, far_shape = R.random_view(rng, near_shape)
+    H, far_shape = synth.random_view(rng, near_shape)
     sn = R.scale_matrix(near_shape, (192, 256))
     sf = R.scale_matrix(far_shape, (far_shape[0] // 3, far_shape[1] // 3))
     far_pts = rng.uniform(0, 1, (50, 2)) * [far_shape[1], far_shape[0]]
@@ -231,7 +232,7 @@ def test_markers_recover_far_to_near(bricks):
 def test_markers_error_lists_the_ids_seen(bricks):
     pair = make_pair(bricks, 7, scene="markers")
     with pytest.raises(R.RegistrationError, match=r"near ids: \[\], far ids: \[0, 1, 2"):
-        build("markers")(R.fit_texture(bricks, SHAPE), pair.far)
+        build("markers")(synth.fit_texture(bricks, SHAPE), pair.far)
     with pytest.raises(R.RegistrationError, match=r"DICT_4X4_50.*far ids: \[\]"):
         build("markers", dictionary="DICT_4X4_50")(pair.near, pair.far)
     with pytest.raises(ConfigError, match="DICT_APRILTAG_36h11"):
@@ -257,10 +258,10 @@ def test_corner_box_without_a_frame_fails_clearly(wood):
 def test_corner_box_refuses_a_frame_that_does_not_contrast(wood):
     """Sample edges as dark as the frame: an error, never a wrong homography."""
     rng = np.random.default_rng(8)
-    H, far_shape = R.random_view(rng, SHAPE, scale=(0.7, 1.4))
-    pad = max(R.preimage_pad(H, far_shape, SHAPE), 64)
-    sample = R.fit_texture(wood, SHAPE) * R.flash_falloff(SHAPE, 0.6, SHAPE[1] / 2)
-    pair = R.synthetic_pair(R.framed_scene(sample, pad, rng, frame_px=48), pad, SHAPE, H,
+    H, far_shape = synth.random_view(rng, SHAPE, scale=(0.7, 1.4))
+    pad = max(synth.preimage_pad(H, far_shape, SHAPE), 64)
+    sample = synth.fit_texture(wood, SHAPE) * synth.flash_falloff(SHAPE, 0.6, SHAPE[1] / 2)
+    pair = synth.synthetic_pair(synth.framed_scene(sample, pad, rng, frame_px=48), pad, SHAPE, H,
                             far_shape, rng)
     with pytest.raises(R.RegistrationError, match="does the frame contrast with the sample"):
         build("corner_box")(pair.near, pair.far)
@@ -301,7 +302,7 @@ def test_auto_error_lists_every_reason():
 def rendered_pair(seed: int, size: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """The ideal near/far capture of a procedural material on one pixel grid, as 8-bit
     photos store it (linear ``(size, size, 3)``)."""
-    from nfp.render import capture_pair
+    from nfp.physics.render import capture_pair
 
     svbrdf = registry.build("material", {"name": "procedural", "seed": seed})(0, size)
     shots = capture_pair(svbrdf, 2.414, 10.0, 16.0)
@@ -394,7 +395,7 @@ def test_loftr_forward_runs_on_a_tiny_pair(random_loftr_ckpt, wood):
     """Random weights match nothing meaningful: only the plumbing is checked."""
     loftr = build("loftr", weights=str(random_loftr_ckpt), device="cpu", max_side=96,
                   min_inliers=4, refine_side=None)
-    near = R.fit_texture(wood, (96, 128))
+    near = synth.fit_texture(wood, (96, 128))
     try:
         reg = loftr(near, cv2.resize(near, (120, 90)))
     except R.RegistrationError as e:

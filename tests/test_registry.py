@@ -66,8 +66,8 @@ def test_every_config_group_option_names_a_registered_plugin():
     stray YAML fails here."""
     from omegaconf import OmegaConf
 
-    from nfp import tasks  # noqa: F401  (registers the built-in tasks)
     from nfp._resources import CONF_DIR, PLUGINS_DIR
+    from nfp.app import tasks  # noqa: F401  (registers the built-in tasks)
 
     discover()
     checked = 0

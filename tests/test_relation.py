@@ -10,8 +10,8 @@ import torch
 
 from nfp import registry
 from nfp.errors import ConfigError, InputError
+from nfp.physics.relation import estimate_kl, flat_cosines, log_flatten
 from nfp.plugins import discover
-from nfp.relation import estimate_kl, flat_cosines, log_flatten
 from tests.numpy_renderer import render_flat
 
 discover()
@@ -248,7 +248,7 @@ class _Zeros(torch.nn.Module):
 
 
 def _dim_centre_model(window: int):
-    from nfp.model import MaterialModel
+    from nfp.learn.model import MaterialModel
 
     return MaterialModel(_DimCentre(), _Zeros(), extractor("exact", kl="auto", window=window),
                          {"near": H_N, "far": H_F, "exposure_ratio": 1.0}, {})
@@ -256,7 +256,7 @@ def _dim_centre_model(window: int):
 
 @pytest.mark.parametrize("window", [1, 16])
 def test_kl_is_measured_on_the_undenoised_captures(window):
-    from nfp.inference import estimate
+    from nfp.learn.inference import estimate
 
     near, far = flat_pair(0.3, 0.6)
     model, nominal = _dim_centre_model(window), (H_F / H_N) ** 2

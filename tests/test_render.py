@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from nfp.render import (
+from nfp.physics.render import (
     capture,
     capture_pair,
     cook_torrance,
@@ -19,7 +19,7 @@ from nfp.render import (
     render,
     to_ldr,
 )
-from nfp.svbrdf import SVBRDF, normalize
+from nfp.physics.svbrdf import SVBRDF, normalize
 from tests.numpy_renderer import render_flat
 
 # Schlick at v.h = 1 is s + (1 - s) 2^-12.53789, not exactly s.

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from nfp.errors import InputError
-from nfp.svbrdf import SVBRDF, normalize
+from nfp.physics.svbrdf import SVBRDF, normalize
 
 
 def random_svbrdf(b: int = 2, size: int = 8, seed: int = 0) -> SVBRDF:

@@ -12,9 +12,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from nfp import app
+from nfp.app import runner as app
+from nfp.app.loading import compose_config
 from nfp.errors import ConfigError, InputError
-from nfp.model import compose_config, load_bundle
+from nfp.learn.model import load_bundle
 
 REPO = Path(__file__).resolve().parents[1]
 # Samples of 32 px (not the default 256 px) for 16-px crops: the materials are generated
@@ -153,9 +154,9 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
     """The joint loss gains denoise_weight x the L1 of the denoised to the clean captures."""
     from torch.utils.data import default_collate
 
-    from nfp.data import dataset
-    from nfp.model import build_model
-    from nfp.training import NfpModule
+    from nfp.learn.data import dataset
+    from nfp.learn.model import build_model
+    from nfp.learn.training import NfpModule
 
     cfg = compose_config(["stage=joint", *TINY])
     batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
@@ -173,7 +174,7 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
 
 
 def test_normal_angle_loss_is_one_minus_the_cosine():
-    from nfp.training import normal_angle_loss
+    from nfp.learn.training import normal_angle_loss
 
     maps = torch.zeros(1, 10, 4, 4)
     maps[:, 2] = 1  # flat
@@ -197,7 +198,7 @@ def test_ema_weights_are_validated_and_exported(tmp_path):
 
 
 def test_clean_fraction_and_curriculum(tmp_path):
-    from nfp.data import dataset
+    from nfp.learn.data import dataset
 
     cfg = compose_config(["data.clean_fraction=1.0", "data.curriculum=[[0.5,32]]", *TINY])
     ds = dataset(cfg, "train", 16, length=8)  # 4 steps of 2: the last two at 32 px

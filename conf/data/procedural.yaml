@@ -16,7 +16,7 @@ sample_size: ${capture.resolution}
 batch_size: 8
 num_workers: 0
 # > 0: training's procedural sources come from a bank of this many materials of
-# data.sample_size px, generated once and cached on disk (nfp/bank.py; $NFP_CACHE/banks).
+# data.sample_size px, generated once and cached on disk (nfp/learn/bank.py; $NFP_CACHE/banks).
 bank: 0
 bank_workers: 2  # processes that build a missing bank
 clean_fraction: 0.0  # fraction of training samples whose "hand-held" captures are ideal

@@ -24,7 +24,7 @@ from torch import Tensor
 
 from nfp.errors import ConfigError, InputError
 from nfp.io.images import read_image, write_exr, write_png
-from nfp.svbrdf import MAP_NAMES, SVBRDF, normalize
+from nfp.physics.svbrdf import MAP_NAMES, SVBRDF, normalize
 
 MAP_FORMATS: tuple[str, ...] = ("png", "exr")
 PANEL_NAMES: tuple[str, ...] = ("rendering", *MAP_NAMES)

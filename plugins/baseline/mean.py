@@ -7,8 +7,8 @@ from typing import Any
 import torch
 
 from nfp import registry
-from nfp.evaluation import Scene
-from nfp.svbrdf import SVBRDF
+from nfp.evaluation.protocol import Scene
+from nfp.physics.svbrdf import SVBRDF
 
 
 @registry.register("baseline", "mean")

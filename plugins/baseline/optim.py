@@ -18,11 +18,11 @@ import torch
 from torch import Tensor
 
 from nfp.errors import ConfigError
-from nfp.evaluation import Scene
-from nfp.refinement import from_params, to_params
+from nfp.evaluation.protocol import Scene
+from nfp.learn.refinement import from_params, to_params
+from nfp.physics.render import colocated, hemisphere_positions
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.render import colocated, hemisphere_positions
-from nfp.svbrdf import SVBRDF
 
 INPUTS = ("near_far", "near_n")
 
@@ -43,7 +43,7 @@ class OptimBaseline:
         self.lr, self.smoothness, self.normal_prior, self.seed = lr, smoothness, normal_prior, seed
         self.init_model = None
         if init:
-            from nfp.model import load_model
+            from nfp.app.loading import load_model
 
             self.init_model = load_model(init)
 

@@ -9,9 +9,9 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from nfp.features import denoiser_input
-from nfp.nets.interfaces import Denoiser
-from nfp.nets.nafnet import NAFUNet
+from nfp.learn.features import denoiser_input
+from nfp.learn.nets.interfaces import Denoiser
+from nfp.learn.nets.nafnet import NAFUNet
 from nfp.registry import register
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from nfp.nets.interfaces import Denoiser
+from nfp.learn.nets.interfaces import Denoiser
 from nfp.registry import register
 
 

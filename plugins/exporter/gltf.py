@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from nfp.export import png_bytes, texture_maps, write_bytes
+from nfp.io.export import png_bytes, texture_maps, write_bytes
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
 GLTF_NAME = "material.gltf"
 BUFFER_NAME = "gltf_mesh.bin"

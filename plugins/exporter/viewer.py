@@ -1,8 +1,8 @@
 """A self-contained WebGL 2 relighting viewer of the material (``viewer.html``).
 
 One HTML file, no network access: the maps are embedded as 8-bit PNG data URIs (those of
-:func:`nfp.export.texture_maps`), the shaders are inline. The fragment shader is the
-renderer of CONVENTIONS section 3 (``nfp/render.py``): one canvas pixel per map pixel at
+:func:`nfp.io.export.texture_maps`), the shaders are inline. The fragment shader is the
+renderer of CONVENTIONS section 3 (``nfp/physics/render.py``): one canvas pixel per map pixel at
 the pixel-grid point x, a fixed camera at (0, 0, h) giving the per-pixel view vector
 v = normalize(p_v - x) (no perspective projection), and a point light the user drags
 over the sample (wheel or slider: its height). The displayed value is
@@ -23,9 +23,9 @@ import html
 import re
 from pathlib import Path
 
-from nfp.export import png_bytes, texture_maps, write_bytes
+from nfp.io.export import png_bytes, texture_maps, write_bytes
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
 VIEWER_NAME = "viewer.html"
 TEMPLATE = Path(__file__).resolve().with_name("viewer_template.html")

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from nfp import textures as tx
 from nfp.errors import ConfigError
+from nfp.physics import textures as tx
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
 # Approximate linear F0 of common metals, as in the usual real-time rendering tables.
 METALS: dict[str, tuple[float, float, float]] = {

@@ -11,11 +11,11 @@ import logging
 
 import torch
 
-from nfp.metrics import ALEXNET_FILE, alexnet_weights, build_lpips, render_configs, rerender
+from nfp.physics.metrics import ALEXNET_FILE, alexnet_weights, build_lpips, render_configs, rerender
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
-log = logging.getLogger("nfp.metrics")
+log = logging.getLogger("nfp.physics.metrics")
 
 
 @register("metric", "lpips")

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from nfp.metrics import map_rmse
+from nfp.physics.metrics import map_rmse
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
 
 @register("metric", "map_rmse")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from nfp.metrics import render_configs, rerender
+from nfp.physics.metrics import render_configs, rerender
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
 
 @register("metric", "render_rmse")

@@ -20,10 +20,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from nfp.noise import Capture, Position, ideal_position, lognormal
+from nfp.physics.noise import Capture, Position, ideal_position, lognormal
+from nfp.physics.render import colocated
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.render import colocated
-from nfp.svbrdf import SVBRDF
 
 
 @register("noise", "handheld")
@@ -75,7 +75,7 @@ class HandheldNoise:
     ) -> Capture:
         """Noisy clipped linear captures ``(B, 3, H, W)`` of ``svbrdf`` around the ideal
         near and far positions (heights or (x, y, z)); ``crop`` ``(B, 4)`` places the maps
-        in a larger sample (:func:`nfp.render.grid_coords`)."""
+        in a larger sample (:func:`nfp.physics.render.grid_coords`)."""
         b = svbrdf.batch_size
         shots = {}
         for shot, ideal in (("near", near), ("far", far)):

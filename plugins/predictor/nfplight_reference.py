@@ -11,9 +11,9 @@ import torch
 from torch import Tensor
 
 from nfp.errors import ConfigError
-from nfp.features import relation_channels, to_signed, with_log
-from nfp.nets.interfaces import Predictor, PredictorInputs
-from nfp.nets.nafnet import TwoBranchNet
+from nfp.learn.features import relation_channels, to_signed, with_log
+from nfp.learn.nets.interfaces import Predictor, PredictorInputs
+from nfp.learn.nets.nafnet import TwoBranchNet
 from nfp.registry import register
 
 ALBEDO_CHANNELS = {"syn": 18, "real": 30}

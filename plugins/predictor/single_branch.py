@@ -8,8 +8,8 @@ from typing import Any
 
 from torch import nn
 
-from nfp.nets.interfaces import FeaturePredictor
-from nfp.nets.nafnet import NAFUNet
+from nfp.learn.nets.interfaces import FeaturePredictor
+from nfp.learn.nets.nafnet import NAFUNet
 from nfp.registry import register
 
 IN_CHANNELS = 33

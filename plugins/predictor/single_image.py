@@ -9,9 +9,9 @@ from typing import Any
 
 from torch import Tensor
 
-from nfp.features import to_signed, with_log
-from nfp.nets.interfaces import Predictor, PredictorInputs
-from nfp.nets.nafnet import NAFUNet
+from nfp.learn.features import to_signed, with_log
+from nfp.learn.nets.interfaces import Predictor, PredictorInputs
+from nfp.learn.nets.nafnet import NAFUNet
 from nfp.registry import register
 
 

@@ -4,7 +4,7 @@ Encoder 1 takes I_N, I_F, K I_F and the non-denoised registered images (placehol
 equal to I_N, I_F in stage 1), with their log-flattened copies (30 channels); decoder 1
 gives d and s. Encoder 2 takes the relation map, its log and the trusted-pixel mask
 (3 channels); decoder 2 starts from both bottlenecks and gives n and r
-(features: :func:`nfp.features.predictor_channels`).
+(features: :func:`nfp.learn.features.predictor_channels`).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from typing import Any
 
 from torch import nn
 
-from nfp.nets.interfaces import FeaturePredictor
-from nfp.nets.nafnet import TwoBranchNet
+from nfp.learn.nets.interfaces import FeaturePredictor
+from nfp.learn.nets.nafnet import TwoBranchNet
 from nfp.registry import register
 
 IMAGE_CHANNELS = 30  # 5 RGB images and their log-flattened copies

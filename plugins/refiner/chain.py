@@ -10,10 +10,11 @@ from typing import Any
 
 from torch import Tensor
 
+from nfp.app.loading import configured
 from nfp.errors import ConfigError
-from nfp.inference import Estimate
-from nfp.model import MaterialModel
-from nfp.refinement import CaptureFacts, Clock, Refinement, Refiner, build, configured
+from nfp.learn.inference import Estimate
+from nfp.learn.model import MaterialModel
+from nfp.learn.refinement import CaptureFacts, Clock, Refinement, Refiner, build
 from nfp.registry import register
 
 

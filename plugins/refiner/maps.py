@@ -19,9 +19,9 @@ from torch import Tensor
 from tqdm import tqdm
 
 from nfp.errors import ConfigError
-from nfp.inference import Estimate
-from nfp.model import MaterialModel
-from nfp.refinement import (
+from nfp.learn.inference import Estimate
+from nfp.learn.model import MaterialModel
+from nfp.learn.refinement import (
     CaptureFacts,
     Clock,
     Refinement,
@@ -35,8 +35,8 @@ from nfp.refinement import (
     pyramid,
     to_params,
 )
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
 ROWS_PER_CHUNK = 512  # full-resolution rows assembled at a time (bounds memory at 4096 px)
 

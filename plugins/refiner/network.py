@@ -6,7 +6,7 @@ everything but the encoders), from the loaded weights, with the same loss as
 ``refiner=maps``: the capture-model data term of its maps plus the per-map prior to the
 original estimate (:mod:`nfp.refine`). Captures up to ``max_size`` px adapt on the whole
 image; larger ones on a random ``max_size`` window per step, rendered with the geometry
-of its place on the sample. The adapted copy then runs :func:`nfp.inference.estimate`
+of its place on the sample. The adapted copy then runs :func:`nfp.learn.inference.estimate`
 (tiled like the original) for the returned maps.
 """
 
@@ -20,9 +20,9 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from nfp.errors import ConfigError
-from nfp.inference import Estimate, estimate
-from nfp.model import MaterialModel
-from nfp.refinement import (
+from nfp.learn.inference import Estimate, estimate
+from nfp.learn.model import MaterialModel
+from nfp.learn.refinement import (
     CaptureFacts,
     Clock,
     Refinement,
@@ -32,8 +32,8 @@ from nfp.refinement import (
     measured_data,
     prior_term,
 )
+from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
-from nfp.svbrdf import SVBRDF
 
 LAYERS = ("all", "decoder")
 # Parameter-name parts of the encoder side of our U-Nets (NAFUNet, TwoBranchNet).

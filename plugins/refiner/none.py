@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from nfp.inference import Estimate
-from nfp.model import MaterialModel
-from nfp.refinement import CaptureFacts, Refinement, Refiner
+from nfp.learn.inference import Estimate
+from nfp.learn.model import MaterialModel
+from nfp.learn.refinement import CaptureFacts, Refinement, Refiner
 from nfp.registry import register
 
 

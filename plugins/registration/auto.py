@@ -3,7 +3,7 @@
 A pair of photos of one size is first tested as it is (``identity_first``): a tripod
 or a pre-rectified data set gives pairs that are already registered, where feature
 matching can only add error (or fail on smooth samples). The identity is kept when
-:func:`nfp.registration.identity_agreement` finds the pair agrees to within
+:func:`nfp.capture.registration.identity_agreement` finds the pair agrees to within
 ``identity_max_offset_px``; otherwise the chain runs.
 
 Each chain entry is a plugin name or a config mapping (``{name: markers, dictionary:
@@ -20,14 +20,14 @@ from typing import Any
 import numpy as np
 
 from nfp import registry
-from nfp.errors import ConfigError
-from nfp.registration import (
+from nfp.capture.registration import (
     Registrar,
     Registration,
     RegistrationError,
     identity_agreement,
     identity_registration,
 )
+from nfp.errors import ConfigError
 from nfp.registry import register
 
 

@@ -34,8 +34,7 @@ import math
 import cv2
 import numpy as np
 
-from nfp.errors import ConfigError
-from nfp.registration import (
+from nfp.capture.registration import (
     Registration,
     RegistrationError,
     check_homography,
@@ -43,6 +42,7 @@ from nfp.registration import (
     luminance,
     outline,
 )
+from nfp.errors import ConfigError
 from nfp.registry import register
 
 _STEP = 0.5  # px between the samples of an edge profile

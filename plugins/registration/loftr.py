@@ -18,8 +18,7 @@ import torch
 from kornia.feature import LoFTR
 from kornia.feature.loftr import loftr as kornia_loftr
 
-from nfp.errors import ConfigError, InputError
-from nfp.registration import (
+from nfp.capture.registration import (
     Registration,
     RegistrationError,
     downscale,
@@ -27,6 +26,7 @@ from nfp.registration import (
     refine_ecc,
     to_gray8,
 )
+from nfp.errors import ConfigError, InputError
 from nfp.registry import register
 
 

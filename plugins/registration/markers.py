@@ -4,7 +4,7 @@ For textureless or repetitive samples, print markers of one dictionary on the bo
 around the sample, where both photos see them (for the near photo, at its edges).
 Markers are matched by id; the 4 sub-pixel corners of every common marker are the
 correspondences of a RANSAC homography, polished by least squares
-(:func:`nfp.registration.fit_matches`). One common marker is enough in principle;
+(:func:`nfp.capture.registration.fit_matches`). One common marker is enough in principle;
 markers spread around the sample pin the perspective down far better.
 """
 
@@ -13,8 +13,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from nfp.capture.registration import (
+    Registration,
+    RegistrationError,
+    downscale,
+    fit_matches,
+    to_gray8,
+)
 from nfp.errors import ConfigError
-from nfp.registration import Registration, RegistrationError, downscale, fit_matches, to_gray8
 from nfp.registry import register
 
 DICTIONARIES = sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_"))

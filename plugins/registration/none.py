@@ -2,7 +2,7 @@
 
 Pixel (i, j) of the far photo is taken to see the same point as pixel (i, j) of the near
 one, so both must have the same size. The pair's measured agreement
-(:func:`nfp.registration.identity_agreement`) is recorded, not enforced: ``none`` is the
+(:func:`nfp.capture.registration.identity_agreement`) is recorded, not enforced: ``none`` is the
 user's statement that the pair is aligned (``registration=auto`` checks it instead).
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nfp.registration import Registration, identity_agreement, identity_registration
+from nfp.capture.registration import Registration, identity_agreement, identity_registration
 from nfp.registry import register
 
 

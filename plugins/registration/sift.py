@@ -2,8 +2,8 @@
 
 Detection runs at a bounded size (``max_side``); the homography is fitted in those
 frames, polished by least squares over the inliers and brought back to full resolution
-(:func:`nfp.registration.fit_matches`). A final ECC pass on band-passed images
-(:func:`nfp.registration.refine_ecc`) cuts the corner error several-fold (see
+(:func:`nfp.capture.registration.fit_matches`). A final ECC pass on band-passed images
+(:func:`nfp.capture.registration.refine_ecc`) cuts the corner error several-fold (see
 ``benchmarks/README.md``); it is kept only when it raises the correlation and agrees
 with the inliers.
 """
@@ -17,8 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from nfp.errors import ConfigError
-from nfp.registration import (
+from nfp.capture.registration import (
     Registration,
     RegistrationError,
     downscale,
@@ -26,6 +25,7 @@ from nfp.registration import (
     refine_ecc,
     to_gray8,
 )
+from nfp.errors import ConfigError
 from nfp.registry import register
 
 _EXACT_MATCHES = 4_000_000  # descriptor pairs up to which brute-force matching is used

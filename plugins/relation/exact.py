@@ -7,8 +7,8 @@ this gain the diffuse term cancels exactly and R_M no longer depends on the albe
 
 from __future__ import annotations
 
+from nfp.physics.relation import RelationExtractor
 from nfp.registry import register
-from nfp.relation import RelationExtractor
 
 
 @register("relation", "exact")

@@ -9,8 +9,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from nfp.physics.relation import RelationExtractor
 from nfp.registry import register
-from nfp.relation import RelationExtractor
 
 
 @register("relation", "none")

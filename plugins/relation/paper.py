@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from nfp.physics.relation import RelationExtractor
 from nfp.registry import register
-from nfp.relation import RelationExtractor
 
 
 @register("relation", "paper")

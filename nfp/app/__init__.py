@@ -1,0 +1,3 @@
+"""The application layer: config schemas, model and refiner loading by name, the task runner
+and the tasks.
+"""

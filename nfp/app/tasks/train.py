@@ -1,0 +1,262 @@
+"""``task=train``: one training stage with Lightning, then an exported inference bundle."""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger
+from lightning.pytorch.loggers.csv_logs import ExperimentWriter
+from omegaconf import DictConfig, OmegaConf
+
+from nfp import registry
+from nfp.errors import ConfigError, InputError, NfpError
+from nfp.io import atomic_write
+from nfp.learn.data import NfpDataModule
+from nfp.learn.model import (
+    WEIGHTS_FILE,
+    MaterialModel,
+    build_model,
+    bundle_folder,
+    checkpoint_path,
+    is_bundle,
+    load_state_strict,
+    read_state_dict,
+    save_bundle,
+)
+from nfp.learn.training import NfpModule, mean_baseline
+from nfp.registry import register
+
+log = logging.getLogger("nfp.train")
+STAGE_LR = {"denoiser": 5e-4, "predictor": 5e-4, "joint": 1e-4}
+
+
+def component_state(path: str | Path, component: str) -> dict[str, torch.Tensor]:
+    """The ``denoiser`` or ``predictor`` weights of a bundle folder, a shipped model's name
+    (``default``: continue training the shipped model) or a Lightning ``.ckpt``."""
+    path = checkpoint_path(str(path))
+    if is_bundle(path):
+        path = bundle_folder(path) / WEIGHTS_FILE
+    state = read_state_dict(path)
+    for prefix in (f"model.{component}.", f"{component}."):
+        picked = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+        if picked:
+            return picked
+    raise InputError(path, f"holds no {component} weights")
+
+
+def initialise(model: MaterialModel, init: DictConfig) -> list[str]:
+    """Load stage-1 weights named in ``train.init`` (explicitly, component by component)."""
+    loaded = []
+    for component in ("denoiser", "predictor"):
+        path = init.get(component)
+        if path:
+            target = getattr(model, component)
+            load_state_strict(target, component_state(path, component), path)
+            loaded.append(f"{component} <- {path}")
+    return loaded
+
+
+def without_untrained_denoiser(model: MaterialModel) -> None:
+    """A predictor-stage bundle runs no denoiser: its denoiser was never trained (stage 1
+    feeds ideal captures), and a random one would only corrupt the inputs."""
+    model.denoiser = registry.build("denoiser", {"name": "none"})
+    model.config = {**model.config, "denoiser": {"name": "none"}}
+
+
+def fingerprint(model: torch.nn.Module) -> list[float]:
+    """Sum and absolute sum of all weights (float64): equal weights, equal fingerprints."""
+    flat = torch.cat([p.detach().double().flatten() for p in model.parameters()])
+    return [float(flat.sum()), float(flat.abs().sum())]
+
+
+class TrainingInterrupted(NfpError):
+    """SIGINT/SIGTERM during training: a resumable checkpoint was saved."""
+
+    def __init__(self, signum: int, ckpt: Path) -> None:
+        self.exit_code = 128 + signum  # the shell's convention for a signal's death
+        super().__init__(f"training stopped by {signal.Signals(signum).name}; resume with the "
+                         f"same command plus train.resume=true (checkpoint: {ckpt})")
+
+
+class StopOnSignal(Callback):
+    """On SIGINT/SIGTERM, finish the current step, save ``last.ckpt`` and stop with
+    :class:`TrainingInterrupted` (a scheduler sees a failure, the run can be resumed).
+    After ``budget_s`` seconds of fitting, save ``last.ckpt`` and stop normally (the run
+    is then exported like a finished one, and can be resumed with a larger budget)."""
+
+    def __init__(self, ckpt: Path, budget_s: float | None = None) -> None:
+        self.ckpt, self.signum, self.budget_s = ckpt, 0, budget_s
+        self._previous: dict[int, Any] = {}
+        self._start = time.monotonic()
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.signum:  # a second signal: stop now
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        # After Lightning has installed its own handlers (at fit start), which they replace:
+        # Lightning's SIGTERM handler ends the fit with exit status 0 and no checkpoint.
+        self._start = time.monotonic()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.restore()
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+    def on_train_batch_end(self, trainer: L.Trainer, *args: Any) -> None:
+        if self.signum:
+            trainer.save_checkpoint(self.ckpt)
+            for logger in trainer.loggers:  # the rows logged so far reach metrics.csv
+                logger.save()
+            self.restore()
+            raise TrainingInterrupted(self.signum, self.ckpt)
+        if self.budget_s is not None and time.monotonic() - self._start > self.budget_s:
+            log.info("train.max_minutes reached at step %d: stopping", trainer.global_step)
+            trainer.save_checkpoint(self.ckpt)
+            trainer.should_stop = True
+
+
+class _AppendingWriter(ExperimentWriter):
+    def _check_log_dir_exists(self) -> None:
+        """Keep an existing ``metrics.csv`` (Lightning's writer deletes it)."""
+
+
+class AppendingCSVLogger(CSVLogger):
+    """A CSV logger that appends to an existing ``metrics.csv``: a resumed run keeps the
+    rows of the interrupted one."""
+
+    @property
+    def experiment(self) -> ExperimentWriter:
+        if self._experiment is None:
+            self._fs.makedirs(self.root_dir, exist_ok=True)
+            self._experiment = _AppendingWriter(log_dir=self.log_dir)
+        return self._experiment
+
+
+def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckpoint]:
+    ckpt = ModelCheckpoint(dirpath=out_dir / "checkpoints", save_last=True, save_top_k=-1,
+                           every_n_train_steps=int(cfg.train.ckpt_every),
+                           filename="step{step:07d}", auto_insert_metric_name=False)
+    options = OmegaConf.to_container(cfg.trainer, resolve=True)
+    # Lightning rejects a validation interval longer than the (single) training epoch.
+    if isinstance(options.get("val_check_interval"), int):
+        options["val_check_interval"] = min(options["val_check_interval"],
+                                            int(cfg.train.max_steps))
+    loggers: list[Any] = [AppendingCSVLogger(out_dir, name="logs", version="")]
+    try:  # TensorBoard when it is installed
+        import tensorboard  # noqa: F401
+        from lightning.pytorch.loggers import TensorBoardLogger
+
+        loggers.append(TensorBoardLogger(out_dir, name="tensorboard", version=""))
+    except ImportError:
+        pass
+    minutes = cfg.train.get("max_minutes")
+    stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt",
+                        float(minutes) * 60 if minutes else None)
+    trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=[ckpt, stop],
+                        **options)
+    return trainer, ckpt
+
+
+def check_run_dir(out_dir: Path, resume: bool) -> None:
+    """Refuse to start a run in a folder that holds one (finished or interrupted: it would
+    be replaced); ``train.resume=true`` continues the folder's run from its checkpoint."""
+    last = out_dir / "checkpoints" / "last.ckpt"
+    if resume and not last.is_file():
+        raise InputError(last, "train.resume=true, but there is no checkpoint to resume from: "
+                         "this is not a training run folder, or its run was killed before "
+                         "its first checkpoint (start it again without train.resume)")
+    if resume:
+        return
+    if (out_dir / "train_summary.json").is_file():
+        raise ConfigError(f"{out_dir} holds a finished training run: train into a new "
+                          f"hydra.run.dir (to extend it: train.init.predictor={out_dir}/bundle, "
+                          "or train.resume=true with a larger train.steps)")
+    if last.is_file():
+        raise ConfigError(f"{out_dir} holds an interrupted training run: add train.resume=true "
+                          "to continue it, or train into a new hydra.run.dir")
+
+
+@register("task", "train")
+def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
+    """Train ``cfg.stage``; write checkpoints/, logs/, val/ grids and bundle/."""
+    stage = cfg.stage
+    if stage == "joint" and not (cfg.train.init.denoiser or cfg.train.init.predictor):
+        log.warning("stage=joint without train.init.denoiser/predictor: starting from random "
+                    "weights (the paper fine-tunes the stage-1 networks)")
+    if stage == "denoiser" and cfg.denoiser.name == "none":
+        raise ConfigError("stage=denoiser needs a trainable denoiser (denoiser=nafnet)")
+    if cfg.train.get("threads"):
+        torch.set_num_threads(int(cfg.train.threads))
+    max_steps = int(cfg.train.max_steps)
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    model = build_model(cfg)
+    loaded = initialise(model, cfg.train.init)
+    for line in loaded:
+        log.info("initialised %s", line)
+    module = NfpModule(
+        model, stage, lr=float(cfg.train.lr or STAGE_LR[stage]), lr_min=float(cfg.train.lr_min),
+        max_steps=max_steps, render_weight=float(cfg.train.render_weight),
+        render_views=int(cfg.train.render_views),
+        denoise_weight=float(cfg.train.denoise_weight),
+        normal_weight=float(cfg.train.get("normal_weight") or 0),
+        stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
+        ema=float(cfg.train.get("ema") or 0), grid_dir=str(out_dir / "val"), seed=int(cfg.seed),
+    )
+    data = NfpDataModule(cfg, max_steps)
+    trainer, ckpt = make_trainer(cfg, out_dir)
+    last = out_dir / "checkpoints" / "last.ckpt"
+    start = time.time()
+    trainer.fit(module, datamodule=data, ckpt_path=last if cfg.train.resume else None)
+    if trainer.global_step % max(1, int(cfg.train.val_every)) != 0:
+        trainer.validate(module, datamodule=data, verbose=False)  # every run ends validated
+    module.swap_ema()  # the bundle gets the averaged weights
+    wall = time.time() - start
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    facts = {"stage": stage, "steps": int(trainer.global_step), "wall_time_s": round(wall, 1),
+             "initialised_from": loaded, "val_metrics": metrics}
+    # Every rank records a fingerprint of its weights (distributed runs must agree);
+    # only rank 0 writes the shared outputs.
+    with atomic_write(out_dir / "ranks" / f"rank{trainer.global_rank}.json") as tmp:
+        tmp.write_text(json.dumps({"rank": trainer.global_rank, "steps": trainer.global_step,
+                                   "weights_fingerprint": fingerprint(model)}))
+    if not trainer.is_global_zero:
+        return facts
+    if stage != "denoiser":
+        facts["val_mean_baseline"] = mean_baseline(data.train_set, data.val_set)
+    if stage == "predictor" and not cfg.train.init.denoiser:
+        without_untrained_denoiser(model)
+    save_bundle(model, out_dir / "bundle", extra={"training": facts})
+    with atomic_write(out_dir / "train_summary.json") as tmp:
+        tmp.write_text(json.dumps(facts, indent=2))
+    log.info("trained %s for %d steps in %.0f s; bundle: %s", stage, trainer.global_step, wall,
+             out_dir / "bundle")
+    print(f"nfp train: stage={stage} steps={trainer.global_step} "
+          + " ".join(f"{k}={v:.4f}" for k, v in sorted(metrics.items()) if k.startswith("val/")))
+    if "val_mean_baseline" in facts:
+        print("  predict-the-mean baseline: " + " ".join(
+            f"val/rmse_{k}={v:.4f}" for k, v in facts["val_mean_baseline"].items()))
+    print(f"  bundle: {out_dir / 'bundle'}  checkpoints: {ckpt.dirpath}")
+    return facts
+
+
+def train_preflight(cfg: DictConfig, out_dir: Path) -> None:
+    """Before anything is written to ``out_dir`` (nfp.app.runner.run calls it)."""
+    check_run_dir(out_dir, bool(cfg.train.resume))
+
+
+train_task.preflight = train_preflight  # type: ignore[attr-defined]

@@ -1,0 +1,3 @@
+"""The capture layer: real photo pairs (registration, the material square, capture-quality
+checks).
+"""

@@ -1,0 +1,1 @@
+"""The evaluation layer: the test protocol, benchmarks and figures."""

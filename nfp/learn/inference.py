@@ -1,0 +1,152 @@
+"""Running a :class:`~nfp.learn.model.MaterialModel` on captures of any size.
+
+Up to ``tile`` pixels the model runs on the whole image. Larger captures are split into
+overlapping tiles whose outputs are blended with a smooth window (a raised cosine over
+the overlap), so no seams show and peak memory is set by the tile, not the image. The
+relation map, K_L and the K_theta geometry are computed once on the full-resolution
+images: every tile sees the lighting geometry of where it sits on the sample.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from nfp.errors import ConfigError
+from nfp.learn.model import MaterialModel, check_captures
+from nfp.learn.nets.interfaces import PredictorInputs
+from nfp.physics.relation import RelationResult
+from nfp.physics.render import validate_capture
+from nfp.physics.svbrdf import SVBRDF
+
+
+@dataclass
+class Estimate:
+    """The maps and the intermediate images of one run."""
+
+    svbrdf: SVBRDF
+    near: Tensor  # denoised near (1, 3, H, W)
+    far: Tensor
+    relation: RelationResult
+
+
+def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
+    """Start offsets of tiles of ``tile`` px covering ``size`` px with >= ``overlap`` px
+    overlap (the last tile ends at the border)."""
+    if size <= tile:
+        return [0]
+    stride = tile - overlap
+    count = math.ceil((size - tile) / stride) + 1
+    # Spread the tiles evenly so every overlap is at least `overlap` wide.
+    return [round(i * (size - tile) / (count - 1)) for i in range(count)]
+
+
+def blend_window(tile: int, overlap: int, device: torch.device | None = None) -> Tensor:
+    """``(tile, tile)`` weights: 1 inside, a raised cosine down to ~0 over ``overlap``."""
+    ramp = torch.ones(tile, device=device)
+    if overlap > 0:
+        t = (torch.arange(overlap, device=device, dtype=torch.float32) + 0.5) / overlap
+        edge = 0.5 - 0.5 * torch.cos(math.pi * t)
+        ramp[:overlap], ramp[-overlap:] = edge, edge.flip(0)
+    return ramp[:, None] * ramp[None, :]
+
+
+def tiled(fn: Callable[[slice, slice], Tensor], height: int, width: int, tile: int,
+          overlap: int) -> Tensor:
+    """Blend ``fn(rows, cols) -> (B, C, h, w)`` over overlapping tiles into ``(B, C, H, W)``."""
+    if overlap < 0 or overlap * 2 >= tile:
+        raise ConfigError(f"infer.overlap must be in [0, tile/2), got {overlap} for tile {tile}")
+    out = weight = None
+    for top in tile_starts(height, tile, overlap):
+        for left in tile_starts(width, tile, overlap):
+            rows = slice(top, min(top + tile, height))
+            cols = slice(left, min(left + tile, width))
+            y = fn(rows, cols)
+            if out is None:
+                out = y.new_zeros(y.shape[0], y.shape[1], height, width)
+                weight = y.new_zeros(1, 1, height, width)
+            w = blend_window(tile, overlap, y.device)[: y.shape[-2], : y.shape[-1]] + 1e-4
+            out[..., rows, cols] += y * w
+            weight[..., rows, cols] += w
+    return out.div_(weight)  # in place: at 4096 px each 10-channel copy is 670 MB
+
+
+def crop_relation(rel: RelationResult, rows: slice, cols: slice) -> RelationResult:
+    """The relation result of one tile (per-image K_L stays as it is)."""
+    return RelationResult(rel.relation[..., rows, cols], rel.relation_log[..., rows, cols],
+                          rel.mask[..., rows, cols], rel.k_l, rel.k_theta[..., rows, cols],
+                          rel.gain[..., rows, cols])
+
+
+def centre_kl(model: MaterialModel, near: Tensor, far: Tensor, far_gain: float, h_near: float,
+              h_far: float, exposure_ratio: float) -> Tensor:
+    """K_L ``(B,)`` of the undenoised captures ``(B, 3, H, W)``, as in
+    :meth:`MaterialModel.forward`; only the sample's central window is clamped and read."""
+    _, _, h, w = near.shape
+    window = int(getattr(model.relation, "window", 1))
+    sh, sw = min(h, window + 2), min(w, window + 2)
+    top, left = (h - sh) // 2, (w - sw) // 2
+    rows, cols = slice(top, top + sh), slice(left, left + sw)
+    crop = torch.tensor([[top, left, h, w]]).expand(near.shape[0], 4)
+    return model.relation.measure_kl(near[..., rows, cols].clamp(0, 1),
+                                     (far[..., rows, cols] * far_gain).clamp(0, 1),
+                                     h_near, h_far, exposure_ratio, crop)
+
+
+@torch.no_grad()
+def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
+             exposure_ratio: float = 1.0, tile: int = 288, overlap: int = 32) -> Estimate:
+    """Maps of registered captures ``(1, 3, H, W)`` (linear, clipped to [0, 1] here).
+
+    Args:
+        h_near, h_far: capture distances of these photos.
+        exposure_ratio: near exposure / far exposure of these photos. The far photo is
+            scaled to the exposure ratio the model was trained with (its
+            ``capture.exposure_ratio``): the networks see raw intensities, and a far
+            photo auto-exposed 8x brighter than in training otherwise makes the
+            roughness error about 5x larger (``benchmarks/capture_gap.py``).
+        tile, overlap: tiling of captures larger than ``tile`` px.
+
+    The model is put in eval mode and channels-last memory format (in place); the
+    captures are moved to its device.
+
+    Raises:
+        InputError: captures :func:`nfp.learn.model.check_captures` refuses.
+        ConfigError: distances :func:`nfp.physics.render.validate_capture` refuses.
+    """
+    validate_capture(h_near, h_far, ("h_near", "h_far"))
+    device = next(model.parameters(), torch.empty(0)).device
+    near, far = (t.to(device) for t in check_captures(near, far))
+    model.eval()
+    # oneDNN convolutions (depthwise 3x3 above all) run faster in channels-last memory
+    # format: task=bench at 256 px on CPU, model=small 0.232 -> 0.163 s, model=paper 1.67 -> 1.22 s.
+    model.to(memory_format=torch.channels_last)
+    _, _, h, w = near.shape
+    trained_ratio = float(model.capture.get("exposure_ratio", 1.0))
+    far_gain = exposure_ratio / trained_ratio
+
+    # Inputs are clamped tile by tile: a clamped full-size copy would cost 400 MB at 4096 px.
+    def raw(image: Tensor, rows: slice, cols: slice, gain: float = 1.0) -> Tensor:
+        part = image[..., rows, cols]
+        return (part * gain if gain != 1.0 else part).clamp(0, 1)
+
+    def denoise(rows: slice, cols: slice) -> Tensor:
+        return torch.cat(model.denoiser(raw(near, rows, cols), raw(far, rows, cols, far_gain)),
+                         1)
+
+    both = tiled(denoise, h, w, tile, overlap).clamp_(0, 1)
+    dn, df = both[:, :3], both[:, 3:]
+    rel = model.relation(dn, df, h_near, h_far, trained_ratio,
+                         k_l=centre_kl(model, near, far, far_gain, h_near, h_far, trained_ratio))
+
+    def predict(rows: slice, cols: slice) -> Tensor:
+        part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols], raw(near, rows, cols),
+                               raw(far, rows, cols, far_gain), crop_relation(rel, rows, cols))
+        return model.predictor(part)
+
+    out = tiled(predict, h, w, tile, overlap)
+    return Estimate(SVBRDF.from_network(out.clamp_(-1, 1), inplace=True), dn, df, rel)

@@ -1,0 +1,307 @@
+"""The whole estimator (denoiser -> relation -> predictor), its bundles and loaders.
+
+A *bundle* is a folder with ``weights.safetensors`` (keys ``denoiser.*``, ``predictor.*``)
+and ``config.json`` (the resolved ``denoiser``, ``predictor``, ``relation``, ``capture``
+and ``model`` configs plus training facts). It loads without Lightning or Hydra.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import Tensor, nn
+
+from nfp import plugins, registry
+from nfp._resources import MODELS_DIR
+from nfp.errors import ConfigError, InputError
+from nfp.io import atomic_write
+from nfp.learn.nets.interfaces import PredictorInputs
+from nfp.physics.relation import RelationResult
+from nfp.physics.svbrdf import SVBRDF
+
+DEFAULT_MODEL = MODELS_DIR / "default"
+WEIGHTS_FILE = "weights.safetensors"
+CONFIG_FILE = "config.json"
+BUNDLE_KEYS = ("denoiser", "predictor", "relation", "capture", "model")
+# Wrappers and prefixes found in released / third-party checkpoints.
+STATE_WRAPPERS = ("params", "state_dict", "params_ema")
+STATE_PREFIXES = ("module.", "_orig_mod.")
+
+
+@dataclass
+class ModelOutput:
+    """Network-space SVBRDF ``(B, 10, H, W)`` and the intermediate results."""
+
+    svbrdf: Tensor
+    near: Tensor  # denoised near (B, 3, H, W)
+    far: Tensor
+    relation: RelationResult
+
+
+class MaterialModel(nn.Module):
+    """Denoiser, relation extractor and predictor, as a config names them.
+
+    Args:
+        denoiser, predictor: plugin modules.
+        relation: a relation extractor (not trainable).
+        capture: ``near``, ``far`` and ``exposure_ratio`` of the captures it expects.
+        config: the bundle config (kept for export).
+    """
+
+    def __init__(self, denoiser: nn.Module, predictor: nn.Module, relation: Any,
+                 capture: dict[str, float], config: dict[str, Any]) -> None:
+        super().__init__()
+        self.denoiser, self.predictor, self.relation = denoiser, predictor, relation
+        self.capture, self.config = dict(capture), config
+
+    def forward(self, near: Tensor, far: Tensor, raw_near: Tensor | None = None,
+                raw_far: Tensor | None = None, denoise: bool = True,
+                crop: Tensor | None = None) -> ModelOutput:
+        """Estimate the maps from clipped linear captures ``(B, 3, H, W)``.
+
+        Args:
+            raw_near, raw_far: the non-denoised images given to the predictor (default:
+                the inputs themselves).
+            denoise: run the denoiser (stage-1 predictor training passes ideal images and
+                ``False``).
+            crop: ``(B, 4)`` windows of training crops in their samples (the relation's
+                geometry, :meth:`nfp.physics.relation.RelationExtractor.__call__`).
+        """
+        raw_near = near if raw_near is None else raw_near
+        raw_far = far if raw_far is None else raw_far
+        h_n, h_f = self.capture["near"], self.capture["far"]
+        ratio = self.capture.get("exposure_ratio", 1.0)
+        k_l = self.relation.measure_kl(raw_near, raw_far, h_n, h_f, ratio, crop)
+        if denoise:
+            near, far = self.denoiser(near, far)
+        rel = self.relation(near, far, h_n, h_f, ratio, crop, k_l=k_l)
+        out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
+        return ModelOutput(out, near, far, rel)
+
+    @torch.no_grad()
+    def predict(self, near: Tensor, far: Tensor) -> SVBRDF:
+        """Linear ``(B, 3, H, W)`` captures (clipped to [0, 1] here) -> SVBRDF.
+
+        Raises:
+            InputError: inputs :func:`check_captures` refuses.
+        """
+        near, far = check_captures(near, far)
+        was_training = self.training
+        self.eval()
+        device = next(self.parameters(), torch.empty(0)).device
+        out = self(near.to(device).clamp(0, 1), far.to(device).clamp(0, 1))
+        self.train(was_training)
+        return SVBRDF.from_network(out.svbrdf)
+
+
+def check_captures(near: Any, far: Any) -> tuple[Tensor, Tensor]:
+    """The API's near/far captures as float32 tensors ``(B, 3, H, W)`` of one shape.
+
+    float64 / float16 / bfloat16 are converted; anything that would silently give wrong
+    maps is refused: not a tensor (numpy arrays, lists), integer or bool values (a clamp
+    to [0, 1] would turn 0-255 into {0, 1}), another shape, an empty batch, NaN or inf.
+
+    Raises:
+        InputError: saying which input and what is wrong.
+    """
+    out = []
+    for name, t in (("near", near), ("far", far)):
+        if not isinstance(t, Tensor):
+            raise InputError(None, f"{name} must be a torch.Tensor (B, 3, H, W), got "
+                             f"{type(t).__name__} (an (H, W, 3) float array a converts with "
+                             "torch.from_numpy(a).permute(2, 0, 1)[None])")
+        if not t.is_floating_point():
+            raise InputError(None, f"{name} is a {t.dtype} tensor: expected linear float "
+                             "values in [0, 1] (an 8-bit photo x decodes as (x / 255) ** 2.2; "
+                             "nfp.io.photos.load_photo reads files)")
+        if t.dim() != 4 or t.shape[1] != 3:
+            raise InputError(None, f"{name} must be (B, 3, H, W), got {tuple(t.shape)}")
+        if t.numel() == 0:
+            raise InputError(None, f"{name} is empty: shape {tuple(t.shape)}")
+        bad = int((~torch.isfinite(t)).sum())
+        if bad:
+            raise InputError(None, f"{name} has {bad} NaN/inf values")
+        out.append(t.float())
+    if out[0].shape != out[1].shape:
+        raise InputError(None, f"near {tuple(out[0].shape)} and far {tuple(out[1].shape)} "
+                         "differ in shape: give as many near as far captures, registered "
+                         "onto the same pixel grid")
+    return out[0], out[1]
+
+
+def bundle_config(cfg: DictConfig | dict) -> dict[str, Any]:
+    """The part of a run config a bundle needs, resolved to plain containers."""
+    cfg = OmegaConf.create(cfg) if isinstance(cfg, dict) else cfg
+    out = {}
+    for key in BUNDLE_KEYS:
+        if key not in cfg:
+            raise ConfigError(f"cannot build a model: the config has no '{key}' section")
+        out[key] = OmegaConf.to_container(cfg[key], resolve=True)
+    return out
+
+
+def build_model(cfg: DictConfig | dict) -> MaterialModel:
+    """A :class:`MaterialModel` from a run config (or a bundle config)."""
+    plugins.discover()
+    conf = bundle_config(cfg)
+    return MaterialModel(
+        registry.build("denoiser", conf["denoiser"]),
+        registry.build("predictor", conf["predictor"]),
+        registry.build("relation", conf["relation"]),
+        conf["capture"],
+        conf,
+    )
+
+
+def save_bundle(model: MaterialModel, folder: str | Path, extra: dict[str, Any] | None = None
+                ) -> Path:
+    """Write ``weights.safetensors`` and ``config.json`` (atomically) into ``folder``."""
+    from safetensors.torch import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    with atomic_write(folder / WEIGHTS_FILE) as tmp:
+        save_file(state, str(tmp))
+    with atomic_write(folder / CONFIG_FILE) as tmp:
+        tmp.write_text(json.dumps({**model.config, **(extra or {})}, indent=2))
+    return folder
+
+
+def is_bundle(path: str | Path) -> bool:
+    """``path`` names a bundle: its folder, or its weights or config file."""
+    path = Path(path)
+    return path.is_dir() or path.name in (WEIGHTS_FILE, CONFIG_FILE)
+
+
+def bundle_folder(path: str | Path) -> Path:
+    """The folder of a bundle given as the folder itself or one of its files."""
+    path = Path(path).expanduser()
+    return path if path.is_dir() else path.parent
+
+
+def checkpoint_path(spec: str | Path | None) -> Path:
+    """Where a ``checkpoint=`` value points: ``None`` is the default model, the name of a
+    shipped model (a folder of ``nfp/models``, e.g. ``predictor_only``) is that bundle,
+    anything else a path."""
+    if not spec:
+        return DEFAULT_MODEL
+    path = Path(spec).expanduser()
+    shipped = MODELS_DIR / str(spec)
+    if not path.exists() and "/" not in str(spec) and (shipped / CONFIG_FILE).is_file():
+        return shipped
+    return path
+
+
+def shipped_models() -> list[str]:
+    """Names of the shipped models (``checkpoint=NAME``)."""
+    if not MODELS_DIR.is_dir():
+        return []
+    return sorted(d.name for d in MODELS_DIR.iterdir() if (d / CONFIG_FILE).is_file())
+
+
+def load_bundle(path: str | Path, device: str | torch.device = "cpu") -> MaterialModel:
+    """A model from a bundle folder (or its ``weights.safetensors`` / ``config.json``)."""
+    from safetensors.torch import load_file
+
+    folder = bundle_folder(path)
+    cfg_file, weights = folder / CONFIG_FILE, folder / WEIGHTS_FILE
+    for f in (cfg_file, weights):
+        if not f.is_file():
+            raise InputError(f, "bundle file not found (a bundle holds config.json and "
+                             "weights.safetensors)")
+    try:
+        conf = json.loads(cfg_file.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(cfg_file, f"not valid JSON: {exc}") from None
+    model = build_model(conf)
+    try:
+        state = load_file(str(weights))
+    except Exception as exc:  # safetensors raises its own error types
+        raise InputError(weights, f"not a readable safetensors file: {exc}") from None
+    load_state_strict(model, state, weights)
+    return model.to(device)
+
+
+def read_state_dict(path: str | Path) -> dict[str, Tensor]:
+    """A state dict from a ``.pth``/``.ckpt``/``.safetensors`` file, unwrapped.
+
+    Accepts a raw state dict, ``{"params": ...}``, ``{"state_dict": ...}`` (Lightning);
+    strips ``module.`` / ``_orig_mod.`` prefixes and drops ``step_counter`` entries.
+    Loading is ``weights_only`` (no code runs from the file).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "weights file not found")
+    if path.stat().st_size == 0:
+        raise InputError(path, "is empty (0 bytes)")
+    if path.suffix == ".safetensors":
+        from safetensors.torch import load_file
+
+        try:
+            state: Any = load_file(str(path))
+        except Exception as exc:  # safetensors raises its own error types
+            raise InputError(path, f"not a readable safetensors file: {_reason(exc)}") from None
+    else:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:
+            raise InputError(path, f"not a loadable torch checkpoint: {_reason(exc)}") from None
+    if isinstance(state, dict):
+        for key in STATE_WRAPPERS:
+            if key in state and isinstance(state[key], dict):
+                state = state[key]
+                break
+    if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
+        raise InputError(path, "does not hold a state dict of tensors")
+    clean = {}
+    for key, value in state.items():
+        if "step_counter" in key:
+            continue
+        for prefix in STATE_PREFIXES:
+            key = key.replace(prefix, "")
+        clean[key] = value
+    return clean
+
+
+def _reason(exc: Exception) -> str:
+    """One line for a loader's exception: torch's ``weights_only`` refusal is six lines
+    of advice around the actual reason, and some errors have no message at all."""
+    text = str(exc)
+    if "Unsupported global" in text:
+        return ("it holds Python objects other than tensors (nfp loads weights only, no code "
+                "from the file)")
+    text = text.split("WeightsUnpickler error:", 1)[-1]
+    line = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
+    return f"{type(exc).__name__}: {line}" if line else f"{type(exc).__name__} (damaged file?)"
+
+
+def load_state_strict(module: nn.Module, state: dict[str, Tensor], source: str | Path) -> None:
+    """``load_state_dict(strict=True)`` with an error naming the file and the key mismatch."""
+    own = module.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        parts = []
+        for label, keys in (("missing", missing), ("unexpected", unexpected),
+                            ("wrong shape", wrong)):
+            if keys:
+                shown = ", ".join(keys[:5]) + (f", ... ({len(keys)} in all)" if len(keys) > 5
+                                              else "")
+                parts.append(f"{label} keys: {shown}")
+        raise InputError(source, "weights do not match the network (" + "; ".join(parts) + ")")
+    module.load_state_dict(state, strict=True)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={name} was asked for, but torch sees no CUDA device")
+    return torch.device(name)

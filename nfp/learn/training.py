@@ -1,0 +1,254 @@
+"""Lightning modules of the two-stage training (paper Sec. 4.1).
+
+Stage 1 trains the denoiser (``stage=denoiser``: L1 to the clean captures) and the
+predictor (``stage=predictor``: L1 on the maps, ideal captures as inputs and as the
+non-denoised placeholders) separately. Stage 2 (``stage=joint``) fine-tunes both on
+hand-held captures with L1 on the maps plus a rendering loss.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from nfp.errors import ConfigError
+from nfp.io import write_png
+from nfp.io.viz import contact_sheet
+from nfp.learn.model import MaterialModel
+from nfp.physics.metrics import capture_rmse
+from nfp.physics.render import hemisphere_positions, render, to_ldr
+from nfp.physics.svbrdf import SVBRDF
+
+STAGES = ("denoiser", "predictor", "joint")
+MAP_SLICES = {"N": slice(0, 3), "D": slice(3, 6), "R": slice(6, 7), "S": slice(7, 10)}
+
+
+def map_rmse(pred: Tensor, target: Tensor) -> dict[str, Tensor]:
+    """Per-map RMSE in [0, 1] space (CONVENTIONS section 6), mean over the batch.
+
+    Args:
+        pred, target: network-space SVBRDFs ``(B, 10, H, W)``.
+    """
+    p, t = SVBRDF.from_network(pred).to_network(), target  # renormalised normals
+    out = {}
+    for key, sl in MAP_SLICES.items():
+        err = ((p[:, sl] - t[:, sl]) / 2) ** 2  # network space is 2x the [0, 1] space
+        out[key] = err.flatten(1).mean(1).sqrt().mean()
+    return out
+
+
+@torch.no_grad()
+def mean_baseline(train_set: Any, val_set: Any, n_train: int = 64) -> dict[str, float]:
+    """Per-map RMSE on ``val_set`` of predicting the mean maps of ``n_train`` training samples."""
+    n_train = min(n_train, len(train_set))
+    mean = torch.stack([train_set[i]["maps"] for i in range(n_train)]).mean(0, keepdim=True)
+    target = torch.stack([val_set[i]["maps"] for i in range(len(val_set))])
+    return {k: float(v) for k, v in map_rmse(mean.expand_as(target), target).items()}
+
+
+def rendering_loss(pred: Tensor, target: Tensor, n_views: int, gen: torch.Generator) -> Tensor:
+    """L1 of log(x + 0.01) renders under random lights and views (Deschaintre et al. 2018).
+
+    Each of ``n_views`` configurations draws the light and the camera independently on
+    the upper hemisphere (polar angle up to 60 deg) at distance 2.414, per batch item.
+    """
+    a, b = SVBRDF.from_network(pred), SVBRDF.from_network(target)
+    bsz = pred.shape[0]
+    loss = pred.new_zeros(())
+    for _ in range(n_views):
+        light = hemisphere_positions(bsz, 2.414, 60.0, gen).to(pred)
+        cam = hemisphere_positions(bsz, 2.414, 60.0, gen).to(pred)
+        ra, rb = render(a, light, cam), render(b, light, cam)
+        loss = loss + (torch.log(ra + 0.01) - torch.log(rb + 0.01)).abs().mean()
+    return loss / n_views
+
+
+def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
+    """Mean 1 - cos of the angle between estimated and true normals.
+
+    Network-space L1 on (n_x, n_y, n_z) is small for small bumps (a 10 deg tilt moves n_x
+    by 0.17 and n_z by 0.015); the angle sees them in proportion (CONVENTIONS section 6
+    scores normals by angle too).
+
+    Args:
+        pred, target: network-space SVBRDFs ``(B, 10, H, W)``.
+    """
+    cos = F.cosine_similarity(pred[:, 0:3], target[:, 0:3], dim=1, eps=1e-6)
+    return (1 - cos).mean()
+
+
+def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor]) -> Tensor:
+    """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones."""
+    return F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
+
+
+class NfpModule(L.LightningModule):
+    """One training stage of a :class:`MaterialModel`.
+
+    Args:
+        model: the estimator; only the parts of the stage are optimised.
+        stage: ``denoiser``, ``predictor`` or ``joint``.
+        lr, lr_min: cosine schedule from ``lr`` to ``lr_min`` over ``max_steps``.
+        render_weight, render_views: rendering-loss weight and views (joint stage).
+        denoise_weight: joint stage: weight of the denoiser's L1 to the clean captures,
+            which keeps its output an image (0: the maps' losses alone steer it).
+        normal_weight: predictor and joint stages: weight of :func:`normal_angle_loss`.
+        stage1_render_weight: predictor stage: weight of the rendering loss (the paper
+            uses it in the joint stage only).
+        ema: decay of an exponential moving average of the trained weights (0: none);
+            validation and the exported bundle use the average.
+        grid_dir: where validation image grids are written.
+    """
+
+    def __init__(self, model: MaterialModel, stage: str, lr: float, lr_min: float,
+                 max_steps: int, render_weight: float = 1.0, render_views: int = 3,
+                 denoise_weight: float = 0.0, normal_weight: float = 0.0,
+                 stage1_render_weight: float = 0.0, ema: float = 0.0,
+                 grid_dir: str | None = None, seed: int = 0) -> None:
+        super().__init__()
+        if stage not in STAGES:
+            raise ConfigError(f"stage must be one of {', '.join(STAGES)}, got '{stage}'")
+        if not 0.0 <= ema < 1.0:
+            raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
+        self.save_hyperparameters(ignore=["model"])
+        self.model = model
+        self._render_gen = torch.Generator().manual_seed(seed)
+        # Freeze what the stage does not train (DDP requires every trainable parameter
+        # to receive a gradient).
+        trainable = {id(p) for p in self.trainable()}
+        for p in self.model.parameters():
+            p.requires_grad_(id(p) in trainable)
+        self._ema: list[Tensor] = [p.detach().clone() for p in self.trainable()] if ema else []
+        self._live: list[Tensor] = []  # the live weights while the average is swapped in
+
+    # ---- EMA ---------------------------------------------------------------------------
+    def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
+        if self._ema:
+            with torch.no_grad():
+                params = self.trainable()
+                for avg, p in zip(self._ema, params, strict=True):
+                    avg.lerp_(p.detach().to(avg.device), 1 - self.hparams.ema)
+
+    def swap_ema(self) -> None:
+        """Exchange the live weights and their average (a second call swaps back)."""
+        if not self._ema:
+            return
+        with torch.no_grad():
+            for avg, p in zip(self._ema, self.trainable(), strict=True):
+                live = p.detach().clone()
+                p.copy_(avg)
+                avg.copy_(live)
+
+    def on_validation_epoch_start(self) -> None:
+        if not self.trainer.sanity_checking:
+            self.swap_ema()
+
+    def on_validation_epoch_end(self) -> None:
+        if not self.trainer.sanity_checking:
+            self.swap_ema()
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self._ema:
+            checkpoint["ema"] = [t.cpu() for t in self._ema]
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self._ema and "ema" in checkpoint:
+            self._ema = [t.to(self._ema[0].device) for t in checkpoint["ema"]]
+
+    def on_fit_start(self) -> None:
+        self._ema = [t.to(self.device) for t in self._ema]
+
+    # ---- optimisation ----------------------------------------------------------------
+    def trainable(self) -> list[torch.nn.Parameter]:
+        parts = {"denoiser": [self.model.denoiser], "predictor": [self.model.predictor],
+                 "joint": [self.model.denoiser, self.model.predictor]}[self.hparams.stage]
+        return [p for part in parts for p in part.parameters()]
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        params = self.trainable()
+        if not params:
+            raise ConfigError(f"stage={self.hparams.stage} has nothing to train "
+                              "(is the denoiser 'none'?)")
+        opt = torch.optim.Adam(params, lr=self.hparams.lr)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+            opt, T_max=max(1, self.hparams.max_steps), eta_min=self.hparams.lr_min)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # ---- steps -----------------------------------------------------------------------
+    def _forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        stage = self.hparams.stage
+        if stage == "denoiser":
+            near, far = self.model.denoiser(batch["noisy_near"], batch["noisy_far"])
+            return denoise_loss(near, far, batch), {"near": near, "far": far}
+        if stage == "predictor":
+            out = self.model(batch["near"], batch["far"], denoise=False, crop=batch.get("crop"))
+        else:
+            out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
+        loss = F.l1_loss(out.svbrdf, batch["maps"])
+        extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
+        if self.hparams.normal_weight > 0:
+            nl = normal_angle_loss(out.svbrdf, batch["maps"])
+            extras["normal_loss"] = nl
+            loss = loss + self.hparams.normal_weight * nl
+        render_weight = (self.hparams.render_weight if stage == "joint"
+                         else self.hparams.stage1_render_weight)
+        if render_weight > 0:
+            rl = rendering_loss(out.svbrdf, batch["maps"], self.hparams.render_views,
+                                self._render_gen)
+            extras["render_loss"] = rl
+            loss = loss + render_weight * rl
+        if stage == "joint" and self.hparams.denoise_weight > 0:
+            dl = denoise_loss(out.near, out.far, batch)
+            extras["denoise_loss"] = dl
+            loss = loss + self.hparams.denoise_weight * dl
+        return loss, extras
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        loss, extras = self._forward(batch)
+        self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["maps"]))
+        for key in ("render_loss", "denoise_loss", "normal_loss"):
+            if key in extras:
+                self.log(f"train/{key}", extras[key], batch_size=len(batch["maps"]))
+        return loss
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        loss, extras = self._forward(batch)
+        bsz = len(batch["maps"])
+        self.log("val/loss", loss, prog_bar=True, batch_size=bsz, sync_dist=True)
+        if "svbrdf" in extras:
+            for key, value in map_rmse(extras["svbrdf"], batch["maps"]).items():
+                self.log(f"val/rmse_{key}", value, batch_size=bsz, sync_dist=True)
+        else:
+            # against the noisy inputs' own error: below it, the denoiser helps
+            for key, (near, far) in {"denoise": (extras["near"], extras["far"]),
+                                     "noisy": (batch["noisy_near"], batch["noisy_far"])}.items():
+                rmse = capture_rmse(near, far, batch["near"], batch["far"])
+                self.log(f"val/{key}_rmse", rmse, batch_size=bsz, sync_dist=True)
+        if batch_idx == 0 and self.hparams.grid_dir and self.trainer.is_global_zero:
+            self._save_grid(batch, extras)
+
+    def _save_grid(self, batch: dict[str, Tensor], extras: dict[str, Tensor]) -> None:
+        rows = []
+        for i in range(min(4, len(batch["maps"]))):
+            gt = SVBRDF.from_network(batch["maps"][i : i + 1])
+            shown = "" if self.hparams.stage == "predictor" else "noisy_"  # what the stage feeds
+            row = [("near in", to_ldr(batch[f"{shown}near"][i])),
+                   ("far in", to_ldr(batch[f"{shown}far"][i]))]
+            if "svbrdf" in extras:
+                est = SVBRDF.from_network(extras["svbrdf"][i : i + 1].detach().float())
+                for label, g, e in (("normal", (gt.n + 1) / 2, (est.n + 1) / 2),
+                                    ("diffuse", gt.d, est.d), ("roughness", gt.r, est.r),
+                                    ("specular", gt.s, est.s)):
+                    row += [(f"{label} GT", g), (f"{label} est.", e)]
+            else:
+                row += [("near denoised", to_ldr(extras["near"][i].detach().float())),
+                        ("far denoised", to_ldr(extras["far"][i].detach().float())),
+                        ("far clean", to_ldr(batch["far"][i]))]
+            rows.append(row)
+        path = Path(self.hparams.grid_dir) / f"val_step{self.global_step:07d}.png"
+        write_png(path, contact_sheet(rows, tile=128), bits=8)

@@ -1,0 +1,278 @@
+"""Relation extraction between the near- and far-field captures (CONVENTIONS section 4).
+
+The shared machinery lives here: flat-normal cosines, the intensity scale K_L, the
+over-exposure mask and the :class:`RelationExtractor` base class. The variants
+(``paper``, ``reference``, ``exact``, ``none``) are plugins in ``plugins/relation/``
+that only define how the relation map itself is formed.
+
+Every extractor takes clipped *linear* captures ``(B, 3, H, W)`` in [0, 1] (zeros and
+saturated pixels allowed) and returns finite tensors only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from nfp.errors import ConfigError, InputError
+from nfp.physics.render import grid_coords
+
+KL_MODES = ("nominal", "centre", "auto")
+# Below this a (mean) far-image value is treated as black when forming K_L.
+DARK_FLOOR = 1e-5
+
+
+def log_flatten(x: Tensor) -> Tensor:
+    """The release's dynamic-range flattening lf(x) = ln((x + 0.01) / 0.01) / ln(1.01 / 0.01).
+
+    Maps [0, 1] onto [0, 1], stretching dark values.
+    """
+    return torch.log((x + 0.01) / 0.01) / math.log(1.01 / 0.01)
+
+
+@dataclass
+class RelationResult:
+    """What a relation extractor produces.
+
+    Attributes:
+        relation: the relation map R_M, ``(B, 1, H, W)``.
+        relation_log: a log-compressed copy for network inputs, ``(B, 1, H, W)``
+            (``log1p(R_M)`` for ``paper``/``exact``; the release's normalised map for
+            ``reference``).
+        mask: over-exposure mask M_R, 1 where a pixel is over-exposed, ``(B, 1, H, W)``.
+        k_l: intensity scale K_L per image, ``(B,)``.
+        k_theta: flat-normal cosine ratio cos_N / cos_F, ``(1, 1, H, W)``
+            (``(B, 1, H, W)`` for crops).
+        gain: the per-pixel gain applied to the far image before the difference,
+            ``(B, 1, H, W)``.
+    """
+
+    relation: Tensor
+    relation_log: Tensor
+    mask: Tensor
+    k_l: Tensor
+    k_theta: Tensor
+    gain: Tensor
+
+
+def flat_cosines(
+    height: int,
+    width: int,
+    h_near: float,
+    h_far: float,
+    grid: str = "convention",
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str = "cpu",
+    crop: Tensor | None = None,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """cos_N, cos_F and cos_F - cos_N for a flat sample lit from (0, 0, h), each ``(B, 1, H, W)``.
+
+    Args:
+        grid: ``convention`` uses the pixel grid of CONVENTIONS section 1; ``reference``
+            measures the radius from pixel ((H-1)/2, (W-1)/2) in units of H/2 (W/2)
+            pixels, as the authors' release does.
+        crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` of a larger sample the
+            images are crops of (see :func:`nfp.physics.render.grid_coords`); ``None``: B = 1,
+            the whole sample.
+
+    The difference uses the conjugate form rho^2 (1/h_N^2 - 1/h_F^2) / (L_N L_F (L_N + L_F))
+    with L = sqrt(1 + rho^2 / h^2), which stays accurate near the centre where the two
+    cosines are almost equal. It is >= 0 when h_N < h_F.
+    """
+    try:
+        ys, xs = grid_coords(height, width, crop, grid)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    # The conjugate form has no cancellation, so float32 is accurate (and twice as fast
+    # as float64 on 4096-px images); float64 outputs are computed in float64.
+    work = torch.float64 if dtype == torch.float64 else torch.float32
+    ys, xs = ys.to(device=device, dtype=work), xs.to(device=device, dtype=work)
+    rho2 = ys[:, :, None] ** 2 + xs[:, None, :] ** 2
+    len_n = torch.sqrt(1 + rho2 / h_near**2)
+    len_f = torch.sqrt(1 + rho2 / h_far**2)
+    diff = rho2 * (1 / h_near**2 - 1 / h_far**2) / (len_n * len_f * (len_n + len_f))
+    out = (1 / len_n, 1 / len_f, diff)
+    return tuple(t.unsqueeze(1).to(dtype=dtype) for t in out)
+
+
+def estimate_kl(
+    near: Tensor,
+    far: Tensor,
+    mode: str,
+    nominal: float,
+    window: int = 1,
+    clip_level: float = 0.99,
+    min_unsaturated: float = 0.5,
+    crop: Tensor | None = None,
+) -> Tensor:
+    """Intensity scale K_L = I_N[c] / I_F[c] per image, ``(B,)``.
+
+    Args:
+        near, far: clipped linear captures ``(B, 3, H, W)``.
+        mode: ``nominal`` returns ``nominal``; ``centre`` is the ratio of the RGB-mean
+            images over the unsaturated pixels of the central ``window`` (over all of the
+            window's pixels when none is unsaturated: the paper's plain centre ratio);
+            ``auto`` is ``centre`` when at least ``min_unsaturated`` of the window is
+            unsaturated and the far centre is not black, else ``nominal``.
+        nominal: (h_F / h_N)^2 times the near/far exposure ratio.
+        clip_level: a pixel whose RGB max reaches this in either image is saturated.
+        crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` of a larger sample: the
+            central window is the *sample's*; an image whose crop does not hold all of it
+            gets ``nominal`` (the centre ratio of a flat sample under ideal captures).
+    """
+    if mode not in KL_MODES:
+        raise ConfigError(f"relation.kl must be one of {', '.join(KL_MODES)}, got '{mode}'")
+    b, _, h, w = near.shape
+    nominal_t = torch.full((b,), float(nominal), dtype=near.dtype, device=near.device)
+    if mode == "nominal":
+        return nominal_t
+    window = max(1, min(window, h, w))
+    if crop is None:
+        crop = torch.tensor([[0, 0, h, w]]).expand(b, 4)
+    crop = torch.as_tensor(crop).long().cpu()
+    # Where the sample's central window (window 1 of 256 px: pixel 127) falls in each image.
+    r0 = (crop[:, 2] - window) // 2 - crop[:, 0]
+    c0 = (crop[:, 3] - window) // 2 - crop[:, 1]
+    inside = (r0 >= 0) & (r0 + window <= h) & (c0 >= 0) & (c0 + window <= w)
+    r0, c0 = r0.clamp(0, h - window).tolist(), c0.clamp(0, w - window).tolist()
+    n_win = torch.stack([near[i, :, r : r + window, c : c + window] for i, (r, c)
+                         in enumerate(zip(r0, c0, strict=True))])
+    f_win = torch.stack([far[i, :, r : r + window, c : c + window] for i, (r, c)
+                         in enumerate(zip(r0, c0, strict=True))])
+    ok = (n_win.amax(1) < clip_level) & (f_win.amax(1) < clip_level)  # (B, win, win)
+    n_lum, f_lum = n_win.mean(1), f_win.mean(1)
+    any_ok = ok.flatten(1).any(1)
+    # The paper's ratio when every pixel is saturated: weight all pixels equally.
+    weight = torch.where(any_ok.view(-1, 1, 1), ok, torch.ones_like(ok)).to(near.dtype)
+    n_mean = (n_lum * weight).sum((1, 2)) / weight.sum((1, 2))
+    f_mean = (f_lum * weight).sum((1, 2)) / weight.sum((1, 2))
+    centre = n_mean / f_mean.clamp_min(DARK_FLOOR)
+    inside = inside.to(near.device)
+    if mode == "centre":
+        return torch.where(inside, centre, nominal_t)
+    usable = (ok.to(near.dtype).mean((1, 2)) >= min_unsaturated) & (f_mean > DARK_FLOOR)
+    return torch.where(usable & inside, centre, nominal_t)
+
+
+class RelationExtractor:
+    """Base class of the relation plugins.
+
+    Subclasses set ``theta_power`` (the exponent of K_theta in the far-image gain) and
+    implement :meth:`relation_map`.
+
+    Args:
+        kl: K_L estimate, ``nominal``, ``centre`` or ``auto`` (see :func:`estimate_kl`);
+            ``None`` takes the variant's ``default_kl``.
+        window: side of the central window used for K_L (1 = the centre pixel).
+        threshold: over-exposure threshold of the mask M_R (RGB max of the near or the
+            gained far image).
+        eps: floor of the relation map's denominator (it is 0 at the centre pixel).
+        clip_level: pixel value at which a capture counts as saturated for K_L.
+        min_unsaturated: fraction of the K_L window that must be unsaturated for ``auto``
+            to trust the centre ratio.
+    """
+
+    theta_power: int = 1
+    grid: str = "convention"
+    default_kl: str = "centre"
+
+    def __init__(
+        self,
+        kl: str | None = None,
+        window: int = 1,
+        threshold: float = 0.95,
+        eps: float = 1e-4,
+        clip_level: float = 0.99,
+        min_unsaturated: float = 0.5,
+    ) -> None:
+        kl = self.default_kl if kl is None else kl
+        if kl not in KL_MODES:
+            raise ConfigError(f"relation.kl must be one of {', '.join(KL_MODES)}, got '{kl}'")
+        if window < 1:
+            raise ConfigError(f"relation.window must be >= 1, got {window}")
+        if eps <= 0:
+            raise ConfigError(f"relation.eps must be > 0, got {eps}")
+        self.kl, self.window, self.threshold, self.eps = kl, window, threshold, eps
+        self.clip_level, self.min_unsaturated = clip_level, min_unsaturated
+
+    def measure_kl(self, near: Tensor, far: Tensor, h_near: float, h_far: float,
+                   exposure_ratio: float = 1.0, crop: Tensor | None = None) -> Tensor:
+        """K_L ``(B,)`` of this extractor's mode and window (:func:`estimate_kl`).
+
+        Measure it on the *undenoised* captures ``(B, 3, H, W)``: a denoiser is trained
+        for the image as a whole, not for the exact level of the few centre pixels (the
+        shipped one returns about 0 there on photos), while a window mean of the raw
+        pixels averages their noise out.
+        """
+        nominal = (h_far / h_near) ** 2 * exposure_ratio
+        return estimate_kl(near, far, self.kl, nominal, self.window, self.clip_level,
+                           self.min_unsaturated, crop)
+
+    def __call__(
+        self, near: Tensor, far: Tensor, h_near: float, h_far: float,
+        exposure_ratio: float = 1.0, crop: Tensor | None = None, k_l: Tensor | None = None,
+    ) -> RelationResult:
+        """Relation map of a near/far pair.
+
+        Args:
+            near, far: clipped linear captures ``(B, 3, H, W)`` in [0, 1].
+            h_near, h_far: capture distances h_N, h_F.
+            exposure_ratio: exposure of the near shot over that of the far shot.
+            crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` when the images are
+                crops of larger samples (training crops): the geometry and the K_L centre
+                are those of the whole sample.
+            k_l: K_L ``(B,)`` measured elsewhere (:meth:`measure_kl` on the undenoised
+                captures when ``near``/``far`` are denoised); ``None``: measured here.
+        """
+        _check_pair(near, far)
+        _, _, h, w = near.shape
+        cos_n, cos_f, cos_gap = flat_cosines(h, w, h_near, h_far, self.grid, near.dtype,
+                                              near.device, crop)
+        if k_l is None:
+            k_l = self.measure_kl(near, far, h_near, h_far, exposure_ratio, crop)
+        elif k_l.shape != (near.shape[0],):
+            raise InputError(None, f"k_l must be ({near.shape[0]},), got {tuple(k_l.shape)}")
+        k_l = k_l.to(near)
+        k_theta = cos_n / cos_f
+        gain = k_l.view(-1, 1, 1, 1) * k_theta**self.theta_power
+        relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_gap)
+        mask = self.over_exposure(near, self.mask_gain(k_l, gain) * far)
+        return RelationResult(relation, relation_log, mask, k_l, k_theta, gain)
+
+    def relation_map(
+        self, near: Tensor, far: Tensor, gain: Tensor, cos_n: Tensor, cos_f: Tensor,
+        cos_gap: Tensor,
+    ) -> tuple[Tensor, Tensor]:
+        """R_M and its log-compressed copy, each ``(B, 1, H, W)``.
+
+        The default is Eq. 5 on RGB-mean images:
+        |I_N - gain I_F| / max(cos_N |cos_N - cos_F|, eps).
+        """
+        diff = (near.mean(1, keepdim=True) - gain * far.mean(1, keepdim=True)).abs()
+        relation = diff / (cos_n * cos_gap.abs()).clamp_min(self.eps)
+        return relation, torch.log1p(relation)
+
+    def mask_gain(self, k_l: Tensor, gain: Tensor) -> Tensor:
+        """Gain of the far image that the over-exposure mask looks at (``gain`` here)."""
+        return gain
+
+    def over_exposure(self, near: Tensor, gained_far: Tensor) -> Tensor:
+        """M_R: 1 where the RGB max of the near or the gained far image exceeds the threshold."""
+        flagged = (near.amax(1, keepdim=True) > self.threshold) | (
+            gained_far.amax(1, keepdim=True) > self.threshold
+        )
+        return flagged.to(near.dtype)
+
+
+def _check_pair(near: Tensor, far: Tensor) -> None:
+    if near.dim() != 4 or near.shape[1] != 3:
+        raise InputError(None, f"near image must be (B, 3, H, W), got {tuple(near.shape)}")
+    if far.shape != near.shape:
+        raise InputError(None, f"far image {tuple(far.shape)} does not match near image "
+                         f"{tuple(near.shape)}; register and resample the pair first")
+    for name, t in (("near", near), ("far", far)):
+        if not torch.isfinite(t).all():
+            raise InputError(None, f"{name} image contains NaN or inf values")

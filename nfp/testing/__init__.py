@@ -1,0 +1,1 @@
+"""Synthetic captures for tests and benchmarks (hand-held pairs, registration scenes)."""

@@ -1,0 +1,73 @@
+"""Synthetic phone photos of a known material, perturbed like a hand-held capture.
+
+The near photo is the rendered near capture itself (the whole photo is the material).
+The far photo is the far capture placed on a table by a random homography (a zoom
+that keeps the sample about the same size within up to 2x, a rotation, a perspective
+tilt), exposed ``far_gain`` times longer (a phone's auto-exposure brightens the dimmer
+far shot; the EXIF exposure times written by :meth:`SimulatedPair.save` record it), with
+a brightness drift, sensor noise and JPEG compression. Used by the end-to-end tests of
+``task=infer``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from PIL import Image
+
+from nfp.physics.render import colocated
+from nfp.physics.svbrdf import SVBRDF
+from nfp.testing.synthetic import photo_finish, random_view, table_texture
+
+
+@dataclass
+class SimulatedPair:
+    """Encoded 8-bit photos ``(H, W, 3)`` RGB and the true far -> near homography."""
+
+    near: np.ndarray
+    far: np.ndarray
+    H: np.ndarray  # (3, 3) far pixels -> near pixels
+    far_gain: float  # far exposure / near exposure
+
+    def save(self, folder: Path, quality: int = 95) -> tuple[Path, Path]:
+        """``near.jpg`` and ``far.jpg`` with EXIF exposure (1/100 s near, ISO 100, f/2)."""
+        paths = []
+        for name, img, t in (("near", self.near, 0.01), ("far", self.far, 0.01 * self.far_gain)):
+            exif = Image.Exif()
+            sub = exif.get_ifd(0x8769)
+            sub[33434], sub[33437], sub[34855] = t, 2.0, 100  # time, f-number, ISO
+            path = folder / f"{name}.jpg"
+            Image.fromarray(img).save(path, exif=exif.tobytes(), quality=quality)
+            paths.append(path)
+        return paths[0], paths[1]
+
+
+def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
+                    lamp_intensity: float = 16.0, noise: float = 0.01, jpeg_quality: int = 92,
+                    far_gain: float = 8.0,
+                    near_position: tuple[float, float, float] | None = None,
+                    far_position: tuple[float, float, float] | None = None) -> SimulatedPair:
+    """Photos of ``m`` ``(1, C, N, N)``: near at (0, 0, h_N), far at (0, 0, h_F) (or the
+    given hand-held positions), the far one re-framed on a table by
+    :func:`nfp.testing.synthetic.random_view` and both finished by
+    :func:`nfp.testing.synthetic.photo_finish` (noise, 8-bit JPEG)."""
+    rng = np.random.default_rng(seed)
+    size = m.resolution[0]
+    linear = [colocated(m, pos, lamp_intensity)[0].permute(1, 2, 0).numpy()
+              for pos in (near_position or (0.0, 0.0, h_near),
+                          far_position or (0.0, 0.0, h_far))]
+    H, (fh, fw) = random_view(rng, (size, size))  # far -> near
+    to_far = np.linalg.inv(H)
+    # Auto-exposure (with some drift) brightens the far sample; the lit table is not dim.
+    far_sample = linear[1] * np.float32(far_gain * rng.uniform(0.8, 1.2))
+    warped = cv2.warpPerspective(far_sample, to_far, (fw, fh), flags=cv2.INTER_LINEAR)
+    inside = cv2.warpPerspective(np.ones((size, size), np.float32), to_far, (fw, fh),
+                                 flags=cv2.INTER_LINEAR)[..., None]
+    far = table_texture((fh, fw), rng) * (1 - inside) + warped * inside
+    photos = [photo_finish(img, rng, gain=1.0, noise=noise, jpeg_quality=jpeg_quality)
+              for img in (linear[0], far)]
+    encoded = [np.round(np.clip(x, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8) for x in photos]
+    return SimulatedPair(encoded[0], encoded[1], H, far_gain)
