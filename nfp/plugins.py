@@ -16,12 +16,19 @@ Either may define ``NFP_PLUGIN_API`` (must equal :data:`PLUGIN_API`) and
 ``conf/`` next to the module when it exists). An entry point that registers nothing, or
 breaks the spec, is an error naming the distribution.
 
-Files whose name starts with ``_`` are not plugins (they may hold shared helpers).
+Plugin folders are Python packages: the built-in folder is ``nfp_plugins.builtin`` and
+each extra folder ``nfp_plugins.dir_<hash of its path>`` (a package whose ``__path__`` is
+the folder; each kind folder is a namespace subpackage). Every plugin file is imported by
+the normal import system, so a plugin may import another one, in any order:
+``from nfp_plugins.builtin.noise.handheld import HandheldNoise``. Files whose name starts
+with ``_`` are not plugins but are importable the same way (shared helpers).
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
+import importlib.machinery
 import importlib.metadata as md
 import importlib.util
 import os
@@ -38,11 +45,11 @@ from nfp.errors import PluginError
 PLUGIN_API = 1
 ENTRY_POINT_GROUP = "nfp.plugins"
 ENV_VAR = "NFP_PLUGIN_DIRS"
+PACKAGE = "nfp_plugins"  # parent package of every plugin folder
 
 
 @dataclass
 class _State:
-    files: set[Path] = field(default_factory=set)
     entry_points: set[str] = field(default_factory=set)
     config_dirs: list[Path] = field(default_factory=list)
 
@@ -110,10 +117,28 @@ def _add_config_dir(path: Path) -> None:
         _state.config_dirs.append(path)
 
 
+def _package(name: str, path: list[str]) -> types.ModuleType:
+    """The package ``name`` (created and put in ``sys.modules`` on first use) whose
+    submodules are looked up in ``path``."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.machinery.ModuleSpec(name, None, is_package=True)
+    spec.submodule_search_locations = path
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    parent, _, child = name.rpartition(".")
+    if parent:
+        setattr(sys.modules[parent], child, module)
+    return module
+
+
 def _load_folder(root: Path, source: str) -> None:
-    # A stable module prefix per folder (hash() is salted per process).
-    digest = hashlib.sha1(str(root).encode()).hexdigest()[:10]
-    tag = "builtin" if source == "builtin" else f"dir_{digest}"
+    # A stable package name per folder (hash() is salted per process).
+    tag = "builtin" if source == "builtin" else \
+        f"dir_{hashlib.sha1(str(root).encode()).hexdigest()[:10]}"
+    _package(PACKAGE, [])
+    package = _package(f"{PACKAGE}.{tag}", [str(root)]).__name__
+    importlib.invalidate_caches()  # a folder written since the last import is seen
     for kind_dir in sorted(p for p in root.iterdir() if p.is_dir()):
         if kind_dir.name.startswith(("_", ".")) or kind_dir.name == "conf":
             continue
@@ -123,30 +148,37 @@ def _load_folder(root: Path, source: str) -> None:
                 f"known kinds: {', '.join(registry.KINDS)}"
             )
         for file in sorted(kind_dir.glob("*.py")):
-            if file.name.startswith("_"):
-                continue
-            _load_file(file.resolve(), f"nfp_plugins.{tag}.{kind_dir.name}.{file.stem}", source)
+            if not file.name.startswith("_"):
+                _import(f"{package}.{kind_dir.name}.{file.stem}", file, root, source)
 
 
-def _load_file(file: Path, module_name: str, source: str) -> None:
-    if file in _state.files:
+def _import(module_name: str, file: Path, root: Path, source: str) -> None:
+    """Import one plugin file (once per process: the import system caches it)."""
+    if module_name in sys.modules:
         return
-    spec = importlib.util.spec_from_file_location(module_name, file)
-    if spec is None or spec.loader is None:
-        raise PluginError(f"{file}: cannot be imported as a Python module")
-    module = importlib.util.module_from_spec(spec)
-    # Registered before execution: dataclasses and pickling look modules up by name.
-    sys.modules[module_name] = module
     try:
         with registry.plugin_source(source):
-            spec.loader.exec_module(module)
+            importlib.import_module(module_name)
     except registry.DuplicatePluginError:
-        sys.modules.pop(module_name, None)
         raise
     except Exception as exc:
-        sys.modules.pop(module_name, None)
-        raise PluginError(f"{file}: plugin failed to import: {type(exc).__name__}: {exc}") from exc
-    _state.files.add(file)
+        culprit = _failing_file(exc, root) or file
+        raise PluginError(
+            f"{culprit}: plugin failed to import: {type(exc).__name__}: {exc}"
+        ) from exc
+
+
+def _failing_file(exc: BaseException, root: Path) -> Path | None:
+    """The file of ``root`` where ``exc`` arose (a plugin may have imported a sibling)."""
+    if isinstance(exc, SyntaxError) and exc.filename:
+        return Path(exc.filename)
+    tb, found = exc.__traceback__, None
+    while tb is not None:
+        path = Path(tb.tb_frame.f_code.co_filename)
+        if path.is_relative_to(root):
+            found = path
+        tb = tb.tb_next
+    return found
 
 
 def _load_entry_point(ep: md.EntryPoint) -> None:

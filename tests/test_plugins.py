@@ -82,6 +82,53 @@ def test_plugin_folder_errors(tmp_path):
         plugins.discover([broken])
 
 
+def test_a_plugin_imports_a_sibling_that_sorts_after_it(tmp_path):
+    """Plugin files are modules of a package: a_child.py imports z_base.py (loaded after
+    it in name order) relatively, and the built-in noise 'none' imports 'handheld'."""
+    root = tmp_path / "sib"
+    (root / "noise").mkdir(parents=True)
+    (root / "noise" / "a_child.py").write_text(textwrap.dedent("""
+        from nfp.registry import register
+        from .z_base import Base
+
+        @register("noise", "tmp_child")
+        class Child(Base):
+            pass
+    """))
+    (root / "noise" / "z_base.py").write_text(textwrap.dedent("""
+        from nfp.registry import register
+
+        @register("noise", "tmp_base")
+        class Base:
+            level = 3
+    """))
+    try:
+        plugins.discover([root])
+        child, base = registry.get("noise", "tmp_child"), registry.get("noise", "tmp_base")
+        assert issubclass(child, base) and child.level == 3
+        assert {e.name: e.source for e in registry.registry("noise").entries()}[
+            "tmp_child"] == f"dir:{root.resolve()}"
+        from nfp_plugins.builtin.noise.handheld import HandheldNoise
+
+        assert issubclass(registry.get("noise", "none"), HandheldNoise)
+    finally:
+        for name in ("tmp_child", "tmp_base"):
+            registry.registry("noise").unregister(name)
+
+
+def test_a_broken_sibling_is_named_in_the_error(tmp_path):
+    root = tmp_path / "bad"
+    (root / "noise").mkdir(parents=True)
+    (root / "noise" / "a_user.py").write_text("from .b_broken import X\n")
+    (root / "noise" / "b_broken.py").write_text("X = 1 / 0\n")
+    with pytest.raises(PluginError, match=r"b_broken.py: plugin failed to import: "
+                                          r"ZeroDivisionError"):
+        plugins.discover([root])
+    (root / "noise" / "b_broken.py").write_text("def broken(:\n")
+    with pytest.raises(PluginError, match=r"b_broken.py: plugin failed to import: SyntaxError"):
+        plugins.discover([root])
+
+
 class FakeEntryPoint:
     def __init__(self, name: str, target: object, value: str = "fake.module:obj") -> None:
         self.name, self.value, self._target = name, value, target

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from nfp.registry import get, register
+from nfp_plugins.builtin.noise.handheld import HandheldNoise
 
-# Built-in plugins load in name order, so "handheld" is registered before this file.
-HandheldNoise = get("noise", "handheld")
+from nfp.registry import register
 
 
 @register("noise", "none")
