@@ -135,7 +135,7 @@ def write_outputs(out: StagedOutputs, svbrdf: SVBRDF, pair: AlignedPair, est: Es
     write_png(out.path("preview.png"), preview(pair, est, float(cfg.capture.gamma)), bits=8)
     write_png(out.path("overlay.png"), overlay(pair.near[0].permute(1, 2, 0).numpy(),
                                                pair.far[0].permute(1, 2, 0).numpy()), bits=8)
-    written = run_exporters(list(cfg.infer.exporters), svbrdf, out.staging, out.out_dir.name)
+    written = run_exporters(cfg, svbrdf, out.staging, out.out_dir.name)
     report["exported"] = [str(p.relative_to(out.staging)) for p in written]
 
 
