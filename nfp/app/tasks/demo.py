@@ -71,7 +71,7 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         save_maps_folder(maps, out.path("maps"))
         save_maps_folder(truth, out.path("ground_truth"))
         write_png(out.path("preview.png"), sheet, bits=8)
-        run_exporters(list(cfg.infer.exporters), maps, out.staging, f"nfp demo: {what}")
+        run_exporters(cfg, maps, out.staging, f"nfp demo: {what}")
         record = {"material": what, "checkpoint": str(cfg.checkpoint or "default model"),
                   "metrics": metrics, "refine": refined,
                   "wall_time_s": round(time.perf_counter() - start, 2)}
