@@ -15,6 +15,7 @@ defaults:
   - data: procedural
   - trainer: default
   - metrics: default
+  - exporters: default  # exporter configs; infer.exporters picks which run
   - baseline: null  # task=eval: baseline=mean | optim instead of a checkpoint
   - refiner: none  # test-time refinement of the estimate: none | maps | network
   - scale: cpu

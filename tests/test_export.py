@@ -19,8 +19,10 @@ from omegaconf import OmegaConf
 
 import nfp.plugins
 from nfp import registry
+from nfp.app.loading import compose_config
+from nfp.errors import ConfigError
 from nfp.io import read_image
-from nfp.io.export import srgb_decode
+from nfp.io.export import run_exporters, srgb_decode
 from nfp.physics.render import render, to_ldr
 from nfp.physics.svbrdf import SVBRDF, normalize
 
@@ -38,11 +40,9 @@ DISPLAY = 512  # conf/exporter/viewer.yaml's display_size: 8 CSS pixels per map 
 
 
 def build_exporter(name: str) -> Callable[[SVBRDF, Path], list[Path]]:
-    """The exporter as its shipped config builds it (yaml keys == constructor parameters)."""
-    nfp.plugins.discover()
-    cfg = OmegaConf.to_container(OmegaConf.load(nfp.plugins.builtin_config_dir()
-                                                / "exporter" / f"{name}.yaml"))
-    return registry.build("exporter", cfg)
+    """The exporter as the default config builds it (``exporters.<name>``)."""
+    node = compose_config().exporters[name]
+    return registry.build("exporter", OmegaConf.to_container(node, resolve=True))
 
 
 @pytest.fixture(scope="module")
@@ -172,6 +172,27 @@ def test_viewer_self_contained(viewer: Path, maps: SVBRDF) -> None:
     got = embedded_maps(viewer)
     torch.testing.assert_close(got.d, maps.d, atol=HALF_STEP_SRGB, rtol=0)
     torch.testing.assert_close(got.r, maps.r, atol=HALF_STEP, rtol=0)
+
+
+def test_exporter_configs_follow_the_run_config(maps: SVBRDF, tmp_path: Path) -> None:
+    """conf/exporters values reach the exporters: the viewer's camera is capture.near
+    (4 under capture=real), overrides apply, and infer.exporters picks which run."""
+    cfg = compose_config(["capture=real", "exporters.viewer.display_size=300",
+                          "exporters.gltf.size=3.0", "exporters.viewer.title=mine"])
+    written = run_exporters(cfg, maps, tmp_path, "run title")
+    assert {p.name for p in written} >= {"material.gltf", "viewer.html"}
+    page = (tmp_path / "viewer.html").read_text()
+    assert 'data-camera="4.0"' in page and 'data-intensity="16.0"' in page
+    assert "width: 300px; height: 300px;" in page
+    assert "<title>mine - nfp viewer</title>" in page
+    doc = json.loads((tmp_path / "material.gltf").read_text())
+    assert doc["materials"][0]["name"] == "run title"
+    assert doc["accessors"][0]["max"][0] == pytest.approx(1.5)  # the quad's half side
+    only = compose_config(["infer.exporters=[gltf]"])
+    assert run_exporters(only, maps, tmp_path / "g", "t")[0].name == "material.gltf"
+    assert not (tmp_path / "g" / "viewer.html").exists()
+    with pytest.raises(ConfigError, match=r"infer.exporters names 'usdz'.*exporters.usdz"):
+        run_exporters(compose_config(["infer.exporters=[usdz]"]), maps, tmp_path / "u", "t")
 
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

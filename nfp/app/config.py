@@ -65,6 +65,7 @@ class NfpConfig:
     baseline: Any = None  # a baseline plugin to evaluate instead of a checkpoint
     refiner: Any = field(default_factory=lambda: {"name": "none"})  # test-time refinement
     metrics: Any = field(default_factory=dict)  # metric plugins and their parameters
+    exporters: Any = field(default_factory=dict)  # exporter plugins and their parameters
     eval: Any = field(default_factory=dict)  # evaluation set-up
     study: Any = None  # task=experiment: the variants of +experiment=NAME
     seed: int = 0  # seeds python, numpy and torch for the run

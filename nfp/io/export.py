@@ -11,8 +11,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
+from nfp.errors import ConfigError
 from nfp.io import atomic_write, to_numpy_image
 from nfp.physics.svbrdf import SVBRDF
 
@@ -67,15 +69,25 @@ def write_bytes(path: Path, data: bytes) -> Path:
     return path
 
 
-def run_exporters(names: list[str], maps: SVBRDF, folder: Path, title: str) -> list[Path]:
-    """Build and run the named ``exporter`` plugins on one material into ``folder``.
+def run_exporters(cfg: DictConfig, maps: SVBRDF, folder: Path, title: str) -> list[Path]:
+    """Run the exporters ``cfg.infer.exporters`` names on one material into ``folder``,
+    each built from its node ``cfg.exporters.<name>`` (``conf/exporters/default.yaml``).
 
-    ``title`` names the material in the exported files (runs write into a staging folder
-    whose own name means nothing to a user).
+    ``title`` names the material in the exported files unless the node sets one (runs
+    write into a staging folder whose own name means nothing to a user).
+
+    Raises:
+        ConfigError: when a named exporter has no node in ``cfg.exporters``.
     """
     from nfp import registry
 
     written: list[Path] = []
-    for name in names:
-        written += registry.build("exporter", {"name": name, "title": title})(maps, folder)
+    for name in cfg.infer.exporters:
+        if name not in cfg.exporters:
+            raise ConfigError(f"infer.exporters names '{name}', which has no config under "
+                              f"exporters (configured: {', '.join(cfg.exporters) or 'none'}); "
+                              f"add +exporter@exporters.{name}={name}")
+        node = OmegaConf.to_container(cfg.exporters[name], resolve=True)
+        node["title"] = node.get("title") or title
+        written += registry.build("exporter", node)(maps, folder)
     return written

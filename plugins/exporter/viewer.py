@@ -47,12 +47,13 @@ def fill(template: str, values: dict[str, str]) -> str:
 
 @register("exporter", "viewer")
 class ViewerExporter:
-    """Args: ``title`` (the page's title; ``None``: the output folder's name),
-    ``camera_height`` (the fixed camera at (0, 0, h)), ``lamp_intensity`` (E),
-    ``display_size`` (CSS width of the canvas, whose pixels are the maps' pixels)."""
+    """Args: ``camera_height`` (the fixed camera at (0, 0, h); the config's is
+    ``capture.near``), ``lamp_intensity`` (E; the config's is ``capture.lamp_intensity``),
+    ``title`` (the page's title; ``None``: the output folder's name), ``display_size``
+    (CSS width of the canvas, whose pixels are the maps' pixels)."""
 
-    def __init__(self, title: str | None = None, camera_height: float = 2.414,
-                 lamp_intensity: float = 16.0, display_size: int = 512) -> None:
+    def __init__(self, camera_height: float, lamp_intensity: float, title: str | None = None,
+                 display_size: int = 512) -> None:
         self.title, self.camera_height = title, camera_height
         self.lamp_intensity, self.display_size = lamp_intensity, display_size
 
