@@ -16,9 +16,11 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from omegaconf import OmegaConf
 
 import nfp.plugins
 from nfp import registry
+from nfp.app.loading import compose_config
 from nfp.capture import registration as R
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import load_deschaintre_panels
@@ -35,6 +37,17 @@ def _plugins() -> None:
 
 def build(name: str, **params: object) -> R.Registrar:
     return registry.build("registration", {"name": name, **params})
+
+
+def configured(*overrides: str) -> dict:
+    """The ``registration`` node of the composed run config."""
+    return OmegaConf.to_container(compose_config(list(overrides)).registration, resolve=True)
+
+
+@pytest.fixture(scope="module")
+def auto() -> R.Registrar:
+    """``registration=auto`` as its config builds it (sift, markers, corner_box)."""
+    return registry.build("registration", configured("registration=auto"))
 
 
 def procedural_texture(index: int) -> np.ndarray:
@@ -276,7 +289,8 @@ def test_order_corners_starts_top_left():
 # ---- auto --------------------------------------------------------------------------
 def test_auto_records_what_it_tried(wood):
     pair = make_pair(wood, 10)
-    reg = build("auto", chain=["markers", {"name": "sift", "ratio": 0.8}])(pair.near, pair.far)
+    reg = build("auto", chain={"markers": {"name": "markers"},
+                               "sift": {"name": "sift", "ratio": 0.8}})(pair.near, pair.far)
     assert reg.method == "sift"
     tried = reg.details["tried"]
     assert [t["method"] for t in tried] == ["markers", "sift"]
@@ -284,18 +298,33 @@ def test_auto_records_what_it_tried(wood):
     assert json.loads(json.dumps(reg.to_json()))["tried"] == tried
 
 
-def test_auto_error_lists_every_reason():
+def test_auto_error_lists_every_reason(auto):
     blank = np.full((*SHAPE, 3), 0.3, np.float32)
     with pytest.raises(R.RegistrationError) as info:
-        build("auto")(blank, blank)
+        auto(blank, blank)
     msg = str(info.value)
     assert msg.startswith("auto: every method failed: none: the pair is not aligned as given; "
                           "sift: too few keypoints")
     assert "; markers: 0 DICT_APRILTAG_36h11 marker(s)" in msg and "; corner_box: far photo" in msg
     with pytest.raises(ConfigError, match="not auto itself"):
-        build("auto", chain=["sift", "auto"])
+        build("auto", chain={"sift": {"name": "sift"}, "again": {"name": "auto"}})
     with pytest.raises(NfpError, match="unknown registration 'nope'"):
-        build("auto", chain=["nope"])
+        build("auto", chain={"nope": {"name": "nope"}})
+    with pytest.raises(ConfigError, match="chain must map labels to registration configs"):
+        build("auto", chain=["sift"])
+
+
+def test_auto_chain_members_are_the_methods_configs():
+    """registration=auto composes conf/registration/NAME.yaml into its chain: overrides of
+    a member reach the plugin auto builds, and a member can be dropped."""
+    cfg = configured("registration=auto", "registration.chain.sift.ratio=0.5",
+                     "registration.chain.markers.dictionary=DICT_4X4_50",
+                     "~registration.chain.corner_box")
+    assert cfg["chain"]["sift"] == {**configured("registration=sift"), "ratio": 0.5}
+    members = dict(registry.build("registration", cfg).chain)
+    assert list(members) == ["sift", "markers"]
+    assert members["sift"].ratio == 0.5
+    assert members["markers"].dictionary == "DICT_4X4_50"
 
 
 # ---- pre-aligned pairs -------------------------------------------------------------
@@ -322,9 +351,8 @@ def rotated(img: np.ndarray, degrees: float) -> np.ndarray:
 # Seeds 3, 5, 7 and 11 are smooth samples on which ECC finds no fit (only the correlation
 # speaks) and SIFT finds too few matches; on the others both work.
 @pytest.mark.parametrize("seed", range(12))
-def test_auto_keeps_the_identity_of_aligned_pairs_only(seed):
+def test_auto_keeps_the_identity_of_aligned_pairs_only(seed, auto):
     near, far = rendered_pair(seed)
-    auto = build("auto")
     reg = auto(near, far)
     assert reg.method == "none" and np.array_equal(reg.H, np.eye(3))
     assert reg.details["tried"][0]["ok"]
@@ -408,10 +436,10 @@ def test_loftr_forward_runs_on_a_tiny_pair(random_loftr_ckpt, wood):
 @pytest.mark.parametrize("name", ["sift", "loftr", "corner_box", "markers", "auto", "none"])
 def test_config_lists_every_parameter_with_a_comment(name):
     text = (CONF / f"{name}.yaml").read_text()
-    cfg = yaml.safe_load(text)
-    assert cfg["name"] == name
+    cfg = configured(f"registration={name}")  # auto's chain: its defaults list
+    assert cfg["name"] == name == yaml.safe_load(text)["name"]
     build(**cfg)  # the registry checks the keys against the constructor
-    for line in text.splitlines():
+    for line in text.split("_self_")[-1].splitlines():
         if line and not line.startswith(("#", "name:")):
             assert " # " in line, line
     params = set(inspect.signature(registry.get("registration", name)).parameters)

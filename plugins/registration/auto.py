@@ -6,15 +6,17 @@ matching can only add error (or fail on smooth samples). The identity is kept wh
 :func:`nfp.capture.registration.identity_agreement` finds the pair agrees to within
 ``identity_max_offset_px``; otherwise the chain runs.
 
-Each chain entry is a plugin name or a config mapping (``{name: markers, dictionary:
-DICT_4X4_50}``), built through the registry up front, so a bad entry fails at once.
+The chain maps a label to a registration config; ``conf/registration/auto.yaml``
+composes the methods' own configs (``conf/registration/NAME.yaml``) into it, so their
+overrides reach the chain (``registration.chain.sift.ratio=0.8``). Each member is built
+through the registry up front, so a bad one fails at once.
 The result's ``details["tried"]`` lists every attempt and why the failed ones failed;
 when all fail, the error lists each method's reason.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -34,26 +36,29 @@ from nfp.registry import register
 @register("registration", "auto")
 class AutoRegistration:
     """Args:
-        chain: plugin names or config mappings, tried in order.
+        chain: label -> registration config (``{"name": "sift", ...}``), tried in order;
+            the labels name the attempts in ``details["tried"]``.
         identity_first: test a same-size pair as it is before the chain.
         identity_min_correlation: the gradient correlation a kept identity needs
             (aligned rendered pairs: 0.38-0.98; rotated by 2 degrees: <= 0.18).
         identity_max_offset_px: the residual shift (px) a kept identity may have.
     """
 
-    def __init__(self, chain: Sequence[str | Mapping[str, Any]] = ("sift", "markers",
-                                                                  "corner_box"),
-                 identity_first: bool = True, identity_min_correlation: float = 0.25,
+    def __init__(self, chain: Mapping[str, Mapping[str, Any]], identity_first: bool = True,
+                 identity_min_correlation: float = 0.25,
                  identity_max_offset_px: float = 1.0) -> None:
         self.identity_first = identity_first
         self.identity_min_correlation = identity_min_correlation
         self.identity_max_offset_px = identity_max_offset_px
-        cfgs = [{"name": c} if isinstance(c, str) else dict(c) for c in chain]
-        if not cfgs or any(c.get("name") == "auto" for c in cfgs):
-            raise ConfigError("registration=auto: chain must name at least one method, and "
-                              f"not auto itself; got {list(chain)}")
+        if not isinstance(chain, Mapping) or not all(isinstance(c, Mapping)
+                                                     for c in chain.values()):
+            raise ConfigError("registration=auto: chain must map labels to registration "
+                              f"configs ({{sift: {{name: sift, ...}}, ...}}); got {chain}")
+        if not chain or any(c.get("name") == "auto" for c in chain.values()):
+            raise ConfigError("registration=auto: chain must hold at least one method, and "
+                              f"not auto itself; got {', '.join(map(str, chain)) or 'none'}")
         self.chain: list[tuple[str, Registrar]] = [
-            (str(c["name"]), registry.build("registration", c)) for c in cfgs]
+            (str(label), registry.build("registration", c)) for label, c in chain.items()]
 
     def __call__(self, near: np.ndarray, far: np.ndarray) -> Registration:
         tried: list[dict[str, Any]] = []
