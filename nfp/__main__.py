@@ -13,7 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 from nfp import plugins
 from nfp._resources import CONF_DIR
 from nfp.app import runner as app
-from nfp.app.config import register_configs
+from nfp.app.config import check_overrides, register_configs
 from nfp.errors import NfpError
 from nfp.io import atomic_write
 
@@ -61,6 +61,7 @@ def main() -> None:
         print(f"nfp: error: {hint}", file=sys.stderr)
         raise SystemExit(2)
     try:
+        check_overrides(argv)
         config_dirs = plugins.discover(plugins.override_plugin_dirs(argv))
     except NfpError as exc:
         print(f"nfp: error: {exc}", file=sys.stderr)

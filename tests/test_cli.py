@@ -137,6 +137,17 @@ def test_typo_in_override_names_the_key(tmp_path):
     assert_clean_failure(res, "kll", "relation=exact")
 
 
+def test_unknown_key_of_a_typed_section_is_one_line(tmp_path):
+    """Typed sections refuse a misspelled key, also when forced with +, naming the closest."""
+    res = nfp("train.lr_mn=1e-4", f"hydra.run.dir={tmp_path / 'a'}")
+    assert_clean_failure(res, "unknown key 'train.lr_mn'", "TrainConfig", "did you mean 'lr_min'")
+    res = nfp("+data.batchsize=3", f"hydra.run.dir={tmp_path / 'b'}")
+    assert_clean_failure(res, "data (DataConfig) has no 'batchsize'", "'batch_size'")
+    res = nfp("-m", "infer.tyle=64,128", f"hydra.sweep.dir={tmp_path / 'c'}")
+    assert_clean_failure(res, "infer (InferConfig) has no 'tyle'", "'tile'")
+    assert not any(tmp_path.iterdir())
+
+
 def test_help_lists_the_groups():
     res = nfp("--help")
     assert res.returncode == 0

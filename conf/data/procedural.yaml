@@ -8,12 +8,11 @@ seed: 0  # training sample i is drawn from (seed, i)
 val_seed: 1000
 test_seed: 2000
 val_size: 16
+# data.batch_size and data.resolution (the training crop size) are the budget: scale= sets them.
 test_size: 122  # the paper's 122 test scenes
-resolution: ${capture.resolution}  # training/validation crop size in pixels
 # Crops smaller than this are windows of a sample this wide: rendered with the geometry of
 # their place in it, procedural materials generated at this size (test sets are whole).
 sample_size: ${capture.resolution}
-batch_size: 8
 num_workers: 0
 # > 0: training's procedural sources come from a bank of this many materials of
 # data.sample_size px, generated once and cached on disk (nfp/learn/bank.py; $NFP_CACHE/banks).
