@@ -58,7 +58,7 @@ from nfp.learn.nets.profile import count_macs, count_parameters
 from nfp.learn.training import NfpModule
 from nfp.physics.render import capture_pair
 from nfp.physics.svbrdf import SVBRDF
-from nfp.registry import UnknownPluginError, register
+from nfp.registry import register
 from nfp.testing import synthetic as synth
 
 T = TypeVar("T")
@@ -408,18 +408,21 @@ def registration_scene(plugin: str, sample: np.ndarray, pad: int, rng: np.random
     return synth.table_scene(sample, pad, rng)
 
 
-def registration_method(name: str) -> tuple[Callable | None, str]:
-    """The plugin, ready to run, and ``""``; or None and why it is skipped.
+def registration_method(name: str, **params: Any) -> tuple[Callable | None, str]:
+    """The plugin as ``registration=name`` configures it (``params`` over its config),
+    ready to run, and ``""``; or None and why it is skipped (benchmarks/registration.py
+    builds its methods here too).
 
     loftr loads its weights at the first pair: that happens here, outside the timing, and
     missing weights skip it.
     """
+    if name not in registry.registry("registration"):
+        return None, "skipped: not registered"
     try:
-        method = registry.build("registration", {"name": name})
+        node = compose_config([f"registration={name}"]).registration
+        method = registry.build("registration", {**OmegaConf.to_container(node), **params})
         if name == "loftr":
             method.model()
-    except UnknownPluginError:
-        return None, "skipped: not registered"
     except (NfpError, OSError) as exc:
         why = exc.reason if isinstance(exc, reg.RegistrationError) else str(exc)
         return None, f"skipped: {why}"
