@@ -14,6 +14,10 @@ the plain OpenCV SIFT + MAGSAC reference), ``markers`` (AprilTags printed around
 sample: markers) and ``frame`` (a frame just outside the near photo, or visible at its
 edges, dark or light to contrast with the sample: corner_box).
 
+The plugins are built as their configs say (``conf/registration/NAME.yaml``) by
+``registration_method`` of ``task=bench``, whose registration section times the same
+plugins on one pair per phone size; this script measures their accuracy.
+
 Per plugin: failures, gross errors (corner error > 5 px), mean / median / max corner
 error (px, near image) over the registered pairs, median time per pair, and the time
 (and error) of one pair at ``--full-size``. Writes the table to stdout and everything to
@@ -35,6 +39,7 @@ import numpy as np
 
 import nfp.plugins
 from nfp import registry
+from nfp.app.tasks.bench import registration_method
 from nfp.capture import registration as R
 from nfp.io import atomic_write, load_deschaintre_panels
 from nfp.testing import synthetic as synth
@@ -67,23 +72,23 @@ def plain_sift_magsac(near: np.ndarray, far: np.ndarray, setup: dict[str, str]) 
 
 
 def methods() -> tuple[dict[str, Method], dict[str, str]]:
-    """The benchmarked methods, and those skipped with the reason."""
+    """The benchmarked methods, each as its config builds it (task=bench's
+    ``registration_method``), and those skipped with the reason."""
     out: dict[str, Method] = {"plain OpenCV SIFT + MAGSAC": plain_sift_magsac}
     skipped = {}
-    for name in ("sift", "loftr", "markers"):
-        plugin = registry.build("registration", {"name": name})
-        if name == "loftr":
-            try:
-                plugin.model()
-            except R.RegistrationError as e:
-                skipped[name] = f"skipped: weights missing ({e.reason})"
-                continue
-        out[name] = lambda near, far, setup, p=plugin: p(near, far).H
-    no_ecc = registry.build("registration", {"name": "sift", "refine_side": None})
-    out[NO_ECC] = lambda near, far, setup: no_ecc(near, far).H
-    boxes = {c: registry.build("registration", {"name": "corner_box", "frame": c})
-             for c in ("dark", "light")}
-    out["corner_box"] = lambda near, far, setup: boxes[setup["frame"]](near, far).H
+    built = {"sift": registration_method("sift"), "loftr": registration_method("loftr"),
+             "markers": registration_method("markers"),
+             NO_ECC: registration_method("sift", refine_side=None),
+             **{f"corner_box:{c}": registration_method("corner_box", frame=c)
+                for c in ("dark", "light")}}
+    for name, (plugin, why) in built.items():
+        if plugin is None:
+            skipped[name.split(":")[0]] = why
+        elif not name.startswith("corner_box"):
+            out[name] = lambda near, far, setup, p=plugin: p(near, far).H
+    if "corner_box" not in skipped:
+        out["corner_box"] = lambda near, far, setup: built[f"corner_box:{setup['frame']}"][0](
+            near, far).H
     return out, skipped
 
 
