@@ -34,7 +34,6 @@ KINDS: tuple[str, ...] = (
     "baseline",
     "material",
     "noise",
-    "dataset",
     "metric",
     "exporter",
     "refiner",
