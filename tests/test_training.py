@@ -106,7 +106,7 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
     import time
 
     run = [sys.executable, "-m", "nfp", "task=train", "stage=predictor",
-           "train.steps.predictor=60", "train.val_every=60", "train.ckpt_every=5",
+           "train.steps.predictor=60", "train.val_every=3", "train.ckpt_every=5",
            "trainer.log_every_n_steps=1", *TINY,
            f"hydra.run.dir={tmp_path}"]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -121,9 +121,9 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
     assert "train.resume=true" in err
     step = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=False)["global_step"]
     assert 5 <= step < 60 and not (tmp_path / "train_summary.json").exists()
-    def rows() -> list[tuple[str, str]]:  # (step, train/loss); new columns may be added
+    def rows() -> list[tuple[str, str, str]]:  # (step, train/loss, val/loss)
         with (tmp_path / "logs" / "metrics.csv").open() as f:
-            return [(r["step"], r["train/loss"]) for r in csv.DictReader(f)]
+            return [(r["step"], r["train/loss"], r["val/loss"]) for r in csv.DictReader(f)]
 
     before = rows()
     res = subprocess.run([*run, "train.resume=true"], env=env, cwd=REPO, capture_output=True,
@@ -131,7 +131,31 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     assert json.loads((tmp_path / "train_summary.json").read_text())["steps"] == 60
     after = rows()
-    assert len(before) > 1 and after[: len(before)] == before and len(after) > len(before)
+    # The earlier rows survive, validation rows included, although the resumed run logs
+    # training rows (fewer columns) before its first validation.
+    assert any(r[2] for r in before) and any(r[1] for r in before)
+    assert after[: len(before)] == before and len(after) > len(before)
+
+
+def test_resumed_log_keeps_the_earlier_columns_and_rows(tmp_path):
+    """A resumed run whose first rows have fewer columns (training rows before its first
+    validation) appends them; Lightning's writer rewrote the file with the new rows' columns
+    only and failed on the earlier validation rows, losing the log."""
+    from nfp.app.tasks.train import AppendingCSVLogger
+
+    log = tmp_path / "logs" / "metrics.csv"
+    log.parent.mkdir()
+    log.write_text("epoch,step,train/loss,val/loss\n0,9,0.5,\n0,9,,0.7\n")
+    logger = AppendingCSVLogger(tmp_path, name="logs", version="")
+    logger.log_metrics({"epoch": 0, "train/loss": 0.4}, step=10)
+    logger.save()
+    logger.log_metrics({"epoch": 0, "train/loss": 0.3, "train/extra": 1.0}, step=11)
+    logger.save()  # a new column: the file is rewritten with every earlier row
+    with log.open() as f:
+        rows = [(r["step"], r["train/loss"], r["val/loss"], r["train/extra"])
+                for r in csv.DictReader(f)]
+    assert rows == [("9", "0.5", "", ""), ("9", "", "0.7", ""), ("10", "0.4", "", ""),
+                    ("11", "0.3", "", "1.0")]
 
 
 def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import logging
 import signal
@@ -132,7 +133,21 @@ class StopOnSignal(Callback):
 
 class _AppendingWriter(ExperimentWriter):
     def _check_log_dir_exists(self) -> None:
-        """Keep an existing ``metrics.csv`` (Lightning's writer deletes it)."""
+        """Keep an existing ``metrics.csv`` (Lightning's writer deletes it) and its columns:
+        a resumed run that first logs fewer keys (training rows before a validation) would
+        otherwise rewrite the file with only those and fail on the earlier rows."""
+        if self._fs.isfile(self.metrics_file_path):
+            with open(self.metrics_file_path, newline="") as f:
+                self.metrics_keys = next(csv.reader(f), [])
+
+    def _rewrite_with_new_header(self, fieldnames: list[str]) -> None:
+        """Lightning's rewrite (for new columns), atomically: a failure keeps the file."""
+        with open(self.metrics_file_path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        with atomic_write(self.metrics_file_path) as tmp, tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fieldnames)
+            writer.writeheader()
+            writer.writerows(rows)
 
 
 class AppendingCSVLogger(CSVLogger):
@@ -156,7 +171,9 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
     if isinstance(options.get("val_check_interval"), int):
         options["val_check_interval"] = min(options["val_check_interval"],
                                             int(cfg.train.max_steps))
-    loggers: list[Any] = [AppendingCSVLogger(out_dir, name="logs", version="")]
+    # Rows reach metrics.csv with each checkpoint, so a killed run's log matches its resume.
+    loggers: list[Any] = [AppendingCSVLogger(out_dir, name="logs", version="",
+                                             flush_logs_every_n_steps=int(cfg.train.ckpt_every))]
     try:  # TensorBoard when it is installed
         import tensorboard  # noqa: F401
         from lightning.pytorch.loggers import TensorBoardLogger
