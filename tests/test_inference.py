@@ -14,7 +14,7 @@ from torch import nn
 from nfp.app.loading import compose_config, load_model
 from nfp.app.tasks.plan import plan
 from nfp.errors import ConfigError, InputError
-from nfp.learn.inference import blend_window, estimate, tile_starts, tiled
+from nfp.learn.inference import OVERLAP, TILE, blend_window, estimate, tile_starts, tiled
 from nfp.learn.model import MaterialModel, build_model
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.render import capture_pair
@@ -166,6 +166,33 @@ def test_float64_and_float16_captures_are_converted(small_model, captures):
         torch.testing.assert_close(got, ref, atol=2e-2, rtol=0)
         assert estimate(small_model, near.to(dtype), far.to(dtype), 2.414, 10.0).svbrdf.d.dtype \
             == torch.float32
+
+
+def test_predict_is_estimate_with_the_models_own_capture(small_model):
+    """One forward path: ``predict`` gives ``estimate``'s maps at the model's distances and
+    exposure, the same numbers as the training forward below the tile size, and tiles above
+    it; it leaves the training mode as it was."""
+    gen = torch.Generator().manual_seed(3)
+    near, far = torch.rand(2, 3, 48, 40, generator=gen), torch.rand(2, 3, 48, 40, generator=gen)
+    c = small_model.capture
+    small_model.train()
+    got = small_model.predict(near, far)
+    assert small_model.training
+    want = estimate(small_model, near, far, c["near"], c["far"], c["exposure_ratio"]).svbrdf
+    assert not small_model.training
+    with torch.no_grad():
+        forward = SVBRDF.from_network(small_model(near, far).svbrdf)
+    for a, b, f in zip(got.maps().values(), want.maps().values(), forward.maps().values(),
+                       strict=True):
+        assert torch.equal(a, b)
+        torch.testing.assert_close(a, f, atol=1e-5, rtol=1e-5)
+    big_near, big_far = torch.rand(1, 3, 320, 300, generator=gen), torch.rand(1, 3, 320, 300,
+                                                                              generator=gen)
+    tiled_maps = small_model.predict(big_near, big_far).d
+    assert torch.equal(tiled_maps, estimate(small_model, big_near, big_far, c["near"], c["far"],
+                                            tile=TILE, overlap=OVERLAP).svbrdf.d)
+    whole = estimate(small_model, big_near, big_far, c["near"], c["far"], tile=320).svbrdf.d
+    assert (tiled_maps - whole).abs().max() > 1e-4  # 320 px > TILE: predict ran on tiles
 
 
 @pytest.mark.parametrize("h_near, h_far", [(0.0, 10.0), (-1.0, 10.0), (10.0, 10.0), (12.0, 4.0)])

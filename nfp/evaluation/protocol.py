@@ -17,7 +17,7 @@ import torch
 from torch import Tensor
 
 from nfp.io.viz import Tile
-from nfp.learn.inference import estimate
+from nfp.learn.inference import OVERLAP, TILE, estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import CaptureFacts, Refiner
 from nfp.physics.metrics import RenderConfigs, rerender
@@ -57,7 +57,9 @@ Method = Callable[[Scene], SVBRDF]
 
 
 class ModelMethod:
-    """A trained :class:`MaterialModel` as an evaluation method."""
+    """A trained :class:`MaterialModel` as an evaluation method: :meth:`MaterialModel.predict`
+    (the captures are taken as the model was trained; ``task=eval`` warns where they are
+    not)."""
 
     def __init__(self, model: MaterialModel) -> None:
         self.model = model.eval()
@@ -83,7 +85,7 @@ class RefinedMethod(ModelMethod):
     """
 
     def __init__(self, model: MaterialModel, refiner: Refiner, facts: CaptureFacts,
-                 tile: int = 288, overlap: int = 32) -> None:
+                 tile: int = TILE, overlap: int = OVERLAP) -> None:
         super().__init__(model)
         self.refiner, self.facts, self.tile, self.overlap = refiner, facts, tile, overlap
         self.last_report: dict[str, Any] = {}

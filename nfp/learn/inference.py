@@ -12,16 +12,56 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
 
-from nfp.errors import ConfigError
-from nfp.learn.model import MaterialModel, check_captures
+from nfp.errors import ConfigError, InputError
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.relation import RelationResult
 from nfp.physics.render import validate_capture
 from nfp.physics.svbrdf import SVBRDF
+
+if TYPE_CHECKING:  # the model calls estimate (MaterialModel.predict): no import at run time
+    from nfp.learn.model import MaterialModel
+
+TILE, OVERLAP = 288, 32  # with the overlap, tiles advance by 256 px
+
+
+def check_captures(near: Any, far: Any) -> tuple[Tensor, Tensor]:
+    """The API's near/far captures as float32 tensors ``(B, 3, H, W)`` of one shape.
+
+    float64 / float16 / bfloat16 are converted; anything that would silently give wrong
+    maps is refused: not a tensor (numpy arrays, lists), integer or bool values (a clamp
+    to [0, 1] would turn 0-255 into {0, 1}), another shape, an empty batch, NaN or inf.
+
+    Raises:
+        InputError: saying which input and what is wrong.
+    """
+    out = []
+    for name, t in (("near", near), ("far", far)):
+        if not isinstance(t, Tensor):
+            raise InputError(None, f"{name} must be a torch.Tensor (B, 3, H, W), got "
+                             f"{type(t).__name__} (an (H, W, 3) float array a converts with "
+                             "torch.from_numpy(a).permute(2, 0, 1)[None])")
+        if not t.is_floating_point():
+            raise InputError(None, f"{name} is a {t.dtype} tensor: expected linear float "
+                             "values in [0, 1] (an 8-bit photo x decodes as (x / 255) ** 2.2; "
+                             "nfp.io.photos.load_photo reads files)")
+        if t.dim() != 4 or t.shape[1] != 3:
+            raise InputError(None, f"{name} must be (B, 3, H, W), got {tuple(t.shape)}")
+        if t.numel() == 0:
+            raise InputError(None, f"{name} is empty: shape {tuple(t.shape)}")
+        bad = int((~torch.isfinite(t)).sum())
+        if bad:
+            raise InputError(None, f"{name} has {bad} NaN/inf values")
+        out.append(t.float())
+    if out[0].shape != out[1].shape:
+        raise InputError(None, f"near {tuple(out[0].shape)} and far {tuple(out[1].shape)} "
+                         "differ in shape: give as many near as far captures, registered "
+                         "onto the same pixel grid")
+    return out[0], out[1]
 
 
 @dataclass
@@ -29,7 +69,7 @@ class Estimate:
     """The maps and the intermediate images of one run."""
 
     svbrdf: SVBRDF
-    near: Tensor  # denoised near (1, 3, H, W)
+    near: Tensor  # denoised near (B, 3, H, W)
     far: Tensor
     relation: RelationResult
 
@@ -99,8 +139,9 @@ def centre_kl(model: MaterialModel, near: Tensor, far: Tensor, far_gain: float, 
 
 @torch.no_grad()
 def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
-             exposure_ratio: float = 1.0, tile: int = 288, overlap: int = 32) -> Estimate:
-    """Maps of registered captures ``(1, 3, H, W)`` (linear, clipped to [0, 1] here).
+             exposure_ratio: float = 1.0, tile: int = TILE, overlap: int = OVERLAP) -> Estimate:
+    """Maps of registered captures ``(B, 3, H, W)`` (linear, clipped to [0, 1] here): the
+    one forward path of inference (:meth:`MaterialModel.predict`, every task, the API).
 
     Args:
         h_near, h_far: capture distances of these photos.
@@ -115,7 +156,7 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     captures are moved to its device.
 
     Raises:
-        InputError: captures :func:`nfp.learn.model.check_captures` refuses.
+        InputError: captures :func:`check_captures` refuses.
         ConfigError: distances :func:`nfp.physics.render.validate_capture` refuses.
     """
     validate_capture(h_near, h_far, ("h_near", "h_far"))

@@ -20,6 +20,7 @@ from nfp import plugins, registry
 from nfp._resources import MODELS_DIR
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write
+from nfp.learn.inference import estimate
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.relation import RelationResult
 from nfp.physics.svbrdf import SVBRDF
@@ -83,55 +84,21 @@ class MaterialModel(nn.Module):
         out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
         return ModelOutput(out, near, far, rel)
 
-    @torch.no_grad()
     def predict(self, near: Tensor, far: Tensor) -> SVBRDF:
-        """Linear ``(B, 3, H, W)`` captures (clipped to [0, 1] here) -> SVBRDF.
+        """Maps of linear ``(B, 3, H, W)`` captures taken as the model was trained (its
+        ``capture`` distances and exposure ratio): :func:`nfp.learn.inference.estimate`,
+        tiled above its tile size; the training mode is restored afterwards.
 
         Raises:
-            InputError: inputs :func:`check_captures` refuses.
+            InputError: inputs :func:`nfp.learn.inference.check_captures` refuses.
         """
-        near, far = check_captures(near, far)
         was_training = self.training
-        self.eval()
-        device = next(self.parameters(), torch.empty(0)).device
-        out = self(near.to(device).clamp(0, 1), far.to(device).clamp(0, 1))
-        self.train(was_training)
-        return SVBRDF.from_network(out.svbrdf)
-
-
-def check_captures(near: Any, far: Any) -> tuple[Tensor, Tensor]:
-    """The API's near/far captures as float32 tensors ``(B, 3, H, W)`` of one shape.
-
-    float64 / float16 / bfloat16 are converted; anything that would silently give wrong
-    maps is refused: not a tensor (numpy arrays, lists), integer or bool values (a clamp
-    to [0, 1] would turn 0-255 into {0, 1}), another shape, an empty batch, NaN or inf.
-
-    Raises:
-        InputError: saying which input and what is wrong.
-    """
-    out = []
-    for name, t in (("near", near), ("far", far)):
-        if not isinstance(t, Tensor):
-            raise InputError(None, f"{name} must be a torch.Tensor (B, 3, H, W), got "
-                             f"{type(t).__name__} (an (H, W, 3) float array a converts with "
-                             "torch.from_numpy(a).permute(2, 0, 1)[None])")
-        if not t.is_floating_point():
-            raise InputError(None, f"{name} is a {t.dtype} tensor: expected linear float "
-                             "values in [0, 1] (an 8-bit photo x decodes as (x / 255) ** 2.2; "
-                             "nfp.io.photos.load_photo reads files)")
-        if t.dim() != 4 or t.shape[1] != 3:
-            raise InputError(None, f"{name} must be (B, 3, H, W), got {tuple(t.shape)}")
-        if t.numel() == 0:
-            raise InputError(None, f"{name} is empty: shape {tuple(t.shape)}")
-        bad = int((~torch.isfinite(t)).sum())
-        if bad:
-            raise InputError(None, f"{name} has {bad} NaN/inf values")
-        out.append(t.float())
-    if out[0].shape != out[1].shape:
-        raise InputError(None, f"near {tuple(out[0].shape)} and far {tuple(out[1].shape)} "
-                         "differ in shape: give as many near as far captures, registered "
-                         "onto the same pixel grid")
-    return out[0], out[1]
+        try:
+            c = self.capture
+            return estimate(self, near, far, float(c["near"]), float(c["far"]),
+                            float(c.get("exposure_ratio", 1.0))).svbrdf
+        finally:
+            self.train(was_training)
 
 
 def bundle_config(cfg: DictConfig | dict) -> dict[str, Any]:
