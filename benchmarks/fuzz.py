@@ -328,7 +328,7 @@ def load_weights(data: bytes) -> Callable[[Path], Any]:
                                        weights=write_bytes("net_g.pth", data)(work))
 
 
-def load_pth_as_bundle(work: Path) -> Any:
+def load_unrecognised_pth(work: Path) -> Any:
     import nfp
 
     torch.save({"w": torch.zeros(1)}, work / "x.pth")
@@ -447,7 +447,8 @@ def cases() -> list[Case]:
         Case("resolution_0", "14", CLEAR, cli(*pair_args(), "infer.resolution=0"),
              "infer.resolution=0"),
         # 15: weights files
-        Case("load_model_pth_file", "15", CLEAR, api(load_pth_as_bundle), "not a bundle"),
+        Case("load_model_pth_file", "15", CLEAR, api(load_unrecognised_pth),
+             "no predictor recognises"),
         Case("weights_random_bytes", "15", CLEAR, api(load_weights(os.urandom(4096))),
              "not a loadable torch checkpoint"),
         Case("weights_empty", "15", CLEAR, api(load_weights(b"")), "empty (0 bytes)"),

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     import torch
+    from omegaconf import DictConfig
 
     from nfp.learn.inference import Estimate
     from nfp.learn.model import MaterialModel
@@ -15,12 +16,15 @@ if TYPE_CHECKING:
 __version__ = "0.1.0"
 
 
-def load_model(spec: str | Path, weights: str | Path | None = None,
-               device: str | torch.device = "cpu") -> MaterialModel:
-    """Load an estimator: see :func:`nfp.app.loading.load_model` (imported lazily)."""
+def load_model(spec: str | Path | None, weights: str | Path | None = None,
+               denoiser_weights: str | Path | None = None,
+               device: str | torch.device = "cpu", config: DictConfig | None = None
+               ) -> MaterialModel:
+    """Load an estimator (a bundle, a shipped model's name, a predictor name or a released
+    weights file): see :func:`nfp.app.loading.load_model` (imported lazily)."""
     from nfp.app.loading import load_model as _load
 
-    return _load(spec, weights=weights, device=device)
+    return _load(spec, weights, denoiser_weights, device, config)
 
 
 def refine(model: MaterialModel, near: torch.Tensor, far: torch.Tensor,

@@ -18,12 +18,13 @@ import torch
 import nfp.io.outputs as staged_outputs
 from nfp import registry
 from nfp.app import runner as app
-from nfp.app.loading import compose_config
+from nfp.app.loading import compose_config, load_checkpoint
 from nfp.app.tasks.infer import CORE_OUTPUTS
 from nfp.capture.registration import corner_error
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import read_image, write_exr, write_png
 from nfp.learn.model import build_model, save_bundle
+from nfp.learn.nets.nafnet import NAFUNet
 from nfp.physics.render import capture_pair, to_ldr
 from nfp.plugins import discover
 from nfp.testing.simulate import handheld_photos
@@ -186,18 +187,26 @@ def test_bad_captures_fail_with_one_clear_line(case, bundle, pair, tmp_path):
 
 
 def test_released_weights_load_through_the_reference_predictor(pair, tmp_path):
-    """A release-format checkpoint ({"params": ...}, module. prefixes) of the real model."""
+    """The release's real model as it ships: ``net_g_real.pth`` ({"params": ...}, module.
+    prefixes) and ``net_denoise_real.pth``; the predictor and its variant are read off the
+    weights, no other option needed."""
     near, far, _ = pair
-    overrides = ["predictor=nfplight_reference", "predictor.variant=real", "relation=reference",
-                 "model=paper", "denoiser=none"]
     torch.manual_seed(0)
-    net = build_model(compose_config(overrides)).predictor.net
+    net = registry.build("predictor", {"name": "nfplight_reference", "variant": "real"}).net
     fake = tmp_path / "net_g_real.pth"
     torch.save({"params": {f"module.{k}": v for k, v in net.state_dict().items()}}, fake)
+    denoiser = tmp_path / "net_denoise_real.pth"
+    torch.save({"params": NAFUNet(12, 6, compose_config(["model=paper"]).model).state_dict()},
+               denoiser)
     report = infer(tmp_path / "out", f"input.near={near}", f"input.far={far}",
-                   f"checkpoint={fake}", "infer.exporters=[]", *overrides)
+                   f"checkpoint={fake}", f"infer.denoiser_weights={denoiser}",
+                   "infer.exporters=[]")
     assert report["model"]["checkpoint"] == str(fake)
     assert (tmp_path / "out" / "specular.png").is_file()
+    model = load_checkpoint(compose_config([f"checkpoint={fake}",
+                                            f"infer.denoiser_weights={denoiser}"]))
+    assert model.predictor.variant == "real" and model.config["denoiser"]["name"] == "nafnet"
+    torch.testing.assert_close(model.predictor.net.intro_albedo.weight, net.intro_albedo.weight)
 
 
 def test_unknown_checkpoint_lists_the_shipped_models(pair, tmp_path):

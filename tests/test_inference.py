@@ -11,7 +11,7 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from nfp.app.loading import compose_config, load_model
+from nfp.app.loading import compose_config
 from nfp.app.tasks.plan import plan
 from nfp.errors import ConfigError, InputError
 from nfp.learn.inference import OVERLAP, TILE, blend_window, estimate, tile_starts, tiled
@@ -199,34 +199,6 @@ def test_predict_is_estimate_with_the_models_own_capture(small_model):
 def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captures):
     with pytest.raises(ConfigError, match=r"0 < h_near < h_far"):
         estimate(small_model, *captures, h_near, h_far)
-
-
-@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
-def test_load_model_on_cuda_without_a_gpu_says_so():
-    with pytest.raises(ConfigError, match="torch sees no CUDA device"):
-        load_model("predictor_only", device="cuda")
-
-
-def test_load_model_on_a_weights_file_does_not_blame_config_json(tmp_path):
-    pth = tmp_path / "x.pth"
-    torch.save({"w": torch.zeros(1)}, pth)
-    with pytest.raises(InputError, match="is a weights file, not a bundle") as err:
-        load_model(str(pth))
-    assert "config.json" in str(err.value) and str(pth) in str(err.value)
-    assert "bundle file not found" not in str(err.value)
-
-
-@pytest.mark.parametrize("content, needle", [(b"", "is empty (0 bytes)"),
-                                             (bytes(range(256)) * 8, "not a loadable torch"),
-                                             (b"hello", "not a loadable torch")])
-def test_damaged_weights_give_one_short_reason(tmp_path, content, needle):
-    bad = tmp_path / "net_g.pth"
-    bad.write_bytes(content)
-    with pytest.raises(InputError) as err:
-        load_model("nfplight_reference", weights=bad)
-    msg = str(err.value)
-    assert msg.startswith(f"{bad}: ") and needle in msg
-    assert "\n" not in msg and "weights_only" not in msg and not msg.endswith(": ")
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a ring/disc "

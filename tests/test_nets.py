@@ -1,4 +1,5 @@
-"""Networks: shapes, sizes, a gradient step each, and the released-checkpoint loader."""
+"""Networks: shapes, sizes, a gradient step each, and strict loading of released weights
+(``nfp.load_model`` itself: tests/test_loading.py)."""
 
 from __future__ import annotations
 
@@ -6,9 +7,8 @@ import pytest
 import torch
 
 from nfp import registry
-from nfp.app.loading import load_model
 from nfp.errors import InputError
-from nfp.learn.model import load_state_strict, read_state_dict, save_bundle
+from nfp.learn.model import load_state_strict, read_state_dict
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.learn.nets.nafnet import NAFUNet, TwoBranchNet
 from nfp.learn.nets.profile import count_macs, count_parameters
@@ -125,55 +125,3 @@ def test_loader_reports_mismatches_clearly(tmp_path):
     (tmp_path / "junk.pth").write_bytes(b"not a checkpoint")
     with pytest.raises(InputError, match="not a loadable torch checkpoint"):
         read_state_dict(tmp_path / "junk.pth")
-
-
-def test_load_model_by_name_released_weights_and_bundle(tmp_path):
-    ref = load_model("nfplight_reference")
-    assert count_parameters(ref.predictor) == pytest.approx(64.1e6, rel=0.005)
-    pth = tmp_path / "net_g_syn.pth"
-    torch.save({"params": {f"module.{k}": v for k, v in ref.predictor.net.state_dict().items()}},
-               pth)
-    again = load_model("nfplight_reference", weights=pth)
-    torch.testing.assert_close(again.predictor.net.intro_albedo.weight,
-                               ref.predictor.net.intro_albedo.weight)
-    # net_g_real.pth: the variant is read off the weights (30 albedo input channels)
-    from nfp import registry
-    real = registry.build("predictor", {"name": "nfplight_reference", "variant": "real",
-                                        "sizes": dict(ref.config["predictor"]["sizes"])})
-    torch.save({"params": real.net.state_dict()}, tmp_path / "net_g_real.pth")
-    loaded_real = load_model("nfplight_reference", weights=tmp_path / "net_g_real.pth")
-    assert loaded_real.predictor.variant == "real"
-    torch.testing.assert_close(loaded_real.predictor.net.intro_albedo.weight,
-                               real.net.intro_albedo.weight)
-    small = load_model("two_branch")
-    svbrdf = small.predict(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32) * 0.1)
-    assert svbrdf.shape == (1, 32, 32)
-    svbrdf.validate("prediction")
-    bundle = save_bundle(small, tmp_path / "bundle")
-    loaded = load_model(bundle)
-    for a, b in zip(small.state_dict().values(), loaded.state_dict().values(), strict=True):
-        assert torch.equal(a, b)
-    with pytest.raises(KeyError, match="known predictor plugins"):
-        load_model("no_such_predictor")
-    with pytest.raises(InputError, match="checkpoint not found"):
-        load_model(tmp_path / "missing" / "bundle")
-
-
-def test_shipped_models_are_found_by_name(tmp_path, monkeypatch):
-    import nfp.learn.model as m
-
-    monkeypatch.setattr(m, "MODELS_DIR", tmp_path / "models")
-    monkeypatch.setattr(m, "DEFAULT_MODEL", tmp_path / "models" / "default")
-    small = load_model("two_branch")
-    save_bundle(small, tmp_path / "models" / "predictor_only")
-    assert m.checkpoint_path(None) == tmp_path / "models" / "default"
-    assert m.checkpoint_path("predictor_only") == tmp_path / "models" / "predictor_only"
-    loaded = load_model("predictor_only")
-    assert torch.equal(loaded.predictor.net.intro_albedo.weight,
-                       small.predictor.net.intro_albedo.weight)
-    # an existing relative path wins over a shipped name; other names stay paths
-    monkeypatch.chdir(tmp_path)
-    (tmp_path / "predictor_only").mkdir()
-    assert m.checkpoint_path("predictor_only") == m.Path("predictor_only")
-    assert m.checkpoint_path("elsewhere/bundle") == m.Path("elsewhere/bundle")
-    assert m.shipped_models() == ["predictor_only"]

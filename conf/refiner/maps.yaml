@@ -11,3 +11,6 @@ prior:  # weight of each map's squared network-space distance to the estimate
 target: raw  # raw: fit the photos | denoised: fit the model's denoised images
 saturation: 0.95  # input pixels brighter than this (RGB max) are over-exposed: not fitted
 max_size: 512  # finest level; larger images get the correction upsampled
+positions: fixed  # fixed: flash/camera at (0, 0, h) | free: fit each shot's offset (hand-held)
+position_sigma: [0.2, 0.2, 1.0]  # typical hand-held offsets x, y, z (CONVENTIONS section 5)
+position_prior: 1.0e-3  # weight of the offsets' squared size in units of position_sigma

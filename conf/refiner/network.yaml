@@ -15,3 +15,6 @@ max_size: 288  # whole-image adaptation up to this size; larger: a random window
 tile: ${infer.tile}  # tiling of the adapted network's final estimate
 overlap: ${infer.overlap}
 seed: 0  # the windows of large captures
+positions: fixed  # fixed: flash/camera at (0, 0, h) | free: fit each shot's offset (hand-held)
+position_sigma: [0.2, 0.2, 1.0]  # typical hand-held offsets x, y, z (CONVENTIONS section 5)
+position_prior: 1.0e-3  # weight of the offsets' squared size in units of position_sigma

@@ -21,6 +21,7 @@ from nfp.app.config import register_configs
 from nfp.errors import InputError
 from nfp.learn.inference import Estimate, estimate
 from nfp.learn.model import (
+    BUNDLE_FILES,
     MaterialModel,
     build_model,
     checkpoint_path,
@@ -29,6 +30,7 @@ from nfp.learn.model import (
     load_state_strict,
     read_state_dict,
     resolve_device,
+    shipped_models,
 )
 from nfp.learn.refinement import CaptureFacts, Refinement, build
 
@@ -45,54 +47,122 @@ def compose_config(overrides: list[str] | None = None) -> DictConfig:
         return compose("config", overrides=[*overrides, *([search] if search else [])])
 
 
-# Config overrides that make a predictor name loadable on its own.
-PRESETS: dict[str, list[str]] = {
-    "nfplight_reference": ["relation=reference", "model=paper", "denoiser=none"],
+# The config groups a predictor name is built with on its own (over the defaults).
+PRESETS: dict[str, dict[str, str]] = {
+    "nfplight_reference": {"relation": "reference", "model": "paper", "denoiser": "none"},
 }
 
 
-def load_model(spec: str | Path, weights: str | Path | None = None,
-               device: str | torch.device = "cpu") -> MaterialModel:
-    """A ready model: ``spec`` is a bundle path or a registered predictor name.
+def load_model(spec: str | Path | None, weights: str | Path | None = None,
+               denoiser_weights: str | Path | None = None,
+               device: str | torch.device = "cpu", config: DictConfig | None = None
+               ) -> MaterialModel:
+    """A ready model, the one loader of every task and of the API.
 
     Args:
-        spec: a bundle folder/file, a shipped model's name (:func:`checkpoint_path`), or
-            a predictor name (built from the default config, randomly initialised unless
-            ``weights`` is given).
-        weights: one of our bundles, or a released ``.pth`` (raw, ``{"params"}``,
-            ``{"state_dict"}``) loaded strictly into the predictor network.
-    """
+        spec: a bundle folder (or one of its two files); a shipped model's name
+            (:func:`checkpoint_path`; ``None``: the default model); a registered predictor
+            name (randomly initialised unless ``weights`` is given); or a released weights
+            file (``.pth``, ``.ckpt``, ``.safetensors``), whose predictor is the one that
+            recognises it (``config_from_weights``, e.g. the variant of
+            ``nfplight_reference``).
+        weights: weights over the model: one of our bundles, or a released file (raw,
+            ``{"params"}``, ``{"state_dict"}``) loaded strictly into the predictor network.
+        denoiser_weights: the release's separate denoiser file (``net_denoise_real.pth``),
+            loaded strictly into the denoiser network (a released model then gets the
+            NAFNet denoiser).
+        config: the run config: a model built from a predictor name (given or recognised)
+            takes its sections when it selects that predictor (``predictor=NAME``, so
+            ``relation.window=20`` counts); else the predictor's :data:`PRESETS` over the
+            default config. Bundles carry their own.
 
+    Raises:
+        InputError: naming the file: not found, not a bundle, weights no predictor
+            recognises or that do not fit the network.
+    """
+    plugins.discover()
     device = resolve_device(str(device))
     path = checkpoint_path(spec)
-    if path.is_file() and not is_bundle(path):
-        raise InputError(path, "is a weights file, not a bundle (a folder with config.json "
-                         "and weights.safetensors): load released weights with "
-                         f"nfp.load_model(PREDICTOR, weights='{path}'), e.g. PREDICTOR = "
-                         "'nfplight_reference'")
-    wpath = Path(weights) if weights is not None else None
-    released = read_state_dict(wpath) if wpath is not None and not is_bundle(wpath) else None
-    if path.exists():
-        model = load_bundle(path, device)
+    bundle = path.is_dir() or (path.is_file() and path.name in BUNDLE_FILES)
+    released_file = path.is_file() and not bundle
+    if not (bundle or released_file or str(spec) in registry.registry("predictor")):
+        raise not_found(path, spec)
+    if released_file:
+        if weights is not None:
+            raise InputError(path, "is a weights file itself: weights=... goes with a "
+                             "predictor name or a bundle")
+        weights = path
+    state = read_state_dict(weights) if weights is not None and not is_bundle(weights) else None
+    if bundle:
+        model = load_bundle(path)
     else:
-        plugins.discover()
-        if spec not in registry.registry("predictor"):
-            known = ", ".join(registry.registry("predictor").names())
-            if "/" in str(spec) or path.suffix:
-                raise InputError(path, f"checkpoint not found (expected a bundle folder, or a "
-                                 f"predictor name: {known})")
-            registry.get("predictor", str(spec))  # raises, listing the known names
-        # A predictor may read its configuration off released weights (e.g. which variant).
-        fit = getattr(registry.get("predictor", str(spec)), "config_from_weights", None)
-        fitted = fit(released) if fit is not None and released is not None else []
-        cfg = compose_config([f"predictor={spec}", *PRESETS.get(str(spec), []), *fitted])
-        model = build_model(cfg)
-    if wpath is not None and released is None:
-        model.load_state_dict(load_bundle(wpath).state_dict())
-    elif wpath is not None:
-        target = getattr(model.predictor, "net", model.predictor)
-        load_state_strict(target, released, wpath)
+        name = recognising_predictor(state, path) if released_file else str(spec)
+        model = build_predictor(name, state, denoiser_weights, config)
+    if state is not None:
+        load_state_strict(getattr(model.predictor, "net", model.predictor), state, weights)
+    elif weights is not None:
+        load_state_strict(model, load_bundle(weights).state_dict(), weights)
+    if denoiser_weights is not None:
+        load_denoiser(model, Path(denoiser_weights))
     return model.to(device)
+
+
+def load_checkpoint(cfg: DictConfig) -> MaterialModel:
+    """The model of a run config: ``checkpoint`` (null: the default model) with
+    ``infer.denoiser_weights``, on ``device``, built from ``cfg`` (:func:`load_model`)."""
+    return load_model(cfg.get("checkpoint"), denoiser_weights=cfg.infer.get("denoiser_weights"),
+                      device=cfg.device, config=cfg)
+
+
+def not_found(path: Path, spec: str | Path | None) -> InputError:
+    """The error for a ``spec`` that names nothing loadable, listing what would be."""
+    if spec is None:
+        return InputError(path, "checkpoint not found (none given and the default model is "
+                          "not installed)")
+    return InputError(path, "checkpoint not found (expected a bundle folder, a weights file, "
+                      f"a shipped model or a predictor; shipped models: "
+                      f"{', '.join(shipped_models()) or 'none installed'}; predictors: "
+                      f"{', '.join(registry.registry('predictor').names())})")
+
+
+def recognising_predictor(state: dict[str, Tensor], path: Path) -> str:
+    """The registered predictor whose ``config_from_weights`` recognises released weights."""
+    readers = [e for e in registry.registry("predictor").entries()
+               if hasattr(e.obj, "config_from_weights")]
+    fits = [e.name for e in readers if e.obj.config_from_weights(state)]
+    if len(fits) == 1:
+        return fits[0]
+    if fits:
+        raise InputError(path, f"weights recognised by several predictors ({', '.join(fits)}):"
+                         f" name one, nfp.load_model(NAME, weights='{path}')")
+    keys = sorted(state)
+    shown = ", ".join(keys[:3]) + (f", ... ({len(keys)} keys)" if len(keys) > 3 else "")
+    raise InputError(path, "weights no predictor recognises (those that read released "
+                     f"weights: {', '.join(e.name for e in readers) or 'none'}); its keys: "
+                     f"{shown or 'none'}")
+
+
+def build_predictor(name: str, state: dict[str, Tensor] | None,
+                    denoiser_weights: str | Path | None, config: DictConfig | None
+                    ) -> MaterialModel:
+    """A randomly initialised model around predictor ``name``, configured for ``state``
+    (released weights to come) and ``config`` as :func:`load_model` says."""
+    fit = getattr(registry.get("predictor", name), "config_from_weights", None)
+    fitted = fit(state) if fit is not None and state is not None else []
+    if config is not None and OmegaConf.select(config, "predictor.name") == name:
+        return build_model(OmegaConf.merge(config, OmegaConf.from_dotlist(fitted)))
+    groups = {**PRESETS.get(name, {}), **({"denoiser": "nafnet"} if denoiser_weights else {})}
+    return build_model(compose_config([f"predictor={name}",
+                                       *(f"{k}={v}" for k, v in groups.items()), *fitted]))
+
+
+def load_denoiser(model: MaterialModel, path: Path) -> None:
+    """The release's denoiser file, strictly into the model's denoiser network."""
+    net = getattr(model.denoiser, "net", model.denoiser)
+    if next(net.parameters(), None) is None:
+        raise InputError(path, "denoiser weights for a model without a denoiser network "
+                         f"(denoiser={model.config['denoiser']['name']}): use denoiser=nafnet")
+    load_state_strict(net, read_state_dict(path), path)
 
 
 def configured(name: str, **params: Any) -> dict[str, Any]:

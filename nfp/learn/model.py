@@ -28,6 +28,7 @@ from nfp.physics.svbrdf import SVBRDF
 DEFAULT_MODEL = MODELS_DIR / "default"
 WEIGHTS_FILE = "weights.safetensors"
 CONFIG_FILE = "config.json"
+BUNDLE_FILES = (CONFIG_FILE, WEIGHTS_FILE)
 BUNDLE_KEYS = ("denoiser", "predictor", "relation", "capture", "model")
 # Wrappers and prefixes found in released / third-party checkpoints.
 STATE_WRAPPERS = ("params", "state_dict", "params_ema")
@@ -140,16 +141,17 @@ def save_bundle(model: MaterialModel, folder: str | Path, extra: dict[str, Any] 
     return folder
 
 
-def is_bundle(path: str | Path) -> bool:
-    """``path`` names a bundle: its folder, or its weights or config file."""
-    path = Path(path)
-    return path.is_dir() or path.name in (WEIGHTS_FILE, CONFIG_FILE)
-
-
 def bundle_folder(path: str | Path) -> Path:
     """The folder of a bundle given as the folder itself or one of its files."""
     path = Path(path).expanduser()
-    return path if path.is_dir() else path.parent
+    return path.parent if path.name in BUNDLE_FILES and not path.is_dir() else path
+
+
+def is_bundle(path: str | Path) -> bool:
+    """``path`` is a bundle (a folder holding both of :data:`BUNDLE_FILES`) or one of its
+    two files."""
+    folder = bundle_folder(path)
+    return all((folder / f).is_file() for f in BUNDLE_FILES)
 
 
 def checkpoint_path(spec: str | Path | None) -> Path:
@@ -177,11 +179,13 @@ def load_bundle(path: str | Path, device: str | torch.device = "cpu") -> Materia
     from safetensors.torch import load_file
 
     folder = bundle_folder(path)
+    if not folder.exists():
+        raise InputError(folder, "bundle not found")
+    missing = [f for f in BUNDLE_FILES if not (folder / f).is_file()]
+    if missing:
+        raise InputError(folder, f"is not a bundle: it has no {' and no '.join(missing)} (a "
+                         "bundle folder holds config.json and weights.safetensors)")
     cfg_file, weights = folder / CONFIG_FILE, folder / WEIGHTS_FILE
-    for f in (cfg_file, weights):
-        if not f.is_file():
-            raise InputError(f, "bundle file not found (a bundle holds config.json and "
-                             "weights.safetensors)")
     try:
         conf = json.loads(cfg_file.read_text())
     except json.JSONDecodeError as exc:
@@ -203,6 +207,9 @@ def read_state_dict(path: str | Path) -> dict[str, Tensor]:
     Loading is ``weights_only`` (no code runs from the file).
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(path, "is a folder, not a weights file (nor a bundle: a bundle folder "
+                         "holds config.json and weights.safetensors)")
     if not path.is_file():
         raise InputError(path, "weights file not found")
     if path.stat().st_size == 0:

@@ -45,6 +45,8 @@ if TYPE_CHECKING:
 NETWORK_SLICES = {"normal": slice(0, 3), "diffuse": slice(3, 6), "roughness": slice(6, 7),
                   "specular": slice(7, 10)}
 TARGETS = ("raw", "denoised")
+POSITIONS = ("fixed", "free")
+POSITION_LR = 0.01  # Adam step of fitted flash/camera offsets (scene units; sigma is 0.2-1)
 REPORT_PX = 512  # data terms are reported at most at this size (comparable across refiners)
 DEFAULT_PRIOR = {"normal": 1.0, "diffuse": 1.0, "roughness": 0.1, "specular": 0.1}
 # The darkest value the data term distinguishes: x^(1/2.2) has an infinite slope at 0.
@@ -193,15 +195,23 @@ def capture_targets(near: Tensor, far: Tensor, est: Estimate, facts: CaptureFact
     return Targets(tn, tf, masks[0], masks[1], scale, facts, dead)
 
 
-def data_term(m: SVBRDF, t: Targets) -> Tensor:
+def data_term(m: SVBRDF, t: Targets, moved: Tensor | None = None) -> Tensor:
     """Mean L1 of gamma-encoded clipped renders of ``m`` against the targets, over the
-    compared pixels, beyond the dead zone; a scalar."""
+    compared pixels, beyond the dead zone; a scalar.
+
+    Args:
+        moved: ``(2, 3)`` offsets of the near and the far flash/camera from their nominal
+            positions ``(0, 0, h)`` (a hand-held shot's, :class:`Refiner` ``positions:
+            free``); ``None``: the nominal positions.
+    """
     f = t.facts
     total = m.n.new_zeros(())
-    for obs, h, scale, mask, offset in (
+    for k, (obs, h, scale, mask, offset) in enumerate((
             (t.near, f.h_near, 1.0, t.near_mask, t.near_offset),
-            (t.far, f.h_far, t.far_scale, t.far_mask, t.far_offset)):
-        img = colocated(m, (0.0, 0.0, h), f.lamp_intensity, t.crop) * scale
+            (t.far, f.h_far, t.far_scale, t.far_mask, t.far_offset))):
+        pos = m.n.new_tensor((0.0, 0.0, h))
+        img = colocated(m, pos if moved is None else pos + moved[k], f.lamp_intensity,
+                        t.crop) * scale
         diff = _encode(img, f.gamma) - _encode(obs, f.gamma)
         if offset is not None:
             diff = diff - offset
@@ -246,17 +256,23 @@ def prior_term(x: Tensor, x0: Tensor, weights: Mapping[str, float]) -> Tensor:
     return total
 
 
+def position_report(moved: Tensor | None) -> dict[str, Any]:
+    """The report's ``positions_moved`` (near, far offsets) when the positions were fitted."""
+    return {} if moved is None else {"positions_moved": [[round(float(v), 4) for v in row]
+                                                         for row in moved]}
+
+
 def level_targets(full: Targets, m0: SVBRDF, size: int) -> Targets:
     """``full`` at ``size`` px, anchored to the start ``m0`` (:meth:`Targets.anchored`)."""
     return full if size == full.size else full.anchored(m0, size)
 
 
 @torch.no_grad()
-def measured_data(m: SVBRDF, targets: Targets) -> float:
+def measured_data(m: SVBRDF, targets: Targets, moved: Tensor | None = None) -> float:
     """The data term of ``m`` area-downsampled to the targets' size: one resolution at
     which to compare a start with its refinement, with bounded memory."""
     size = targets.size
-    return float(data_term(m if m.resolution[0] == size else m.resize(size), targets))
+    return float(data_term(m if m.resolution[0] == size else m.resize(size), targets, moved))
 
 
 # ---- the plugin interface ------------------------------------------------------------
@@ -280,12 +296,18 @@ class Refiner(ABC):
         max_size: the largest resolution refined as a whole image; larger images are
             refined at this size or tile-wise (the data term is reported at
             ``REPORT_PX``).
+        positions: ``fixed``: the flash/camera at the nominal capture positions; ``free``:
+            each shot's position offset is fitted with the maps (hand-held shots miss the
+            nominal point by about ``position_sigma``: CONVENTIONS section 5), under the prior
+            ``position_prior`` x the sum of squared offsets in units of ``position_sigma``.
     """
 
     name = "?"
 
     def __init__(self, time_s: float = 20.0, prior: Mapping[str, float] | None = None,
-                 target: str = "raw", saturation: float = 0.95, max_size: int = 512) -> None:
+                 target: str = "raw", saturation: float = 0.95, max_size: int = 512,
+                 positions: str = "fixed", position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
+                 position_prior: float = 1e-3) -> None:
         prior = dict(DEFAULT_PRIOR if prior is None else prior)
         unknown = sorted(set(prior) - set(MAP_NAMES))
         if unknown:
@@ -302,6 +324,17 @@ class Refiner(ABC):
             raise ConfigError(f"refiner.saturation must be in (0, 1], got {saturation}")
         if max_size < 8:
             raise ConfigError(f"refiner.max_size must be >= 8 px, got {max_size}")
+        if positions not in POSITIONS:
+            raise ConfigError(f"refiner.positions must be one of {', '.join(POSITIONS)}, got "
+                              f"'{positions}'")
+        sigma = list(position_sigma)
+        if len(sigma) != 3 or not all(float(v) > 0 for v in sigma):
+            raise ConfigError(f"refiner.position_sigma must be three numbers > 0 (x, y, z), "
+                              f"got {position_sigma!r}")
+        if not float(position_prior) >= 0:
+            raise ConfigError(f"refiner.position_prior must be >= 0, got {position_prior}")
+        self.positions, self.position_prior = positions, float(position_prior)
+        self.position_sigma = torch.tensor([float(v) for v in sigma])
         self.time_s, self.target, self.saturation = float(time_s), target, float(saturation)
         self.prior = {k: float(prior.get(k, 0.0)) for k in MAP_NAMES}
         self.max_size = int(max_size)
@@ -311,6 +344,17 @@ class Refiner(ABC):
         return capture_targets(near, far, est, facts,
                                float(model.capture.get("exposure_ratio", 1.0)), self.target,
                                self.saturation)
+
+    def offsets(self) -> Tensor | None:
+        """The fitted ``(2, 3)`` near/far position offsets, from 0 (``positions: free``);
+        ``None`` when the positions are fixed."""
+        return torch.zeros(2, 3, requires_grad=True) if self.positions == "free" else None
+
+    def position_term(self, moved: Tensor | None) -> Tensor | float:
+        """The offsets' prior: ``position_prior`` x sum of ``(offset / sigma)^2``."""
+        if moved is None:
+            return 0.0
+        return self.position_prior * (moved / self.position_sigma).pow(2).sum()
 
     @staticmethod
     def report_size(height: int) -> int:

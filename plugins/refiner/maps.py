@@ -22,6 +22,7 @@ from nfp.errors import ConfigError
 from nfp.learn.inference import Estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import (
+    POSITION_LR,
     CaptureFacts,
     Clock,
     Refinement,
@@ -30,6 +31,7 @@ from nfp.learn.refinement import (
     from_params,
     level_targets,
     measured_data,
+    position_report,
     positive_ints,
     prior_term,
     pyramid,
@@ -50,8 +52,11 @@ class MapsRefiner(Refiner):
 
     def __init__(self, iterations: Sequence[int] = (100, 60, 30), lr: float = 0.01,
                  time_s: float = 20.0, prior: Mapping[str, float] | None = None,
-                 target: str = "raw", saturation: float = 0.95, max_size: int = 512) -> None:
-        super().__init__(time_s, prior, target, saturation, max_size)
+                 target: str = "raw", saturation: float = 0.95, max_size: int = 512,
+                 positions: str = "fixed", position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
+                 position_prior: float = 1e-3) -> None:
+        super().__init__(time_s, prior, target, saturation, max_size, positions,
+                         position_sigma, position_prior)
         self.iterations = positive_ints("iterations", iterations)
         if not lr > 0:
             raise ConfigError(f"refiner.lr must be > 0, got {lr}")
@@ -65,6 +70,7 @@ class MapsRefiner(Refiner):
         height = m0.resolution[0]
         sizes = pyramid(min(height, self.max_size), len(self.iterations))
         delta, tgt, done, stopped = None, None, 0, "iterations"
+        moved = self.offsets()
         with tqdm(total=sum(self.iterations), desc="refine maps", unit="it", leave=False,
                   disable=None) as bar:
             for size, iters in zip(sizes, self.iterations, strict=True):
@@ -78,13 +84,16 @@ class MapsRefiner(Refiner):
                 delta = (torch.zeros_like(u0) if delta is None else
                          F.interpolate(delta.detach(), size=(size, size), mode="bilinear",
                                        align_corners=True)).requires_grad_(True)
-                opt = torch.optim.Adam([delta], lr=self.lr)
+                opt = torch.optim.Adam([{"params": [delta]}] + (
+                    [] if moved is None else [{"params": [moved], "lr": POSITION_LR}]),
+                    lr=self.lr)
                 for _ in range(iters):
                     if clock.over():
                         stopped = "time"
                         break
                     m = from_params(u0 + delta)
-                    loss = data_term(m, tgt) + prior_term(m.to_network(), x0, self.prior)
+                    loss = (data_term(m, tgt, moved) + prior_term(m.to_network(), x0, self.prior)
+                            + self.position_term(moved))
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
                     opt.step()
@@ -96,11 +105,13 @@ class MapsRefiner(Refiner):
         level = self.report_size(height)
         if tgt is None or tgt.size != level:  # stopped early, or refined at another size
             tgt = level_targets(full, m0, level)
+        if moved is not None:
+            moved = moved.detach()
         return Refinement(refined, {
             "refiner": self.name, "data_before": measured_data(m0, tgt),
-            "data_after": measured_data(refined, tgt), "data_px": tgt.size,
+            "data_after": measured_data(refined, tgt, moved), "data_px": tgt.size,
             "iterations": done, "levels": sizes, "stopped": stopped,
-            "time_s": clock.elapsed})
+            "time_s": clock.elapsed, **position_report(moved)})
 
 
 @torch.no_grad()

@@ -13,7 +13,7 @@ of its place on the sample. The adapted copy then runs :func:`nfp.learn.inferenc
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -23,6 +23,7 @@ from nfp.errors import ConfigError
 from nfp.learn.inference import Estimate, estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import (
+    POSITION_LR,
     CaptureFacts,
     Clock,
     Refinement,
@@ -30,6 +31,7 @@ from nfp.learn.refinement import (
     data_term,
     level_targets,
     measured_data,
+    position_report,
     prior_term,
 )
 from nfp.physics.svbrdf import SVBRDF
@@ -60,8 +62,11 @@ class NetworkRefiner(Refiner):
     def __init__(self, iterations: int = 20, lr: float = 1e-4, layers: str = "all",
                  time_s: float = 20.0, prior: Mapping[str, float] | None = None,
                  target: str = "raw", saturation: float = 0.95, max_size: int = 288,
-                 tile: int = 288, overlap: int = 32, seed: int = 0) -> None:
-        super().__init__(time_s, prior, target, saturation, max_size)
+                 tile: int = 288, overlap: int = 32, seed: int = 0,
+                 positions: str = "fixed", position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
+                 position_prior: float = 1e-3) -> None:
+        super().__init__(time_s, prior, target, saturation, max_size, positions,
+                         position_sigma, position_prior)
         if not isinstance(iterations, int) or iterations < 0:
             raise ConfigError(f"refiner.iterations must be an integer >= 0, got {iterations!r}")
         if not lr > 0:
@@ -80,7 +85,9 @@ class NetworkRefiner(Refiner):
         params = trainable(net.predictor, self.layers)
         for p in params:
             p.requires_grad_(True)
-        opt = torch.optim.Adam(params, lr=self.lr)
+        moved = self.offsets()
+        opt = torch.optim.Adam([{"params": params}] + (
+            [] if moved is None else [{"params": [moved], "lr": POSITION_LR}]), lr=self.lr)
         full = self.targets(model, near, far, facts, est)
         x0 = est.svbrdf.to_network()
         far_gain = facts.exposure_ratio / float(model.capture.get("exposure_ratio", 1.0))
@@ -101,8 +108,9 @@ class NetworkRefiner(Refiner):
             out = net(*(t[..., rows, cols] for t in inputs), crop=crop).svbrdf
             tgt = full if win == height == width else full.window(rows, cols)
             m = SVBRDF.from_network(out)  # unit normals, as the estimate's
-            loss = data_term(m, tgt) + prior_term(m.to_network(), x0[..., rows, cols],
-                                                  self.prior)
+            loss = (data_term(m, tgt, moved)
+                    + prior_term(m.to_network(), x0[..., rows, cols], self.prior)
+                    + self.position_term(moved))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -111,8 +119,11 @@ class NetworkRefiner(Refiner):
         refined = (estimate(net, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
                             self.tile, self.overlap).svbrdf if done else est.svbrdf)
         tgt = level_targets(full, est.svbrdf, self.report_size(height))
+        if moved is not None:
+            moved = moved.detach()
         return Refinement(refined, {
             "refiner": self.name, "layers": self.layers,
             "data_before": measured_data(est.svbrdf, tgt),
-            "data_after": measured_data(refined, tgt), "data_px": tgt.size,
-            "iterations": done, "stopped": stopped, "time_s": clock.elapsed})
+            "data_after": measured_data(refined, tgt, moved), "data_px": tgt.size,
+            "iterations": done, "stopped": stopped, "time_s": clock.elapsed,
+            **position_report(moved)})

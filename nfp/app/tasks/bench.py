@@ -27,7 +27,7 @@ from torch import Tensor
 from torch.utils.data import default_collate
 
 from nfp import registry
-from nfp.app.loading import compose_config, configured
+from nfp.app.loading import compose_config, configured, load_model
 from nfp.capture import registration as reg
 from nfp.errors import ConfigError, NfpError
 from nfp.evaluation.benchmarking import (
@@ -45,14 +45,7 @@ from nfp.io.outputs import StagedOutputs
 from nfp.learn import refinement
 from nfp.learn.data import dataset
 from nfp.learn.inference import estimate, tile_starts
-from nfp.learn.model import (
-    CONFIG_FILE,
-    DEFAULT_MODEL,
-    MaterialModel,
-    build_model,
-    load_bundle,
-    resolve_device,
-)
+from nfp.learn.model import CONFIG_FILE, DEFAULT_MODEL, MaterialModel, resolve_device
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.learn.nets.profile import count_macs, count_parameters
 from nfp.learn.training import NfpModule
@@ -79,12 +72,13 @@ def weights_label(name: str) -> str:
 
 def architecture(name: str, overrides: Sequence[str]) -> MaterialModel:
     """A randomly initialised ``model=name`` with the NAFNet denoiser (plus ``overrides``)."""
-    return build_model(compose_config([f"model={name}", "denoiser=nafnet", *overrides]))
+    cfg = compose_config([f"model={name}", "denoiser=nafnet", *overrides])
+    return load_model(cfg.predictor.name, config=cfg)
 
 
 def bench_model(name: str, overrides: Sequence[str], device: torch.device) -> MaterialModel:
     """The shipped default model for ``model=small`` where it exists, else random weights."""
-    model = load_bundle(DEFAULT_MODEL) if shipped(name) else architecture(name, overrides)
+    model = load_model(DEFAULT_MODEL) if shipped(name) else architecture(name, overrides)
     return model.to(device).eval()
 
 

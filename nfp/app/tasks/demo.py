@@ -19,7 +19,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from nfp import registry
-from nfp.app.tasks.infer import load_infer_model
+from nfp.app.loading import load_checkpoint
 from nfp.app.tasks.render import material_from_config
 from nfp.io import atomic_write, save_maps_folder, write_png
 from nfp.io.export import run_exporters
@@ -43,7 +43,7 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     gen = torch.Generator().manual_seed(int(cfg.seed))
     shots = registry.build("noise", cfg.noise)(truth, cap.near, cap.far, cap.lamp_intensity, gen)
     near, far = (quantize(t, cap.gamma, 8) for t in (shots.near, shots.far))
-    model = load_infer_model(cfg)
+    model = load_checkpoint(cfg)
     est = estimate(model, near, far, cap.near, cap.far, cap.exposure_ratio,
                    int(cfg.infer.tile), int(cfg.infer.overlap))
     est, refined = refinement.refined_estimate(refinement.build(cfg.refiner), model, near, far,

@@ -11,7 +11,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from nfp import registry
-from nfp.app.loading import load_model
+from nfp.app.loading import load_checkpoint
 from nfp.errors import ConfigError, NfpError
 from nfp.evaluation.protocol import (
     Method,
@@ -29,7 +29,6 @@ from nfp.io.outputs import StagedOutputs
 from nfp.io.viz import contact_sheet
 from nfp.learn import refinement
 from nfp.learn.data import dataset
-from nfp.learn.model import resolve_device
 from nfp.physics.metrics import capture_rmse, render_configs
 from nfp.registry import register
 
@@ -70,7 +69,7 @@ def build_method(cfg: DictConfig) -> tuple[Method, str]:
                               f"baseline={cfg.baseline.name} has none (use refiner=none)")
         return registry.build("baseline", cfg.baseline), f"baseline={cfg.baseline.name}"
     if cfg.get("checkpoint"):
-        model = load_model(cfg.checkpoint, device=resolve_device(cfg.device))
+        model = load_checkpoint(cfg)
         warn_capture_mismatch(cfg, model.capture, str(cfg.checkpoint))
         if refiner.name == "none":
             return ModelMethod(model), str(cfg.checkpoint)

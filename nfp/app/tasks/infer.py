@@ -23,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from nfp import __version__, registry
+from nfp.app.loading import load_checkpoint
 from nfp.capture import quality as qc
 from nfp.capture.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.errors import ConfigError, InputError, NfpError
@@ -33,17 +34,7 @@ from nfp.io.photos import Photo, exposure_ratio, load_photo
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn import refinement
 from nfp.learn.inference import Estimate, estimate
-from nfp.learn.model import (
-    MaterialModel,
-    build_model,
-    checkpoint_path,
-    is_bundle,
-    load_bundle,
-    load_state_strict,
-    read_state_dict,
-    resolve_device,
-    shipped_models,
-)
+from nfp.learn.model import MaterialModel, checkpoint_path
 from nfp.physics.metrics import RenderConfigs, rerender
 from nfp.physics.render import to_ldr
 from nfp.physics.svbrdf import SVBRDF
@@ -69,29 +60,6 @@ def quality_config(cfg: DictConfig) -> qc.QualityConfig:
     if unknown:
         raise ConfigError(f"unknown quality options {unknown}; known: {', '.join(known)}")
     return qc.QualityConfig(**given)
-
-
-def load_infer_model(cfg: DictConfig) -> MaterialModel:
-    """``checkpoint``: one of our bundles or a shipped model's name, a released ``.pth``
-    (into the configured predictor, e.g. ``predictor=nfplight_reference``;
-    ``infer.denoiser_weights`` for the release's separate denoiser file), or null for the
-    default model."""
-    device = resolve_device(cfg.device)
-    path = checkpoint_path(cfg.checkpoint)
-    if not path.exists():
-        hint = (f" (shipped models: {', '.join(shipped_models()) or 'none installed'})"
-                if cfg.checkpoint else " (no checkpoint=... given and the default model is "
-                "not installed)")
-        raise InputError(path, f"checkpoint not found{hint}")
-    if is_bundle(path):
-        return load_bundle(path, device)
-    model = build_model(cfg)
-    released = {"predictor": path, "denoiser": cfg.infer.get("denoiser_weights")}
-    for part, weights in released.items():
-        if weights:  # the release's real model ships its denoiser as a separate file
-            net = getattr(model, part)
-            load_state_strict(getattr(net, "net", net), read_state_dict(weights), weights)
-    return model.to(device)
 
 
 def check_distances(model: MaterialModel, cfg: DictConfig) -> list[str]:
@@ -318,7 +286,7 @@ def infer_preflight(cfg: DictConfig, out_dir: Path) -> None:
 def infer_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """``input.near`` + ``input.far``, or ``input.dir`` (a folder of pair folders)."""
     single = single_pair(cfg)
-    model = load_infer_model(cfg)
+    model = load_checkpoint(cfg)
     notes = check_distances(model, cfg)
     registrar = registry.build("registration", cfg.registration)
     if single:
