@@ -3,14 +3,15 @@ name: maps
 iterations: [100, 60, 30]  # Adam steps per pyramid level, coarse to fine (length = levels)
 lr: 0.01  # Adam step in the unconstrained space (normal slopes, logits)
 time_s: 20.0  # stop after this many seconds, or after the iterations, whichever first
-prior:  # weight of each map's squared network-space distance to the estimate
+prior:  # weight of each map's squared network-space distance to the estimate (tuned on
+  # the validation files, benchmarks/RESULTS.md: weak d and r priors trade them for n, s)
   normal: 1.0
-  diffuse: 1.0
-  roughness: 0.1
-  specular: 0.1
+  diffuse: 10.0
+  roughness: 10.0
+  specular: 1.0
 target: raw  # raw: fit the photos | denoised: fit the model's denoised images
 saturation: 0.95  # input pixels brighter than this (RGB max) are over-exposed: not fitted
 max_size: 512  # finest level; larger images get the correction upsampled
-positions: fixed  # fixed: flash/camera at (0, 0, h) | free: fit each shot's offset (hand-held)
+positions: free  # fixed: flash/camera at (0, 0, h) | free: fit each shot's offset (hand-held)
 position_sigma: [0.2, 0.2, 1.0]  # typical hand-held offsets x, y, z (CONVENTIONS section 5)
-position_prior: 1.0e-3  # weight of the offsets' squared size in units of position_sigma
+position_prior: 0.0  # weight of the offsets' squared size in units of position_sigma

@@ -88,6 +88,8 @@ class CaptureFacts:
         lamp_intensity: E of the flash.
         valid: ``(1, 1, H, W)``, 1 where the registered far photo has data; ``None``:
             everywhere.
+        moved: ``(2, 3)`` near/far flash/camera offsets from ``(0, 0, h)`` already known
+            (fitted by an earlier refiner of a chain); ``None``: the nominal positions.
     """
 
     h_near: float
@@ -97,6 +99,7 @@ class CaptureFacts:
     bits: int = 8
     lamp_intensity: float = 16.0
     valid: Tensor | None = None
+    moved: Tensor | None = None
 
     @classmethod
     def from_config(cls, cfg: DictConfig, exposure_ratio: float | None = None) -> CaptureFacts:
@@ -279,10 +282,12 @@ def measured_data(m: SVBRDF, targets: Targets, moved: Tensor | None = None) -> f
 @dataclass
 class Refinement:
     """Refined maps and what the refinement did (``report``: ``refiner``,
-    ``data_before``, ``data_after``, ``data_px``, ``iterations``, ``time_s``, ...)."""
+    ``data_before``, ``data_after``, ``data_px``, ``iterations``, ``time_s``, ...), and the
+    ``(2, 3)`` position offsets the maps were fitted with (``None``: nominal)."""
 
     svbrdf: SVBRDF
     report: dict[str, Any]
+    moved: Tensor | None = None
 
 
 class Refiner(ABC):
@@ -345,10 +350,13 @@ class Refiner(ABC):
                                float(model.capture.get("exposure_ratio", 1.0)), self.target,
                                self.saturation)
 
-    def offsets(self) -> Tensor | None:
-        """The fitted ``(2, 3)`` near/far position offsets, from 0 (``positions: free``);
-        ``None`` when the positions are fixed."""
-        return torch.zeros(2, 3, requires_grad=True) if self.positions == "free" else None
+    def offsets(self, facts: CaptureFacts) -> Tensor | None:
+        """The ``(2, 3)`` near/far position offsets to fit, starting from ``facts.moved``
+        (or 0), when ``positions: free``; else ``facts.moved`` as it is."""
+        if self.positions == "fixed":
+            return facts.moved
+        start = torch.zeros(2, 3) if facts.moved is None else facts.moved.detach().clone()
+        return start.requires_grad_(True)
 
     def position_term(self, moved: Tensor | None) -> Tensor | float:
         """The offsets' prior: ``position_prior`` x sum of ``(offset / sigma)^2``."""

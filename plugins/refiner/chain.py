@@ -21,7 +21,8 @@ from nfp.registry import register
 @register("refiner", "chain")
 class ChainRefiner(Refiner):
     """Args: ``steps``, refiner configs run in order: ``{name: ..., <parameters>}`` over
-    ``conf/refiner/NAME.yaml``."""
+    ``conf/refiner/NAME.yaml``. A step starts from the previous one's maps and position
+    offsets."""
 
     name = "chain"
 
@@ -39,10 +40,10 @@ class ChainRefiner(Refiner):
         reports = []
         for step in self.steps:
             out = step(model, near, far, facts, est)
-            est = replace(est, svbrdf=out.svbrdf)
+            est, facts = replace(est, svbrdf=out.svbrdf), replace(facts, moved=out.moved)
             reports.append(out.report)
         return Refinement(est.svbrdf, {
             "refiner": self.name, "data_before": reports[0].get("data_before"),
             "data_after": reports[-1].get("data_after"),
             "iterations": sum(r.get("iterations", 0) for r in reports),
-            "time_s": clock.elapsed, "steps": reports})
+            "time_s": clock.elapsed, "steps": reports}, facts.moved)

@@ -70,7 +70,8 @@ class MapsRefiner(Refiner):
         height = m0.resolution[0]
         sizes = pyramid(min(height, self.max_size), len(self.iterations))
         delta, tgt, done, stopped = None, None, 0, "iterations"
-        moved = self.offsets()
+        moved = self.offsets(facts)
+        fitted = [] if moved is None or not moved.requires_grad else [moved]
         with tqdm(total=sum(self.iterations), desc="refine maps", unit="it", leave=False,
                   disable=None) as bar:
             for size, iters in zip(sizes, self.iterations, strict=True):
@@ -85,15 +86,14 @@ class MapsRefiner(Refiner):
                          F.interpolate(delta.detach(), size=(size, size), mode="bilinear",
                                        align_corners=True)).requires_grad_(True)
                 opt = torch.optim.Adam([{"params": [delta]}] + (
-                    [] if moved is None else [{"params": [moved], "lr": POSITION_LR}]),
-                    lr=self.lr)
+                    [{"params": fitted, "lr": POSITION_LR}] if fitted else []), lr=self.lr)
                 for _ in range(iters):
                     if clock.over():
                         stopped = "time"
                         break
                     m = from_params(u0 + delta)
                     loss = (data_term(m, tgt, moved) + prior_term(m.to_network(), x0, self.prior)
-                            + self.position_term(moved))
+                            + self.position_term(moved if fitted else None))
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
                     opt.step()
@@ -108,10 +108,10 @@ class MapsRefiner(Refiner):
         if moved is not None:
             moved = moved.detach()
         return Refinement(refined, {
-            "refiner": self.name, "data_before": measured_data(m0, tgt),
+            "refiner": self.name, "data_before": measured_data(m0, tgt, facts.moved),
             "data_after": measured_data(refined, tgt, moved), "data_px": tgt.size,
             "iterations": done, "levels": sizes, "stopped": stopped,
-            "time_s": clock.elapsed, **position_report(moved)})
+            "time_s": clock.elapsed, **position_report(moved)}, moved)
 
 
 @torch.no_grad()

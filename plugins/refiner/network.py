@@ -85,9 +85,10 @@ class NetworkRefiner(Refiner):
         params = trainable(net.predictor, self.layers)
         for p in params:
             p.requires_grad_(True)
-        moved = self.offsets()
+        moved = self.offsets(facts)
+        fitted = [] if moved is None or not moved.requires_grad else [moved]
         opt = torch.optim.Adam([{"params": params}] + (
-            [] if moved is None else [{"params": [moved], "lr": POSITION_LR}]), lr=self.lr)
+            [{"params": fitted, "lr": POSITION_LR}] if fitted else []), lr=self.lr)
         full = self.targets(model, near, far, facts, est)
         x0 = est.svbrdf.to_network()
         far_gain = facts.exposure_ratio / float(model.capture.get("exposure_ratio", 1.0))
@@ -110,7 +111,7 @@ class NetworkRefiner(Refiner):
             m = SVBRDF.from_network(out)  # unit normals, as the estimate's
             loss = (data_term(m, tgt, moved)
                     + prior_term(m.to_network(), x0[..., rows, cols], self.prior)
-                    + self.position_term(moved))
+                    + self.position_term(moved if fitted else None))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -123,7 +124,7 @@ class NetworkRefiner(Refiner):
             moved = moved.detach()
         return Refinement(refined, {
             "refiner": self.name, "layers": self.layers,
-            "data_before": measured_data(est.svbrdf, tgt),
+            "data_before": measured_data(est.svbrdf, tgt, facts.moved),
             "data_after": measured_data(refined, tgt, moved), "data_px": tgt.size,
             "iterations": done, "stopped": stopped, "time_s": clock.elapsed,
-            **position_report(moved)})
+            **position_report(moved)}, moved)
