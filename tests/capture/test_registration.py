@@ -26,7 +26,7 @@ from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import load_deschaintre_panels
 from nfp.testing import synthetic as synth
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "registration"
+CONF = Path(__file__).resolve().parents[2] / "conf" / "registration"
 SHAPE = (512, 512)
 
 

@@ -17,7 +17,7 @@ from nfp.app.loading import compose_config
 from nfp.errors import ConfigError, InputError
 from nfp.learn.model import load_bundle
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 # Samples of 32 px (not the default 256 px) for 16-px crops: the materials are generated
 # per sample, and at 256 px that costs more than the tiny step.
 TINY = ["model.width=4", "data.resolution=16", "data.sample_size=32", "data.batch_size=2",

@@ -15,9 +15,9 @@ from nfp.app.loading import compose_config
 from nfp.errors import ConfigError
 from nfp.io import load_maps_folder, read_image, write_png
 from nfp.physics.render import capture
-from tests.test_plugins import write_fake_distribution, write_plugin_dir
+from tests.app.test_plugins import write_fake_distribution, write_plugin_dir
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def nfp(*args: str, cwd: Path | None = None, env: dict | None = None,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TINY = ["train.steps.predictor=2", "train.steps.denoiser=2", "train.steps.joint=1",
         "train.val_every=2", "train.ckpt_every=2", "model.width=4", "data.resolution=16",
         "data.batch_size=2", "data.val_size=2", "data.test_size=2", "eval.resolution=16",

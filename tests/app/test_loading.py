@@ -16,7 +16,7 @@ from nfp.learn.model import MaterialModel, is_bundle, save_bundle
 from nfp.learn.nets.nafnet import NAFUNet, TwoBranchNet
 from nfp.learn.nets.profile import count_parameters
 from nfp.plugins import discover
-from tests.test_eval import tiny_cfg
+from tests.evaluation.test_eval import tiny_cfg
 
 discover()
 SMALL = {"width": 8, "enc_blocks": [1, 1, 1, 1], "middle_blocks": 1, "dec_blocks": [1, 1, 1, 1]}

@@ -12,7 +12,7 @@ from nfp import registry
 from nfp.errors import ConfigError, InputError
 from nfp.physics.relation import estimate_kl, flat_cosines, log_flatten
 from nfp.plugins import discover
-from tests.numpy_renderer import render_flat
+from tests.physics.numpy_renderer import render_flat
 
 discover()
 N, H_N, H_F = 256, 2.414, 10.0

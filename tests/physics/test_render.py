@@ -20,7 +20,7 @@ from nfp.physics.render import (
     to_ldr,
 )
 from nfp.physics.svbrdf import SVBRDF, normalize
-from tests.numpy_renderer import render_flat
+from tests.physics.numpy_renderer import render_flat
 
 # Schlick at v.h = 1 is s + (1 - s) 2^-12.53789, not exactly s.
 SCHLICK_1 = 2.0 ** (-5.55473 - 6.98316)
