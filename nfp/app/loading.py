@@ -18,7 +18,8 @@ from torch import Tensor
 from nfp import plugins, registry
 from nfp._resources import CONF_DIR
 from nfp.app.config import register_configs
-from nfp.errors import InputError
+from nfp.errors import ConfigError, InputError
+from nfp.evaluation.protocol import Method, ModelMethod, RefinedMethod, warn_capture_mismatch
 from nfp.learn.inference import Estimate, estimate
 from nfp.learn.model import (
     BUNDLE_FILES,
@@ -188,3 +189,24 @@ def refine(model: MaterialModel, near: Tensor, far: Tensor, est: Estimate | None
     if est is None:
         est = estimate(model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio)
     return build(configured(name, **params))(model, near, far, facts, est)
+
+
+def build_method(cfg: DictConfig) -> tuple[Method, str]:
+    """The method ``cfg`` names: ``baseline=NAME`` or ``checkpoint=BUNDLE``, whose
+    estimates ``refiner=NAME`` refines (labelled ``BUNDLE + refiner=NAME``)."""
+    refiner = build(cfg.get("refiner"))
+    if cfg.get("baseline"):
+        if refiner.name != "none":
+            raise ConfigError(f"refiner={refiner.name} refines a checkpoint's estimate; "
+                              f"baseline={cfg.baseline.name} has none (use refiner=none)")
+        return registry.build("baseline", cfg.baseline), f"baseline={cfg.baseline.name}"
+    if cfg.get("checkpoint"):
+        model = load_checkpoint(cfg)
+        warn_capture_mismatch(cfg, model.capture, str(cfg.checkpoint))
+        if refiner.name == "none":
+            return ModelMethod(model), str(cfg.checkpoint)
+        return (RefinedMethod(model, refiner, CaptureFacts.from_config(cfg),
+                              int(cfg.infer.tile), int(cfg.infer.overlap)),
+                f"{cfg.checkpoint} + refiner={refiner.name}")
+    raise ConfigError("task=eval needs checkpoint=BUNDLE or baseline=NAME "
+                      f"(baselines: {', '.join(registry.registry('baseline').names())})")

@@ -14,8 +14,9 @@ from typing import Any
 
 import cv2
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
 
-from nfp.errors import InputError
+from nfp.errors import ConfigError, InputError
 
 LEVELS = ("ok", "warn", "error")
 
@@ -235,3 +236,14 @@ def summary(checks: list[Check]) -> str:
     """``"3 ok, 1 warning"``-style summary."""
     warn = sum(c.level == "warn" for c in checks)
     return f"{len(checks) - warn} ok, {warn} warning{'s' * (warn != 1)}"
+
+
+def quality_config(cfg: DictConfig) -> QualityConfig:
+    """The ``quality`` thresholds (gamma defaults to the capture's)."""
+    known = QualityConfig.__dataclass_fields__
+    given = {"gamma": float(cfg.capture.gamma),
+             **(OmegaConf.to_container(cfg.quality, resolve=True) or {})}
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown quality options {unknown}; known: {', '.join(known)}")
+    return QualityConfig(**given)

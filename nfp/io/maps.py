@@ -20,8 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import DictConfig
 from torch import Tensor
 
+from nfp import registry
 from nfp.errors import ConfigError, InputError
 from nfp.io.images import read_image, write_exr, write_png
 from nfp.physics.svbrdf import MAP_NAMES, SVBRDF, normalize
@@ -169,3 +171,27 @@ def load_material(path: str | Path, albedo_gamma: float = 1.0) -> SVBRDF:
     if path.is_file():
         return load_deschaintre(path, albedo_gamma)
     raise InputError(path, "no such file or folder")
+
+
+def material_from_config(cfg: DictConfig) -> tuple[SVBRDF, str]:
+    """The material a task works on, at ``capture.resolution``, and a description of it.
+
+    ``input.maps`` (a five-panel PNG or a maps folder) wins over the ``material`` source;
+    larger maps are centre-cropped (the test protocol), smaller ones are an error unless
+    ``input.resize=true``.
+    """
+    res = cfg.capture.resolution
+    if cfg.input.maps:
+        path = Path(cfg.input.maps).expanduser()
+        svbrdf = load_material(path, albedo_gamma=cfg.albedo_gamma)
+        h, w = svbrdf.resolution
+        if min(h, w) < res:
+            if not cfg.input.resize:
+                raise InputError(path, f"maps are {w}x{h}, smaller than capture.resolution={res}"
+                                 " (set input.resize=true to upsample, or lower the resolution)")
+            svbrdf = svbrdf.resize(res)
+        elif (h, w) != (res, res):
+            svbrdf = svbrdf.center_crop(res)
+        return svbrdf, str(path)
+    source = registry.build("material", cfg.material)
+    return source(0, res), f"{cfg.material.name} material (seed {cfg.material.get('seed')})"

@@ -12,9 +12,8 @@ import torch
 from nfp import registry
 from nfp.app import runner as app
 from nfp.app.loading import compose_config
-from nfp.app.tasks.evaluate import evaluate
 from nfp.errors import InputError, NfpError
-from nfp.evaluation.protocol import Scene
+from nfp.evaluation.protocol import Scene, evaluate
 from nfp.physics.metrics import RENDER_DISTANCE, map_rmse, render_configs
 from nfp.physics.svbrdf import SVBRDF
 from nfp.plugins import discover
@@ -158,7 +157,7 @@ def test_eval_warns_when_its_captures_differ_from_the_models(caplog):
     import logging
 
     from nfp.app.loading import compose_config
-    from nfp.app.tasks.evaluate import warn_capture_mismatch
+    from nfp.evaluation.protocol import warn_capture_mismatch
 
     trained = {"near": 2.414, "far": 10.0, "exposure_ratio": 1.0}
     with caplog.at_level(logging.WARNING, logger="nfp.eval"):

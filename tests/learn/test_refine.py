@@ -197,7 +197,7 @@ def test_python_api(model) -> None:
 
 
 def test_eval_labels_rows_by_refiner() -> None:
-    from nfp.app.tasks.evaluate import build_method
+    from nfp.app.loading import build_method
     from nfp.evaluation.protocol import RefinedMethod
 
     method, label = build_method(compose_config(["task=eval", "checkpoint=default",

@@ -20,9 +20,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from nfp import registry
 from nfp.app.loading import load_checkpoint
-from nfp.app.tasks.render import material_from_config
 from nfp.io import atomic_write, save_maps_folder, write_png
 from nfp.io.export import run_exporters
+from nfp.io.maps import material_from_config
 from nfp.io.outputs import StagedOutputs
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn import refinement

@@ -21,13 +21,12 @@ from typing import Any
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from nfp.app.loading import compose_config
+from nfp import registry
+from nfp.app.loading import build_method, compose_config
 from nfp.app.runner import save_resolved_config
-from nfp.app.tasks.evaluate import build_method, evaluate, metric_keys
-from nfp.app.tasks.train import train_task
 from nfp.errors import ConfigError
 from nfp.evaluation.plots import bar_chart
-from nfp.evaluation.protocol import markdown_table
+from nfp.evaluation.protocol import evaluate, markdown_table, metric_keys
 from nfp.io import atomic_write
 from nfp.registry import register
 
@@ -56,7 +55,7 @@ def train_stages(cfg: DictConfig, base: list[str], root: Path) -> Path:
         if not (sdir / "bundle" / "config.json").is_file():
             tcfg = compose_config([*base, "task=train", f"stage={stage}", *init])
             save_resolved_config(tcfg, sdir)
-            train_task(tcfg, sdir)
+            registry.get("task", "train")(tcfg, sdir)
         bundles["denoiser" if stage == "denoiser" else "predictor"] = last = sdir / "bundle"
     if last is None:
         raise ConfigError("study.stages is empty and the variant names no baseline")

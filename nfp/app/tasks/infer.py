@@ -19,13 +19,14 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tqdm import tqdm
 
 from nfp import __version__, registry
 from nfp.app.loading import load_checkpoint
 from nfp.capture import quality as qc
 from nfp.capture.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
+from nfp.capture.quality import quality_config
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import IMAGE_EXTENSIONS, atomic_write, save_maps_folder, write_png
 from nfp.io.export import run_exporters
@@ -49,17 +50,6 @@ CORE_OUTPUTS = (*(f"{m}.{ext}" for m in ("normal", "diffuse", "roughness", "spec
 MIN_RESOLUTION = 32
 # Preview lights: raking from three sides, so relief and gloss both show.
 RELIGHT = torch.tensor([[1.6, 1.2, 1.8], [-1.8, 0.4, 1.6], [0.2, -1.4, 2.2]])
-
-
-def quality_config(cfg: DictConfig) -> qc.QualityConfig:
-    """The ``quality`` thresholds (gamma defaults to the capture's)."""
-    known = qc.QualityConfig.__dataclass_fields__
-    given = {"gamma": float(cfg.capture.gamma),
-             **(OmegaConf.to_container(cfg.quality, resolve=True) or {})}
-    unknown = sorted(set(given) - set(known))
-    if unknown:
-        raise ConfigError(f"unknown quality options {unknown}; known: {', '.join(known)}")
-    return qc.QualityConfig(**given)
 
 
 def check_distances(model: MaterialModel, cfg: DictConfig) -> list[str]:

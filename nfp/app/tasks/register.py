@@ -9,8 +9,8 @@ from typing import Any
 from omegaconf import DictConfig
 
 from nfp import registry
-from nfp.app.tasks.infer import quality_config
 from nfp.capture.pairs import overlay, size_checks
+from nfp.capture.quality import quality_config
 from nfp.capture.registration import RegistrationError, warp_to_near
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write, write_png

@@ -11,8 +11,8 @@ import torch
 from omegaconf import DictConfig
 
 from nfp import registry
-from nfp.errors import InputError
-from nfp.io import load_material, save_maps_folder, write_exr, write_png
+from nfp.io import save_maps_folder, write_exr, write_png
+from nfp.io.maps import material_from_config
 from nfp.io.outputs import StagedOutputs, refuse_existing
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn.model import resolve_device
@@ -22,30 +22,6 @@ from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
 
 log = logging.getLogger("nfp.physics.render")
-
-
-def material_from_config(cfg: DictConfig) -> tuple[SVBRDF, str]:
-    """The material a task works on, at ``capture.resolution``, and a description of it.
-
-    ``input.maps`` (a five-panel PNG or a maps folder) wins over the ``material`` source;
-    larger maps are centre-cropped (the test protocol), smaller ones are an error unless
-    ``input.resize=true``.
-    """
-    res = cfg.capture.resolution
-    if cfg.input.maps:
-        path = Path(cfg.input.maps).expanduser()
-        svbrdf = load_material(path, albedo_gamma=cfg.albedo_gamma)
-        h, w = svbrdf.resolution
-        if min(h, w) < res:
-            if not cfg.input.resize:
-                raise InputError(path, f"maps are {w}x{h}, smaller than capture.resolution={res}"
-                                 " (set input.resize=true to upsample, or lower the resolution)")
-            svbrdf = svbrdf.resize(res)
-        elif (h, w) != (res, res):
-            svbrdf = svbrdf.center_crop(res)
-        return svbrdf, str(path)
-    source = registry.build("material", cfg.material)
-    return source(0, res), f"{cfg.material.name} material (seed {cfg.material.get('seed')})"
 
 
 @dataclass
