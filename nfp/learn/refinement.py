@@ -25,6 +25,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -48,7 +49,6 @@ TARGETS = ("raw", "denoised")
 POSITIONS = ("fixed", "free")
 POSITION_LR = 0.01  # Adam step of fitted flash/camera offsets (scene units; sigma is 0.2-1)
 REPORT_PX = 512  # data terms are reported at most at this size (comparable across refiners)
-DEFAULT_PRIOR = {"normal": 1.0, "diffuse": 1.0, "roughness": 0.1, "specular": 0.1}
 # The darkest value the data term distinguishes: x^(1/2.2) has an infinite slope at 0.
 BLACK = 1e-5
 
@@ -308,12 +308,16 @@ class Refiner(ABC):
     """
 
     name = "?"
+    # Tuned on the validation files (benchmarks/RESULTS.md): weak d and r priors let the fit
+    # trade them for n and s, which two photos constrain better.
+    default_prior: Mapping[str, float] = MappingProxyType(
+        {"normal": 1.0, "diffuse": 10.0, "roughness": 10.0, "specular": 1.0})
 
     def __init__(self, time_s: float = 20.0, prior: Mapping[str, float] | None = None,
                  target: str = "raw", saturation: float = 0.95, max_size: int = 512,
-                 positions: str = "fixed", position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
-                 position_prior: float = 1e-3) -> None:
-        prior = dict(DEFAULT_PRIOR if prior is None else prior)
+                 positions: str = "free", position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
+                 position_prior: float = 0.0) -> None:
+        prior = dict(self.default_prior if prior is None else prior)
         unknown = sorted(set(prior) - set(MAP_NAMES))
         if unknown:
             raise ConfigError(f"refiner.prior: unknown maps {unknown}; known: "

@@ -166,7 +166,8 @@ class RelationExtractor:
     Args:
         kl: K_L estimate, ``nominal``, ``centre`` or ``auto`` (see :func:`estimate_kl`);
             ``None`` takes the variant's ``default_kl``.
-        window: side of the central window used for K_L (1 = the centre pixel).
+        window: side of the central window used for K_L (1 = the centre pixel); ``None``
+            takes the variant's ``default_window``.
         threshold: over-exposure threshold of the mask M_R (RGB max of the near or the
             gained far image).
         eps: floor of the relation map's denominator (it is 0 at the centre pixel).
@@ -178,17 +179,19 @@ class RelationExtractor:
     theta_power: int = 1
     grid: str = "convention"
     default_kl: str = "centre"
+    default_window: int = 1
 
     def __init__(
         self,
         kl: str | None = None,
-        window: int = 1,
+        window: int | None = None,
         threshold: float = 0.95,
         eps: float = 1e-4,
         clip_level: float = 0.99,
         min_unsaturated: float = 0.5,
     ) -> None:
         kl = self.default_kl if kl is None else kl
+        window = self.default_window if window is None else window
         if kl not in KL_MODES:
             raise ConfigError(f"relation.kl must be one of {', '.join(KL_MODES)}, got '{kl}'")
         if window < 1:

@@ -26,7 +26,7 @@ class ChainRefiner(Refiner):
 
     name = "chain"
 
-    def __init__(self, steps: Sequence[Mapping[str, Any]] = ()) -> None:
+    def __init__(self, steps: Sequence[Mapping[str, Any]]) -> None:
         super().__init__()
         if not steps:
             raise ConfigError("refiner.steps must list at least one refiner config")

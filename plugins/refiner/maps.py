@@ -53,8 +53,8 @@ class MapsRefiner(Refiner):
     def __init__(self, iterations: Sequence[int] = (100, 60, 30), lr: float = 0.01,
                  time_s: float = 20.0, prior: Mapping[str, float] | None = None,
                  target: str = "raw", saturation: float = 0.95, max_size: int = 512,
-                 positions: str = "fixed", position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
-                 position_prior: float = 1e-3) -> None:
+                 positions: str = "free", position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
+                 position_prior: float = 0.0) -> None:
         super().__init__(time_s, prior, target, saturation, max_size, positions,
                          position_sigma, position_prior)
         self.iterations = positive_ints("iterations", iterations)

@@ -13,7 +13,9 @@ from nfp.registry import register
 
 @register("relation", "exact")
 class ExactRelation(RelationExtractor):
-    """Albedo-invariant relation map; K_L ``auto`` by default (survives a saturated centre)."""
+    """Albedo-invariant relation map; K_L ``auto`` by default (survives a saturated centre),
+    measured over a 16-px centre window (averages capture noise out)."""
 
     theta_power = 3
     default_kl = "auto"
+    default_window = 16

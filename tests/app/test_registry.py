@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import pytest
 
-from nfp import registry
+from nfp import plugins, registry
 from nfp.errors import ConfigError
 from nfp.plugins import discover
 from nfp.registry import DuplicatePluginError, Registry, UnknownPluginError
@@ -82,3 +84,36 @@ def test_every_config_group_option_names_a_registered_plugin():
                          and not p.name.startswith(("_", "."))):
         assert folder.name in registry.KINDS, folder
         assert registry.registry(folder.name).names(), f"{folder}: nothing registered"
+
+
+def test_plugin_configs_and_constructors_agree_on_every_default() -> None:
+    """One value per plugin parameter: where a constructor has a default (``None``
+    standing for the class's ``default_<name>`` when it has one), the parameter's
+    ``conf/<kind>/<name>.yaml`` value is that default, so Python and the CLI agree."""
+    import inspect
+
+    import yaml
+
+    from nfp._resources import CONF_DIR
+
+    plugins.discover()
+    checked, disagree = 0, []
+    for kind in registry.KINDS:
+        for file in sorted((CONF_DIR / kind).glob("*.yaml")) if (CONF_DIR / kind).is_dir() else []:
+            node = yaml.safe_load(file.read_text()) or {}
+            if node.get("name") not in registry.registry(kind):
+                continue
+            obj = registry.get(kind, node["name"])
+            params = inspect.signature(obj).parameters
+            for key, value in node.items():
+                default = params[key].default if key in params else inspect.Parameter.empty
+                if default is None:
+                    default = getattr(obj, f"default_{key}", inspect.Parameter.empty)
+                if default is inspect.Parameter.empty or (isinstance(value, str) and "${" in value):
+                    continue  # required, given by the config only, or an interpolation
+                default = dict(default) if isinstance(default, Mapping) else default
+                default = list(default) if isinstance(default, tuple) else default
+                checked += 1
+                if default != value:
+                    disagree.append(f"{kind}/{file.name}: {key}: {value!r} vs {default!r}")
+    assert checked > 50 and disagree == []

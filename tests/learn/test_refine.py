@@ -82,8 +82,8 @@ def test_free_positions_find_a_hand_held_shots_offsets(model) -> None:
     facts = CaptureFacts(FACTS.h_near, FACTS.h_far, bits=0)
     spec = {"name": "maps", "iterations": [150], "time_s": 600,
             "prior": {"normal": 100, "diffuse": 100, "roughness": 100, "specular": 100}}
-    fixed = build(spec)(model, near, far, facts, start(m, near, far))
-    free = build({**spec, "positions": "free", "position_prior": 0})(
+    fixed = build({**spec, "positions": "fixed"})(model, near, far, facts, start(m, near, far))
+    free = build(spec)(  # positions free, position_prior 0: the defaults
         model, near, far, facts, start(m, near, far))
     assert "positions_moved" not in fixed.report
     found = torch.tensor(free.report["positions_moved"])
@@ -135,14 +135,16 @@ def test_decoder_only_adapts_no_encoder_weight() -> None:
 def test_time_budget_is_honoured(model, name: str) -> None:
     m = material(64)
     near, far = captures(m)
+    t = time.perf_counter()
     est = estimate(model, near, far, FACTS.h_near, FACTS.h_far)
+    unit = time.perf_counter() - t  # this machine's speed now: a loaded one is slower
     iters = [100_000] if name == "maps" else 100_000
     t = time.perf_counter()
     out = build({"name": name, "iterations": iters, "time_s": 1.0})(model, near, far, FACTS, est)
     assert out.report["stopped"] == "time" and out.report["iterations"] > 0
-    # after the budget: at most the iteration under way and the final estimate
-    assert out.report["time_s"] < 1.0 + 4.0
-    assert time.perf_counter() - t < 1.0 + 8.0
+    # after the budget: at most the iteration under way (a forward and a backward pass of
+    # the network, or less) and the final estimate
+    assert time.perf_counter() - t < 1.0 + 1.0 + 8 * unit
 
 
 def test_large_images_refine_at_max_size(model) -> None:
