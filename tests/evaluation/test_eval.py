@@ -13,7 +13,8 @@ from nfp import registry
 from nfp.app import runner as app
 from nfp.app.loading import compose_config
 from nfp.errors import InputError, NfpError
-from nfp.evaluation.protocol import Scene, evaluate
+from nfp.evaluation.protocol import Scene
+from nfp.evaluation.testset import evaluate
 from nfp.physics.metrics import RENDER_DISTANCE, map_rmse, render_configs
 from nfp.physics.svbrdf import SVBRDF
 from nfp.plugins import discover

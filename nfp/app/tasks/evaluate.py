@@ -9,7 +9,8 @@ from typing import Any
 from omegaconf import DictConfig
 
 from nfp.app.loading import build_method
-from nfp.evaluation.protocol import evaluate, markdown_table
+from nfp.evaluation.protocol import markdown_table
+from nfp.evaluation.testset import evaluate
 from nfp.io import write_png
 from nfp.io.outputs import StagedOutputs
 from nfp.io.viz import contact_sheet

@@ -26,7 +26,8 @@ from nfp.app.loading import build_method, compose_config
 from nfp.app.runner import save_resolved_config
 from nfp.errors import ConfigError
 from nfp.evaluation.plots import bar_chart
-from nfp.evaluation.protocol import evaluate, markdown_table, metric_keys
+from nfp.evaluation.protocol import markdown_table
+from nfp.evaluation.testset import evaluate, metric_keys
 from nfp.io import atomic_write
 from nfp.registry import register
 
