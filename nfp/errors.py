@@ -7,6 +7,7 @@ anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 
@@ -34,3 +35,10 @@ class ConfigError(NfpError):
 
 class PluginError(NfpError):
     """A plugin that cannot be loaded or does not follow the plugin spec."""
+
+
+def check_choice(key: str, value: object, options: Iterable[str]) -> None:
+    """Refuse a config value that is not one of ``options``, in one line naming ``key``."""
+    options = list(options)
+    if value not in options:
+        raise ConfigError(f"{key} must be one of {', '.join(options)}, got '{value}'")

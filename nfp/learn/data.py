@@ -32,7 +32,7 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from nfp import plugins, registry
-from nfp.errors import ConfigError, InputError
+from nfp.errors import ConfigError, InputError, check_choice
 from nfp.io import load_deschaintre
 from nfp.learn.bank import MaterialBank
 from nfp.physics.render import colocated
@@ -83,9 +83,7 @@ FOLDER_PARTS = ("all", "train", "test")
 def split_files(files: list[Path], part: str, test_every: int) -> list[Path]:
     """A fixed train/test split of sorted files: every ``test_every``-th file (the last of
     each group) is held out for testing, so a model never trains on its test materials."""
-    if part not in FOLDER_PARTS:
-        raise ConfigError(f"a folder source's part must be one of {', '.join(FOLDER_PARTS)}, "
-                          f"got '{part}'")
+    check_choice("a folder source's part", part, FOLDER_PARTS)
     if part != "all" and int(test_every) < 2:
         raise ConfigError(f"test_every must be >= 2 to split a folder, got {test_every}")
     if part == "all":
@@ -204,9 +202,7 @@ class SampleSpec:
 
     def positions(self) -> tuple[Sequence[float], Sequence[float]]:
         """Ideal positions of the two shots for the input mode."""
-        if self.inputs not in INPUT_MODES:
-            raise ConfigError(f"data.inputs must be one of {', '.join(INPUT_MODES)}, "
-                              f"got '{self.inputs}'")
+        check_choice("data.inputs", self.inputs, INPUT_MODES)
         h1, h2 = {"near_far": (self.near, self.far), "near_near": (self.near, self.near),
                   "far_far": (self.far, self.far)}[self.inputs]
         second_x = 0.0 if self.inputs == "near_far" else self.second_offset

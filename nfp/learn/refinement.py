@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from nfp import plugins, registry
-from nfp.errors import ConfigError
+from nfp.errors import ConfigError, check_choice
 from nfp.physics.render import colocated
 from nfp.physics.svbrdf import MAP_NAMES, SVBRDF, normalize
 
@@ -259,10 +259,9 @@ def prior_term(x: Tensor, x0: Tensor, weights: Mapping[str, float]) -> Tensor:
     return total
 
 
-def position_report(moved: Tensor | None) -> dict[str, Any]:
-    """The report's ``positions_moved`` (near, far offsets) when the positions were fitted."""
-    return {} if moved is None else {"positions_moved": [[round(float(v), 4) for v in row]
-                                                         for row in moved]}
+def fitted(moved: Tensor | None) -> bool:
+    """Whether ``moved`` holds position offsets being fitted (not known or nominal ones)."""
+    return moved is not None and moved.requires_grad
 
 
 def level_targets(full: Targets, m0: SVBRDF, size: int) -> Targets:
@@ -326,16 +325,12 @@ class Refiner(ABC):
             raise ConfigError(f"refiner.prior weights must be >= 0, got {prior}")
         if not time_s > 0:
             raise ConfigError(f"refiner.time_s must be > 0, got {time_s}")
-        if target not in TARGETS:
-            raise ConfigError(f"refiner.target must be one of {', '.join(TARGETS)}, got "
-                              f"'{target}'")
+        check_choice("refiner.target", target, TARGETS)
         if not 0 < saturation <= 1:
             raise ConfigError(f"refiner.saturation must be in (0, 1], got {saturation}")
         if max_size < 8:
             raise ConfigError(f"refiner.max_size must be >= 8 px, got {max_size}")
-        if positions not in POSITIONS:
-            raise ConfigError(f"refiner.positions must be one of {', '.join(POSITIONS)}, got "
-                              f"'{positions}'")
+        check_choice("refiner.positions", positions, POSITIONS)
         sigma = list(position_sigma)
         if len(sigma) != 3 or not all(float(v) > 0 for v in sigma):
             raise ConfigError(f"refiner.position_sigma must be three numbers > 0 (x, y, z), "
@@ -362,11 +357,25 @@ class Refiner(ABC):
         start = torch.zeros(2, 3) if facts.moved is None else facts.moved.detach().clone()
         return start.requires_grad_(True)
 
+    @staticmethod
+    def position_groups(moved: Tensor | None) -> list[dict[str, Any]]:
+        """The Adam parameter group of offsets being fitted (none for fixed positions)."""
+        return [{"params": [moved], "lr": POSITION_LR}] if fitted(moved) else []
+
     def position_term(self, moved: Tensor | None) -> Tensor | float:
-        """The offsets' prior: ``position_prior`` x sum of ``(offset / sigma)^2``."""
-        if moved is None:
+        """The fitted offsets' prior: ``position_prior`` x sum of ``(offset / sigma)^2``."""
+        if not fitted(moved):
             return 0.0
         return self.position_prior * (moved / self.position_sigma).pow(2).sum()
+
+    @staticmethod
+    def finished(svbrdf: SVBRDF, report: dict[str, Any], moved: Tensor | None) -> Refinement:
+        """The refinement, its report with the offsets the maps were fitted with."""
+        if moved is None:
+            return Refinement(svbrdf, report)
+        moved = moved.detach()
+        return Refinement(svbrdf, {**report, "positions_moved": [
+            [round(float(v), 4) for v in row] for row in moved]}, moved)
 
     @staticmethod
     def report_size(height: int) -> int:

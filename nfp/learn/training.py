@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from nfp.errors import ConfigError
+from nfp.errors import ConfigError, check_choice
 from nfp.io import write_png
 from nfp.io.viz import contact_sheet
 from nfp.learn.model import MaterialModel
@@ -111,8 +111,7 @@ class NfpModule(L.LightningModule):
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
                  grid_dir: str | None = None, seed: int = 0) -> None:
         super().__init__()
-        if stage not in STAGES:
-            raise ConfigError(f"stage must be one of {', '.join(STAGES)}, got '{stage}'")
+        check_choice("stage", stage, STAGES)
         if not 0.0 <= ema < 1.0:
             raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
         self.save_hyperparameters(ignore=["model"])

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from nfp.errors import ConfigError, InputError
+from nfp.errors import ConfigError, InputError, check_choice
 from nfp.physics.render import grid_coords
 
 KL_MODES = ("nominal", "centre", "auto")
@@ -123,8 +123,7 @@ def estimate_kl(
             central window is the *sample's*; an image whose crop does not hold all of it
             gets ``nominal`` (the centre ratio of a flat sample under ideal captures).
     """
-    if mode not in KL_MODES:
-        raise ConfigError(f"relation.kl must be one of {', '.join(KL_MODES)}, got '{mode}'")
+    check_choice("relation.kl", mode, KL_MODES)
     b, _, h, w = near.shape
     nominal_t = torch.full((b,), float(nominal), dtype=near.dtype, device=near.device)
     if mode == "nominal":
@@ -192,8 +191,7 @@ class RelationExtractor:
     ) -> None:
         kl = self.default_kl if kl is None else kl
         window = self.default_window if window is None else window
-        if kl not in KL_MODES:
-            raise ConfigError(f"relation.kl must be one of {', '.join(KL_MODES)}, got '{kl}'")
+        check_choice("relation.kl", kl, KL_MODES)
         if window < 1:
             raise ConfigError(f"relation.window must be >= 1, got {window}")
         if eps <= 0:

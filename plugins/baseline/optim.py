@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from nfp.errors import ConfigError
+from nfp.errors import check_choice
 from nfp.evaluation.protocol import Scene
 from nfp.learn.refinement import from_params, to_params
 from nfp.physics.render import colocated, hemisphere_positions
@@ -36,9 +36,7 @@ class OptimBaseline:
     def __init__(self, inputs: str = "near_far", n: int = 20, iterations: int = 300,
                  lr: float = 0.02, smoothness: float = 0.1, normal_prior: float = 0.1,
                  init: str | None = None, seed: int = 0) -> None:
-        if inputs not in INPUTS:
-            raise ConfigError(f"baseline.inputs must be one of {', '.join(INPUTS)}, got "
-                              f"'{inputs}'")
+        check_choice("baseline.inputs", inputs, INPUTS)
         self.inputs, self.n, self.iterations = inputs, n, iterations
         self.lr, self.smoothness, self.normal_prior, self.seed = lr, smoothness, normal_prior, seed
         self.init_model = None

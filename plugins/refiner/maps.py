@@ -22,7 +22,6 @@ from nfp.errors import ConfigError
 from nfp.learn.inference import Estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import (
-    POSITION_LR,
     CaptureFacts,
     Clock,
     Refinement,
@@ -31,7 +30,6 @@ from nfp.learn.refinement import (
     from_params,
     level_targets,
     measured_data,
-    position_report,
     positive_ints,
     prior_term,
     pyramid,
@@ -71,7 +69,6 @@ class MapsRefiner(Refiner):
         sizes = pyramid(min(height, self.max_size), len(self.iterations))
         delta, tgt, done, stopped = None, None, 0, "iterations"
         moved = self.offsets(facts)
-        fitted = [] if moved is None or not moved.requires_grad else [moved]
         with tqdm(total=sum(self.iterations), desc="refine maps", unit="it", leave=False,
                   disable=None) as bar:
             for size, iters in zip(sizes, self.iterations, strict=True):
@@ -85,15 +82,15 @@ class MapsRefiner(Refiner):
                 delta = (torch.zeros_like(u0) if delta is None else
                          F.interpolate(delta.detach(), size=(size, size), mode="bilinear",
                                        align_corners=True)).requires_grad_(True)
-                opt = torch.optim.Adam([{"params": [delta]}] + (
-                    [{"params": fitted, "lr": POSITION_LR}] if fitted else []), lr=self.lr)
+                opt = torch.optim.Adam([{"params": [delta]}, *self.position_groups(moved)],
+                                       lr=self.lr)
                 for _ in range(iters):
                     if clock.over():
                         stopped = "time"
                         break
                     m = from_params(u0 + delta)
                     loss = (data_term(m, tgt, moved) + prior_term(m.to_network(), x0, self.prior)
-                            + self.position_term(moved if fitted else None))
+                            + self.position_term(moved))
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
                     opt.step()
@@ -105,13 +102,11 @@ class MapsRefiner(Refiner):
         level = self.report_size(height)
         if tgt is None or tgt.size != level:  # stopped early, or refined at another size
             tgt = level_targets(full, m0, level)
-        if moved is not None:
-            moved = moved.detach()
-        return Refinement(refined, {
+        return self.finished(refined, {
             "refiner": self.name, "data_before": measured_data(m0, tgt, facts.moved),
             "data_after": measured_data(refined, tgt, moved), "data_px": tgt.size,
             "iterations": done, "levels": sizes, "stopped": stopped,
-            "time_s": clock.elapsed, **position_report(moved)}, moved)
+            "time_s": clock.elapsed}, moved)
 
 
 @torch.no_grad()

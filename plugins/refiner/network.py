@@ -19,11 +19,10 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from nfp.errors import ConfigError
+from nfp.errors import ConfigError, check_choice
 from nfp.learn.inference import Estimate, estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import (
-    POSITION_LR,
     CaptureFacts,
     Clock,
     Refinement,
@@ -31,7 +30,6 @@ from nfp.learn.refinement import (
     data_term,
     level_targets,
     measured_data,
-    position_report,
     prior_term,
 )
 from nfp.physics.svbrdf import SVBRDF
@@ -71,9 +69,7 @@ class NetworkRefiner(Refiner):
             raise ConfigError(f"refiner.iterations must be an integer >= 0, got {iterations!r}")
         if not lr > 0:
             raise ConfigError(f"refiner.lr must be > 0, got {lr}")
-        if layers not in LAYERS:
-            raise ConfigError(f"refiner.layers must be one of {', '.join(LAYERS)}, got "
-                              f"'{layers}'")
+        check_choice("refiner.layers", layers, LAYERS)
         self.iterations, self.lr, self.layers = iterations, float(lr), layers
         self.tile, self.overlap, self.seed = int(tile), int(overlap), int(seed)
 
@@ -86,9 +82,7 @@ class NetworkRefiner(Refiner):
         for p in params:
             p.requires_grad_(True)
         moved = self.offsets(facts)
-        fitted = [] if moved is None or not moved.requires_grad else [moved]
-        opt = torch.optim.Adam([{"params": params}] + (
-            [{"params": fitted, "lr": POSITION_LR}] if fitted else []), lr=self.lr)
+        opt = torch.optim.Adam([{"params": params}, *self.position_groups(moved)], lr=self.lr)
         full = self.targets(model, near, far, facts, est)
         x0 = est.svbrdf.to_network()
         far_gain = facts.exposure_ratio / float(model.capture.get("exposure_ratio", 1.0))
@@ -111,7 +105,7 @@ class NetworkRefiner(Refiner):
             m = SVBRDF.from_network(out)  # unit normals, as the estimate's
             loss = (data_term(m, tgt, moved)
                     + prior_term(m.to_network(), x0[..., rows, cols], self.prior)
-                    + self.position_term(moved if fitted else None))
+                    + self.position_term(moved))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -120,11 +114,8 @@ class NetworkRefiner(Refiner):
         refined = (estimate(net, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
                             self.tile, self.overlap).svbrdf if done else est.svbrdf)
         tgt = level_targets(full, est.svbrdf, self.report_size(height))
-        if moved is not None:
-            moved = moved.detach()
-        return Refinement(refined, {
+        return self.finished(refined, {
             "refiner": self.name, "layers": self.layers,
             "data_before": measured_data(est.svbrdf, tgt, facts.moved),
             "data_after": measured_data(refined, tgt, moved), "data_px": tgt.size,
-            "iterations": done, "stopped": stopped, "time_s": clock.elapsed,
-            **position_report(moved)}, moved)
+            "iterations": done, "stopped": stopped, "time_s": clock.elapsed}, moved)
