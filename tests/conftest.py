@@ -7,6 +7,25 @@ from pathlib import Path
 
 import pytest
 
+# One torch thread per test process: the suite runs one worker per core (pytest-xdist,
+# pyproject.toml), and OpenMP threads that outnumber the cores spin against each other.
+# Set before torch is imported; subprocesses the tests start inherit it.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+@pytest.fixture(autouse=True)
+def _plugin_discovery_state():
+    """Restores what plugin discovery remembers (config folders, loaded entry points), so a
+    test's plugin folder does not stay on the search path of the runs of later tests."""
+    from nfp import plugins
+
+    state = plugins._state
+    dirs, loaded = list(state.config_dirs), set(state.entry_points)
+    yield
+    state.config_dirs[:] = dirs
+    state.entry_points.clear()
+    state.entry_points.update(loaded)
+
 
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:

@@ -1,11 +1,9 @@
-"""Command-line tests: ``python -m nfp`` in a subprocess, as a user runs it."""
+"""Command-line tests: ``python -m nfp`` as a user runs it, in this process unless a
+process boundary matters (tests/app/cli.py)."""
 
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,26 +13,8 @@ from nfp.app.loading import compose_config
 from nfp.errors import ConfigError
 from nfp.io import load_maps_folder, read_image, write_png
 from nfp.physics.render import capture
+from tests.app.cli import REPO, assert_clean_failure, nfp, nfp_subprocess
 from tests.app.test_plugins import write_fake_distribution, write_plugin_dir
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-def nfp(*args: str, cwd: Path | None = None, env: dict | None = None,
-        ) -> subprocess.CompletedProcess:
-    full_env = {**os.environ, "PYTHONPATH": str(REPO), **(env or {})}
-    return subprocess.run([sys.executable, "-m", "nfp", *args], capture_output=True, text=True,
-                          cwd=cwd or REPO, env=full_env, timeout=300)
-
-
-def assert_clean_failure(res: subprocess.CompletedProcess, *needles: str) -> None:
-    assert res.returncode != 0
-    err = res.stderr.strip().splitlines()
-    assert "Traceback" not in res.stderr, res.stderr
-    assert err and err[-1].startswith("nfp: error:"), res.stderr
-    for needle in needles:
-        assert needle in err[-1], (needle, err[-1])
-
 
 RENDER_OUTPUTS = ["near.exr", "far.exr", "near.png", "far.png", "relation.exr", "mask.png",
                   "preview.png", "maps/normal.png", "maps/diffuse.png", "maps/roughness.png",
@@ -149,7 +129,7 @@ def test_unknown_key_of_a_typed_section_is_one_line(tmp_path):
 
 
 def test_help_lists_the_groups():
-    res = nfp("--help")
+    res = nfp_subprocess("--help")
     assert res.returncode == 0
     for group in ("task:", "capture:", "material:", "relation:", "noise:", "experiment:"):
         assert group in res.stdout, group
@@ -164,16 +144,17 @@ def test_experiment_overlay(tmp_path):
 def test_plugin_folder_selectable_from_cli(tmp_path):
     root = write_plugin_dir(tmp_path / "myplugins", "tmp_constant_cli")
     out = tmp_path / "out"
-    res = nfp("task=render", "relation=tmp_constant_cli", f"plugin_dirs=[{root}]",
+    res = nfp_subprocess("task=render", "relation=tmp_constant_cli", f"plugin_dirs=[{root}]",
               "capture.resolution=32", f"hydra.run.dir={out}")
     assert res.returncode == 0, res.stderr
     np.testing.assert_allclose(read_image(out / "relation.exr"), 0.25)
-    listing = nfp("task=plugins", f"plugin_dirs=[{root}]", f"hydra.run.dir={tmp_path / 'ls'}")
+    listing = nfp_subprocess("task=plugins", f"plugin_dirs=[{root}]",
+                             f"hydra.run.dir={tmp_path / 'ls'}")
     assert listing.returncode == 0, listing.stderr
     line = next(x for x in listing.stdout.splitlines() if "tmp_constant_cli" in x)
     assert line.split()[0] == "relation" and f"dir:{root.resolve()}" in line
     # Also through the environment variable.
-    res = nfp("task=render", "relation=tmp_constant_cli", "capture.resolution=16",
+    res = nfp_subprocess("task=render", "relation=tmp_constant_cli", "capture.resolution=16",
               f"hydra.run.dir={tmp_path / 'env'}", env={"NFP_PLUGIN_DIRS": str(root)})
     assert res.returncode == 0, res.stderr
 
@@ -183,11 +164,11 @@ def test_installed_entry_point_plugin_selectable_from_cli(tmp_path):
     site.mkdir()
     write_fake_distribution(site, "nfp_fake_cli")
     env = {"PYTHONPATH": os.pathsep.join([str(site), str(REPO)])}
-    listing = nfp("task=plugins", f"hydra.run.dir={tmp_path / 'ls'}", env=env)
+    listing = nfp_subprocess("task=plugins", f"hydra.run.dir={tmp_path / 'ls'}", env=env)
     assert listing.returncode == 0, listing.stderr
     line = next(x for x in listing.stdout.splitlines() if "ep_shift" in x)
     assert line.split()[:2] == ["noise", "ep_shift"] and "entrypoint:nfp_fake_cli:fake" in line
-    composed = nfp("noise=ep_shift", "noise.offset=0.3", "--cfg", "job", env=env)
+    composed = nfp_subprocess("noise=ep_shift", "noise.offset=0.3", "--cfg", "job", env=env)
     assert composed.returncode == 0, composed.stderr
     assert "name: ep_shift" in composed.stdout and "offset: 0.3" in composed.stdout
 

@@ -3,24 +3,15 @@
 from __future__ import annotations
 
 import csv
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+from tests.app.cli import nfp
+
 TINY = ["train.steps.predictor=2", "train.steps.denoiser=2", "train.steps.joint=1",
         "train.val_every=2", "train.ckpt_every=2", "model.width=4", "data.resolution=16",
         "data.batch_size=2", "data.val_size=2", "data.test_size=2", "eval.resolution=16",
         "metrics.render_rmse.n_views=2", "trainer.enable_progress_bar=false"]
-
-
-def nfp(*args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.run([sys.executable, "-m", "nfp", *args], capture_output=True, text=True,
-                          env=env, timeout=900, cwd=REPO)
 
 
 def test_experiment_writes_results_and_resumes(tmp_path):

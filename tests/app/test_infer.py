@@ -28,7 +28,7 @@ from nfp.learn.nets.nafnet import NAFUNet
 from nfp.physics.render import capture_pair, to_ldr
 from nfp.plugins import discover
 from nfp.testing.simulate import handheld_photos
-from tests.app.test_cli import assert_clean_failure, nfp
+from tests.app.cli import assert_clean_failure, nfp
 
 discover()
 MAP_FILES = [f"{m}.{ext}" for m in ("normal", "diffuse", "roughness", "specular")
