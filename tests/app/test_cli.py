@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+from nfp import registry
 from nfp.app import runner as app
 from nfp.app.loading import compose_config
 from nfp.errors import ConfigError
@@ -144,18 +145,20 @@ def test_experiment_overlay(tmp_path):
 def test_plugin_folder_selectable_from_cli(tmp_path):
     root = write_plugin_dir(tmp_path / "myplugins", "tmp_constant_cli")
     out = tmp_path / "out"
-    res = nfp_subprocess("task=render", "relation=tmp_constant_cli", f"plugin_dirs=[{root}]",
-              "capture.resolution=32", f"hydra.run.dir={out}")
-    assert res.returncode == 0, res.stderr
-    np.testing.assert_allclose(read_image(out / "relation.exr"), 0.25)
-    listing = nfp_subprocess("task=plugins", f"plugin_dirs=[{root}]",
-                             f"hydra.run.dir={tmp_path / 'ls'}")
-    assert listing.returncode == 0, listing.stderr
-    line = next(x for x in listing.stdout.splitlines() if "tmp_constant_cli" in x)
-    assert line.split()[0] == "relation" and f"dir:{root.resolve()}" in line
-    # Also through the environment variable.
+    try:
+        res = nfp("task=render", "relation=tmp_constant_cli", f"plugin_dirs=[{root}]",
+                  "capture.resolution=32", f"hydra.run.dir={out}")
+        assert res.returncode == 0, res.stderr
+        np.testing.assert_allclose(read_image(out / "relation.exr"), 0.25)
+        listing = nfp("task=plugins", f"plugin_dirs=[{root}]", f"hydra.run.dir={tmp_path / 'ls'}")
+        assert listing.returncode == 0, listing.stderr
+        line = next(x for x in listing.stdout.splitlines() if "tmp_constant_cli" in x)
+        assert line.split()[0] == "relation" and f"dir:{root.resolve()}" in line
+    finally:
+        registry.registry("relation").unregister("tmp_constant_cli")
+    # Also through the environment variable (a fresh interpreter: nothing loaded yet).
     res = nfp_subprocess("task=render", "relation=tmp_constant_cli", "capture.resolution=16",
-              f"hydra.run.dir={tmp_path / 'env'}", env={"NFP_PLUGIN_DIRS": str(root)})
+                         f"hydra.run.dir={tmp_path / 'env'}", env={"NFP_PLUGIN_DIRS": str(root)})
     assert res.returncode == 0, res.stderr
 
 
@@ -214,9 +217,6 @@ def test_unquoted_semicolon_gets_a_hint():
 def test_console_shows_the_resolved_config_only_when_verbose(tmp_path, caplog):
     import logging
 
-    from nfp.app import runner as app
-    from nfp.app.loading import compose_config
-
     for verbose in (False, True):
         caplog.clear()
         with caplog.at_level(logging.INFO, logger="nfp"):
@@ -228,10 +228,6 @@ def test_console_shows_the_resolved_config_only_when_verbose(tmp_path, caplog):
 def test_a_refused_rerun_leaves_the_earlier_config(tmp_path):
     """Tasks without a preflight of their own (here task=plan) refuse an earlier run's
     folder before rewriting its config_resolved.yaml."""
-    from nfp.app import runner as app
-    from nfp.app.loading import compose_config
-    from nfp.errors import ConfigError
-
     app.run(compose_config(["task=plan", "camera.fov=79"]), tmp_path)
     before = (tmp_path / "config_resolved.yaml").read_bytes()
     with pytest.raises(ConfigError, match="holds an earlier run"):
