@@ -119,7 +119,7 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
     assert "train.resume=true" in err
-    step = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=False)["global_step"]
+    step = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=True)["global_step"]
     assert 5 <= step < 60 and not (tmp_path / "train_summary.json").exists()
     def rows() -> list[tuple[str, str, str]]:  # (step, train/loss, val/loss)
         with (tmp_path / "logs" / "metrics.csv").open() as f:
@@ -213,7 +213,7 @@ def test_ema_weights_are_validated_and_exported(tmp_path):
     """With train.ema the bundle holds the average: between the initial and the final live
     weights, not equal to the live ones."""
     facts = train(tmp_path / "ema", "predictor", 4, "train.ema=0.5")
-    live = torch.load(tmp_path / "ema" / "checkpoints" / "last.ckpt", weights_only=False)
+    live = torch.load(tmp_path / "ema" / "checkpoints" / "last.ckpt", weights_only=True)
     assert facts["steps"] == 4 and "ema" in live
     exported = load_bundle(tmp_path / "ema" / "bundle").predictor.state_dict()
     key = next(k for k in exported if k.endswith("weight"))

@@ -238,7 +238,9 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     trainer, ckpt = make_trainer(cfg, out_dir)
     last = out_dir / "checkpoints" / "last.ckpt"
     start = time.time()
-    trainer.fit(module, datamodule=data, ckpt_path=last if cfg.train.resume else None)
+    # The resumed checkpoint is read weights_only, like every other file nfp loads.
+    trainer.fit(module, datamodule=data, ckpt_path=last if cfg.train.resume else None,
+                weights_only=True)
     if trainer.global_step % max(1, int(cfg.train.val_every)) != 0:
         trainer.validate(module, datamodule=data, verbose=False)  # every run ends validated
     module.swap_ema()  # the bundle gets the averaged weights
