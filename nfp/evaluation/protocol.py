@@ -149,6 +149,7 @@ def first_view(m: SVBRDF, configs: RenderConfigs) -> Tensor:
     """The first re-rendering configuration's image ``(3, H, W)`` (for grids)."""
     return rerender(m, RenderConfigs(configs.lights[:1], configs.cameras[:1]))[0]
 
+
 def warn_capture_mismatch(cfg: DictConfig, trained: dict[str, float], name: str) -> bool:
     """Warn when the test captures are rendered at other distances than ``name`` was
     trained for (the model is told its own, so its relation geometry would be wrong)."""

@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from nfp import registry
-from nfp.errors import ConfigError, NfpError
+from nfp.errors import NfpError, check_choice
 from nfp.evaluation.protocol import (
     Method,
     RefinedMethod,
@@ -43,8 +43,7 @@ def metric_keys(rows: list[dict[str, Any]]) -> list[str]:
 def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any], list]:
     """Run ``method`` on the test set; returns the metrics record and the grid rows."""
     ev = cfg.eval
-    if ev.inputs not in ("ideal", "handheld"):
-        raise ConfigError(f"eval.inputs must be ideal or handheld, got '{ev.inputs}'")
+    check_choice("eval.inputs", ev.inputs, ("ideal", "handheld"))
     ds = dataset(cfg, "test", int(ev.resolution))
     metrics = [registry.build("metric", node)
                for node in OmegaConf.to_container(cfg.metrics, resolve=True).values()]
