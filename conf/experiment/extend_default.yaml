@@ -12,10 +12,10 @@ defaults:
 stage: joint
 data:
   root: ../shared/data/deschaintre2018
-  sources:  # new procedural materials (seed 11), with the fine-relief kinds, + 3/4 of the files
+  sources:  # new procedural materials (seed 11), with the fine-relief and plain kinds, + 3/4 of the files
     - {kind: material, name: procedural, seed: 11, metallic_fraction: 0.3, weight: 1.0,
        kinds: [tiles, bricks, wood, metal_scratched, metal_dented, leather, stone, marble,
-               flagstone, fabric, pitted]}
+               flagstone, fabric, pitted, plain]}
     - {kind: folder, root: "${data.root}", part: train, test_every: 4, weight: 1.0}
   batch_size: 8
   sample_size: 256
@@ -25,7 +25,7 @@ data:
 train:
   init: {denoiser: default, predictor: default}
   steps: {joint: 6000}
-  lr: 2.0e-4
+  lr: 1.0e-4
   ema: 0.998
   normal_weight: 0.5
   max_minutes: 85

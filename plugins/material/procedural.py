@@ -363,6 +363,25 @@ def _pitted(cv: _Canvas) -> _Surface:
     )
 
 
+def _plain(cv: _Canvas) -> _Surface:
+    """Plain finishes: paint, plastic, paper, polished or brushed metal. Nearly uniform
+    maps, from mirror-smooth to matte, with faint mottling and a gentle waviness, so the
+    network learns a uniform sample under the flash's falloff and (when smooth) under a
+    clipped near highlight."""
+    g = cv.gen
+    mottle = tx.fbm(cv.x, cv.y, tx.randint(g, 2, 6), g, 3, basis=tx.value_noise)
+    grain = tx.fbm(cv.x, cv.y, 128, g, 2)
+    amount = tx.rand(g, 0.0, 0.08)  # 0: exactly uniform maps
+    palette = ("tile", "marble", "leather", "stone")[tx.randint(g, 0, 4)]
+    color = tx.palette_color(g, palette, 0.3).view(3, 1, 1)
+    return _Surface(
+        height=tx.rand(g, 0.0, 0.004) * tx.fbm(cv.x, cv.y, 3, g, 3) + 0.0002 * amount * grain,
+        albedo=color * (1 + amount * mottle),
+        roughness=math.exp(tx.rand(g, math.log(0.08), math.log(0.8))) * (1 + amount * mottle),
+        specular=1 + 0.5 * amount * mottle,
+    )
+
+
 @dataclass(frozen=True)
 class _Kind:
     """A material kind and its weights in dielectric and in metallic draws (0 = never)."""
@@ -389,11 +408,13 @@ _KINDS: dict[str, _Kind] = {
     "flagstone": _Kind(_flagstone, 1.0, 0.0),
 }
 KINDS: tuple[str, ...] = tuple(_KINDS)
-# Fine-relief kinds, drawn only when named in ``kinds`` (adding them to the default draw
-# would change every seeded test set): the small bumps real samples have.
+# Kinds drawn only when named in ``kinds`` (adding them to the default draw would change
+# every seeded test set): the small bumps real samples have (fabric, pitted) and plain,
+# nearly uniform finishes.
 _EXTRA_KINDS: dict[str, _Kind] = {
     "fabric": _Kind(_fabric, 1.0, 0.0),
     "pitted": _Kind(_pitted, 1.0, 0.5),
+    "plain": _Kind(_plain, 1.0, 1.0),
 }
 _KINDS.update(_EXTRA_KINDS)
 EXTRA_KINDS: tuple[str, ...] = tuple(_EXTRA_KINDS)

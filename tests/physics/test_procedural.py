@@ -184,8 +184,24 @@ def test_fine_relief_kinds_are_opt_in_and_bumpy():
     extra = sys.modules[Procedural.__module__].EXTRA_KINDS
     default = build("material", {"name": "procedural", "seed": 0})
     assert not {default.describe(i)[0] for i in range(200)} & set(extra)
-    for kind in extra:
+    for kind in ("fabric", "pitted"):
+        assert kind in extra
         m = build("material", {"name": "procedural", "seed": 1, "kinds": [kind]})
         tilt = sum(float(torch.rad2deg(torch.acos(m(i, 128).n[:, 2].clamp(-1, 1))).mean())
                    for i in range(6)) / 6
         assert 3 < tilt < 25, kind  # fine relief: visible, not a spiky field
+
+
+def test_plain_kind_is_nearly_uniform_from_mirror_smooth_to_matte():
+    m = build("material", {"name": "procedural", "seed": 2, "kinds": ["plain"],
+                           "metallic_fraction": 0.5})
+    roughness, metallic = [], []
+    for i in range(16):
+        x = m(i, 128)
+        assert float(torch.rad2deg(torch.acos(x.n[:, 2].clamp(-1, 1))).max()) < 2.0
+        for t in (x.d, x.r, x.s):  # relative variation of a few percent at most
+            assert float((t.std((2, 3)) / t.mean((2, 3))).max()) < 0.1
+        roughness.append(float(x.r.mean()))
+        metallic.append(m.describe(i)[1])
+    assert min(roughness) < 0.15 and max(roughness) > 0.4
+    assert any(metallic) and not all(metallic)
