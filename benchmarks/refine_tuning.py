@@ -6,10 +6,8 @@
 Each argument is a refiner config (``conf/refiner/NAME.yaml`` keys; unspecified ones keep
 the file's values). The materials are ``--count`` of the run config's validation split
 from ``--start``, with ``--inputs`` ideal or hand-held captures; ``--split test``
-measures on the test set instead (the metrics and seeds of ``task=eval``). A procedural
-source gives sample i material i in every split, so its validation materials *are* its
-test materials: tune on another generator seed (``--override
-"data.eval_sources=[{kind:material,name:procedural,seed:4242,metallic_fraction:0.3}]"``).
+measures on the test set instead (the metrics and seeds of ``task=eval``). Validation
+materials are ``data.val_sources`` (procedural seed 4243: never the test materials).
 Prints the unrefined estimate's mean per-map and re-rendering RMSE, each refiner's
 relative to them, its data term after/before and its seconds per material, and
 (``--json``) writes the per-material rows.
@@ -46,7 +44,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 on a shared machine: OpenMP threads spin)")
     ap.add_argument("--override", action="append", default=[],
-                    help="a config override (repeatable), e.g. data.eval_sources=[...]")
+                    help="a config override (repeatable), e.g. data.val_sources=[...]")
     ap.add_argument("--summarise", help="only print the summary of a --json file")
     args = ap.parse_args()
     if args.summarise:

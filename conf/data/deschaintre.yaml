@@ -1,5 +1,5 @@
 # Procedural materials mixed with augmented crops of a Deschaintre-format folder
-# (data.root=DIR); validation and test on the folder's centre crops.
+# (data.root=DIR); test on the folder's centre crops, validation on procedural's unseen set.
 defaults:
   - procedural
   - _self_

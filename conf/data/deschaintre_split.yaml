@@ -1,6 +1,7 @@
 # Procedural materials plus crops of 3/4 of a Deschaintre-format folder (data.root=DIR);
-# validation and test on the held-out quarter (every 4th file, sorted by name), so the
-# test materials are never trained on. The default model is trained this way.
+# test on the held-out quarter (every 4th file, sorted by name), so the test materials are
+# never trained on, nor chosen on: validation is procedural's unseen set (val_sources).
+# The default model is trained this way.
 defaults:
   - procedural
   - _self_

@@ -1,7 +1,10 @@
-# Training on seeded procedural materials; validation and test on fixed procedural sets.
+# Training on seeded procedural materials; validation and test on two other fixed procedural sets.
 sources:  # weighted mix; kind: material (a material plugin) | folder (Deschaintre PNGs)
   - {kind: material, name: procedural, seed: 0, kinds: null, metallic_fraction: 0.3, weight: 1.0}
-eval_sources:
+# Validation materials are never test materials: checkpoints are chosen on them.
+val_sources:
+  - {kind: material, name: procedural, seed: 4243, kinds: null, metallic_fraction: 0.3, weight: 1.0}
+eval_sources:  # the test set
   - {kind: material, name: procedural, seed: 7919, kinds: null, metallic_fraction: 0.3, weight: 1.0}
 root: null  # a Deschaintre-format folder, for data=deschaintre
 seed: 0  # training sample i is drawn from (seed, i)

@@ -78,7 +78,8 @@ class DataConfig:
     (documented there) and, for the budget, ``conf/scale/*.yaml``."""
 
     sources: list[Any] = MISSING  # weighted training mix: {kind: material | folder, ...}
-    eval_sources: list[Any] = MISSING  # validation and test sets
+    val_sources: list[Any] = MISSING  # validation set (checkpoints are chosen on it)
+    eval_sources: list[Any] = MISSING  # test set
     root: str | None = MISSING  # a Deschaintre-format folder
     seed: int = MISSING
     val_seed: int = MISSING

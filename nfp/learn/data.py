@@ -332,19 +332,47 @@ def sample_spec(cfg: DictConfig) -> SampleSpec:
                       d.quantize_bits)
 
 
+def check_val_apart(val: list[dict[str, Any]], test: list[dict[str, Any]]) -> None:
+    """Refuse validation sources that share materials with test sources: a material
+    plugin with the same name, seed and kinds, or a folder whose parts overlap (``all``
+    overlaps every part). Weights and sizes do not matter."""
+    def overlap(a: dict[str, Any], b: dict[str, Any]) -> bool:
+        if a.get("kind") != b.get("kind"):
+            return False
+        if a.get("kind") == "folder":
+            parts = {a.get("part", "all"), b.get("part", "all")}
+            return (Path(str(a.get("root"))).expanduser().resolve()
+                    == Path(str(b.get("root"))).expanduser().resolve()
+                    and (len(parts) == 1 or "all" in parts))
+        return all(a.get(k) == b.get(k) for k in ("name", "seed", "kinds"))
+
+    shared = [v for v in val if any(overlap(v, t) for t in test)]
+    if shared:
+        raise ConfigError(f"data.val_sources repeats a test source ({shared[0]}): "
+                          "checkpoints would be chosen on the test materials; give "
+                          "validation other materials (another seed, another folder part)")
+
+
 def dataset(cfg: DictConfig, split: str, resolution: int, length: int | None = None
             ) -> MaterialDataset:
     """The ``train``, ``val`` or ``test`` set of a run config at ``resolution``.
 
     Training draws from ``data.sources`` (random crops, augmentation); validation and test
-    are fixed sets of ``data.eval_sources`` (centre crops) of ``data.val_size`` and
-    ``data.test_size`` materials (``null``: every file of the first folder source).
-    Training and validation samples are windows of ``data.sample_size`` samples; test
-    samples are whole.
+    are fixed sets (centre crops) of ``data.val_sources`` and ``data.eval_sources``, of
+    ``data.val_size`` and ``data.test_size`` materials (``null``: every file of the first
+    folder source). Training and validation samples are windows of ``data.sample_size``
+    samples; test samples are whole.
+
+    Raises:
+        ConfigError: a validation source that is also a test source (checkpoints would be
+            chosen on the test materials).
     """
     plugins.discover()
     d = cfg.data
-    key = "sources" if split == "train" else "eval_sources"
+    key = {"train": "sources", "val": "val_sources", "test": "eval_sources"}[split]
+    if split == "val":
+        check_val_apart(OmegaConf.to_container(d.val_sources, resolve=True),
+                        OmegaConf.to_container(d.eval_sources, resolve=True))
     # Only training banks its procedural sources: evaluation sets are small and fixed.
     bank = int(d.get("bank") or 0) if split == "train" else 0
     bank_size = int(d.get("sample_size") or resolution)

@@ -7,6 +7,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from nfp import registry
+from nfp.app.loading import compose_config
 from nfp.errors import ConfigError
 from nfp.learn.data import (
     FolderSource,
@@ -14,6 +15,8 @@ from nfp.learn.data import (
     OffsetSampler,
     ProceduralSource,
     SampleSpec,
+    check_val_apart,
+    dataset,
     flip_x,
     flip_y,
     quantize,
@@ -126,6 +129,23 @@ def test_folder_split_is_disjoint_and_complete(tmp_path):
     with pytest.raises(ConfigError, match="test_every must be >= 2"):
         split_files(files, "train", 1)
 
+
+
+def test_validation_materials_are_never_test_materials(tmp_path):
+    """Checkpoints are chosen on validation: the shipped configs keep it apart from the
+    test set, and a config that validates on the test materials is refused."""
+    cfg = compose_config(["data.val_size=2", "data.test_size=2"])
+    val, test = dataset(cfg, "val", 32), dataset(cfg, "test", 32)
+    assert not torch.equal(val[0]["maps"], test[0]["maps"][:, :32, :32])
+    same = "[{kind: material, name: procedural, seed: 7919, kinds: null, weight: 2.0}]"
+    for overrides in ([f"data.val_sources={same}"],
+                      [f"data.root={tmp_path}", "data=deschaintre_split",
+                       f"data.val_sources=[{{kind: folder, root: {tmp_path}}}]"]):
+        with pytest.raises(ConfigError, match="val_sources repeats a test source"):
+            dataset(compose_config(overrides), "val", 32)
+    ok = compose_config([f"data.root={tmp_path}", "data=deschaintre_split",
+                         f"data.val_sources=[{{kind: folder, root: {tmp_path}, part: train}}]"])
+    check_val_apart(list(ok.data.val_sources), list(ok.data.eval_sources))  # disjoint parts
 
 def test_training_crops_are_windows_of_whole_samples():
     """A 16-px crop of a 48-px sample is the material generated at 48 px, cropped, and
