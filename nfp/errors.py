@@ -37,8 +37,8 @@ class PluginError(NfpError):
     """A plugin that cannot be loaded or does not follow the plugin spec."""
 
 
-def check_choice(key: str, value: object, options: Iterable[str]) -> None:
+def check_choice(key: str, value: object, options: Iterable[object]) -> None:
     """Refuse a config value that is not one of ``options``, in one line naming ``key``."""
     options = list(options)
     if value not in options:
-        raise ConfigError(f"{key} must be one of {', '.join(options)}, got '{value}'")
+        raise ConfigError(f"{key} must be one of {', '.join(map(str, options))}, got '{value}'")

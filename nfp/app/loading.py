@@ -203,10 +203,12 @@ def build_method(cfg: DictConfig) -> tuple[Method, str]:
     if cfg.get("checkpoint"):
         model = load_checkpoint(cfg)
         warn_capture_mismatch(cfg, model.capture, str(cfg.checkpoint))
+        symmetries = int(cfg.infer.symmetries)
+        label = str(cfg.checkpoint) + (f" x{symmetries} symmetries" if symmetries > 1 else "")
         if refiner.name == "none":
-            return ModelMethod(model), str(cfg.checkpoint)
+            return ModelMethod(model, symmetries), label
         return (RefinedMethod(model, refiner, CaptureFacts.from_config(cfg),
-                              int(cfg.infer.tile), int(cfg.infer.overlap)),
-                f"{cfg.checkpoint} + refiner={refiner.name}")
+                              int(cfg.infer.tile), int(cfg.infer.overlap), symmetries),
+                f"{label} + refiner={refiner.name}")
     raise ConfigError("task=eval needs checkpoint=BUNDLE or baseline=NAME "
                       f"(baselines: {', '.join(registry.registry('baseline').names())})")

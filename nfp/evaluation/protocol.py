@@ -63,13 +63,13 @@ Method = Callable[[Scene], SVBRDF]
 class ModelMethod:
     """A trained :class:`MaterialModel` as an evaluation method: :meth:`MaterialModel.predict`
     (the captures are taken as the model was trained; ``task=eval`` warns where they are
-    not)."""
+    not), averaged over ``symmetries`` symmetries of the square."""
 
-    def __init__(self, model: MaterialModel) -> None:
-        self.model = model.eval()
+    def __init__(self, model: MaterialModel, symmetries: int = 1) -> None:
+        self.model, self.symmetries = model.eval(), symmetries
 
     def __call__(self, scene: Scene) -> SVBRDF:
-        return self.model.predict(scene.near, scene.far).to("cpu")
+        return self.model.predict(scene.near, scene.far, self.symmetries).to("cpu")
 
     @torch.no_grad()
     def denoise(self, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
@@ -85,12 +85,12 @@ class RefinedMethod(ModelMethod):
 
     Args:
         facts: the capture facts of the test set (distances and lamp come from each scene).
-        tile, overlap: tiling of the estimate.
+        tile, overlap, symmetries: tiling and symmetry ensemble of the estimate.
     """
 
     def __init__(self, model: MaterialModel, refiner: Refiner, facts: CaptureFacts,
-                 tile: int = TILE, overlap: int = OVERLAP) -> None:
-        super().__init__(model)
+                 tile: int = TILE, overlap: int = OVERLAP, symmetries: int = 1) -> None:
+        super().__init__(model, symmetries)
         self.refiner, self.facts, self.tile, self.overlap = refiner, facts, tile, overlap
         self.last_report: dict[str, Any] = {}
 
@@ -100,7 +100,7 @@ class RefinedMethod(ModelMethod):
         facts = replace(self.facts, h_near=scene.h_near, h_far=scene.h_far,
                         lamp_intensity=scene.lamp_intensity)
         est = estimate(self.model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
-                       self.tile, self.overlap)
+                       self.tile, self.overlap, self.symmetries)
         out = self.refiner(self.model, near, far, facts, est)
         self.last_report = out.report
         return out.svbrdf.to("cpu")

@@ -5,6 +5,11 @@ overlapping tiles whose outputs are blended with a smooth window (a raised cosin
 the overlap), so no seams show and peak memory is set by the tile, not the image. The
 relation map, K_L and the K_theta geometry are computed once on the full-resolution
 images: every tile sees the lighting geometry of where it sits on the sample.
+
+``symmetries`` > 1 averages the maps over symmetries of the square (a test-time
+ensemble): the flash and the camera sit above the sample's centre, so a mirrored or turned
+pair of photos is the photos of the mirrored or turned sample, whose maps are turned back
+(normals included) and averaged.
 """
 
 from __future__ import annotations
@@ -17,16 +22,25 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from nfp.errors import ConfigError, InputError
+from nfp.errors import ConfigError, InputError, check_choice
+from nfp.learn.data import flip_x, rot90
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.relation import RelationResult
 from nfp.physics.render import validate_capture
-from nfp.physics.svbrdf import SVBRDF
+from nfp.physics.svbrdf import SVBRDF, normalize
 
 if TYPE_CHECKING:  # the model calls estimate (MaterialModel.predict): no import at run time
     from nfp.learn.model import MaterialModel
 
 TILE, OVERLAP = 288, 32  # with the overlap, tiles advance by 256 px
+# (mirror left-right first?, quarter turns after) of each ensemble; 4 keeps H x W (no turn
+# by 90 degrees), 8 is every symmetry of the square.
+SYMMETRIES: dict[int, tuple[tuple[bool, int], ...]] = {
+    1: ((False, 0),),
+    2: ((False, 0), (True, 0)),
+    4: ((False, 0), (True, 0), (False, 2), (True, 2)),
+    8: tuple((mirror, k) for k in range(4) for mirror in (False, True)),
+}
 
 
 def check_captures(near: Any, far: Any) -> tuple[Tensor, Tensor]:
@@ -137,9 +151,22 @@ def centre_kl(model: MaterialModel, near: Tensor, far: Tensor, far_gain: float, 
                                      h_near, h_far, exposure_ratio, crop)
 
 
+def transform_image(t: Tensor, mirror: bool, k: int) -> Tensor:
+    """Mirror ``(B, C, H, W)`` left-right (if asked), then turn it ``k`` quarter turns."""
+    t = t.flip(-1) if mirror else t
+    return t.rot90(k, dims=(-2, -1)) if k % 4 else t
+
+
+def untransform_maps(m: SVBRDF, mirror: bool, k: int) -> SVBRDF:
+    """Undo :func:`transform_image` on maps (normals turn and mirror with them)."""
+    m = rot90(m, -k) if k % 4 else m
+    return flip_x(m) if mirror else m
+
+
 @torch.no_grad()
 def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
-             exposure_ratio: float = 1.0, tile: int = TILE, overlap: int = OVERLAP) -> Estimate:
+             exposure_ratio: float = 1.0, tile: int = TILE, overlap: int = OVERLAP,
+             symmetries: int = 1) -> Estimate:
     """Maps of registered captures ``(B, 3, H, W)`` (linear, clipped to [0, 1] here): the
     one forward path of inference (:meth:`MaterialModel.predict`, every task, the API).
 
@@ -151,21 +178,45 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             photo auto-exposed 8x brighter than in training otherwise makes the
             roughness error about 5x larger (``benchmarks/capture_gap.py``).
         tile, overlap: tiling of captures larger than ``tile`` px.
+        symmetries: 1, 2, 4 or 8: average the maps over that many symmetries of the
+            square (:data:`SYMMETRIES`), at that many times the cost. The denoised images
+            and the relation map returned are the untransformed run's.
 
     The model is put in eval mode and channels-last memory format (in place); the
     captures are moved to its device.
 
     Raises:
         InputError: captures :func:`check_captures` refuses.
-        ConfigError: distances :func:`nfp.physics.render.validate_capture` refuses.
+        ConfigError: distances :func:`nfp.physics.render.validate_capture` refuses, or
+            ``symmetries`` not one of 1, 2, 4, 8.
     """
     validate_capture(h_near, h_far, ("h_near", "h_far"))
+    check_choice("infer.symmetries", symmetries, tuple(SYMMETRIES))
     device = next(model.parameters(), torch.empty(0)).device
     near, far = (t.to(device) for t in check_captures(near, far))
     model.eval()
     # oneDNN convolutions (depthwise 3x3 above all) run faster in channels-last memory
     # format: task=bench at 256 px on CPU, model=small 0.232 -> 0.163 s, model=paper 1.67 -> 1.22 s.
     model.to(memory_format=torch.channels_last)
+    (_, _), *others = SYMMETRIES[symmetries]  # the first is the identity
+    first = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
+    if not others:
+        return first
+    total = list(first.svbrdf.maps().values())  # n, d, r, s; summed into in place
+    for mirror, k in others:
+        est = _estimate_once(model, transform_image(near, mirror, k),
+                             transform_image(far, mirror, k), h_near, h_far, exposure_ratio,
+                             tile, overlap)
+        for acc, t in zip(total, untransform_maps(est.svbrdf, mirror, k).maps().values(),
+                          strict=True):
+            acc.add_(t)
+    n, d, r, s = (t / symmetries for t in total)
+    return Estimate(SVBRDF(normalize(n), d, r, s), first.near, first.far, first.relation)
+
+
+def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: float,
+                   h_far: float, exposure_ratio: float, tile: int, overlap: int) -> Estimate:
+    """:func:`estimate` of one orientation of checked captures on the model's device."""
     _, _, h, w = near.shape
     trained_ratio = float(model.capture.get("exposure_ratio", 1.0))
     far_gain = exposure_ratio / trained_ratio

@@ -85,10 +85,11 @@ class MaterialModel(nn.Module):
         out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
         return ModelOutput(out, near, far, rel)
 
-    def predict(self, near: Tensor, far: Tensor) -> SVBRDF:
+    def predict(self, near: Tensor, far: Tensor, symmetries: int = 1) -> SVBRDF:
         """Maps of linear ``(B, 3, H, W)`` captures taken as the model was trained (its
         ``capture`` distances and exposure ratio): :func:`nfp.learn.inference.estimate`,
-        tiled above its tile size; the training mode is restored afterwards.
+        tiled above its tile size, averaged over ``symmetries`` (1, 2, 4, 8) symmetries of
+        the square; the training mode is restored afterwards.
 
         Raises:
             InputError: inputs :func:`nfp.learn.inference.check_captures` refuses.
@@ -97,7 +98,8 @@ class MaterialModel(nn.Module):
         try:
             c = self.capture
             return estimate(self, near, far, float(c["near"]), float(c["far"]),
-                            float(c.get("exposure_ratio", 1.0))).svbrdf
+                            float(c.get("exposure_ratio", 1.0)),
+                            symmetries=symmetries).svbrdf
         finally:
             self.train(was_training)
 

@@ -14,7 +14,16 @@ from torch import nn
 from nfp.app.loading import compose_config
 from nfp.app.tasks.plan import plan
 from nfp.errors import ConfigError, InputError
-from nfp.learn.inference import OVERLAP, TILE, blend_window, estimate, tile_starts, tiled
+from nfp.learn.inference import (
+    OVERLAP,
+    TILE,
+    blend_window,
+    estimate,
+    tile_starts,
+    tiled,
+    transform_image,
+    untransform_maps,
+)
 from nfp.learn.model import MaterialModel, build_model
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.render import capture_pair
@@ -194,6 +203,36 @@ def test_predict_is_estimate_with_the_models_own_capture(small_model):
     whole = estimate(small_model, big_near, big_far, c["near"], c["far"], tile=320).svbrdf.d
     assert (tiled_maps - whole).abs().max() > 1e-4  # 320 px > TILE: predict ran on tiles
 
+
+@pytest.mark.parametrize("mirror, k", [(False, 1), (True, 0), (True, 3), (False, 2)])
+def test_the_symmetry_ensemble_is_equivariant(mirror, k, small_model):
+    """The 8-fold ensemble of a mirrored or turned pair is the ensemble's maps mirrored or
+    turned (normals included): it averages over the whole group. A single run is not (the
+    network is not equivariant), so the check has teeth."""
+    gen = torch.Generator().manual_seed(5)
+    m = SVBRDF.from_network(torch.rand(1, 10, 40, 40, generator=gen) * 2 - 1)
+    near, far = capture_pair(m, 2.414, 10.0, 16.0)
+    moved = [transform_image(t, mirror, k) for t in (near, far)]
+    for sym, equal in ((8, True), (1, False)):
+        est = estimate(small_model, near, far, 2.414, 10.0, symmetries=sym).svbrdf
+        back = untransform_maps(estimate(small_model, *moved, 2.414, 10.0,
+                                         symmetries=sym).svbrdf, mirror, k)
+        diffs = [float((a - b).abs().max()) for a, b in zip(back.maps().values(),
+                                                             est.maps().values(), strict=True)]
+        assert (max(diffs) < 1e-4) == equal, diffs
+
+
+def test_symmetry_ensembles_keep_the_shape_and_refuse_other_counts(small_model):
+    gen = torch.Generator().manual_seed(6)  # not square: 8 turns by quarter turns and back
+    near, far = torch.rand(1, 3, 32, 44, generator=gen), torch.rand(1, 3, 32, 44, generator=gen)
+    plain = estimate(small_model, near, far, 2.414, 10.0).svbrdf
+    for sym in (2, 4, 8):
+        got = small_model.predict(near, far, sym)
+        assert got.n.shape == plain.n.shape
+        torch.testing.assert_close(got.n.norm(dim=1), torch.ones_like(got.n[:, 0]))
+        assert 0 < float((got.d - plain.d).abs().mean()) < 0.1  # an average near the run
+    with pytest.raises(ConfigError, match=r"infer\.symmetries must be one of"):
+        estimate(small_model, near, far, 2.414, 10.0, symmetries=3)
 
 @pytest.mark.parametrize("h_near, h_far", [(0.0, 10.0), (-1.0, 10.0), (10.0, 10.0), (12.0, 4.0)])
 def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captures):

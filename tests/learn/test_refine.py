@@ -206,5 +206,8 @@ def test_eval_labels_rows_by_refiner() -> None:
                                                  "refiner=maps"]))
     assert isinstance(method, RefinedMethod) and label == "default + refiner=maps"
     assert build_method(compose_config(["task=eval", "checkpoint=default"]))[1] == "default"
+    method, label = build_method(compose_config(["task=eval", "checkpoint=default",
+                                                 "refiner=maps", "infer.symmetries=4"]))
+    assert method.symmetries == 4 and label == "default x4 symmetries + refiner=maps"
     with pytest.raises(ConfigError, match="refiner=maps refines"):
         build_method(compose_config(["task=eval", "baseline=mean", "refiner=maps"]))

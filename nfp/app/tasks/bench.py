@@ -91,14 +91,16 @@ def random_pair(size: int, seed: int, device: torch.device) -> tuple[torch.Tenso
 
 
 def inference_job(model: str, size: int, tile: int, overlap: int, h_near: float, h_far: float,
-                  overrides: list[str], seed: int, device: str) -> Callable[[], Any]:
+                  overrides: list[str], seed: int, device: str, symmetries: int = 1
+                  ) -> Callable[[], Any]:
     """Child set-up of one inference configuration: the model and the inputs; the workload
     is :func:`nfp.learn.inference.estimate` (denoise, relation, predict; tiled above ``tile``)."""
     dev = torch.device(device)
     torch.manual_seed(seed)
     net = bench_model(model, overrides, dev)
     near, far = random_pair(size, seed, dev)
-    return lambda: estimate(net, near, far, h_near, h_far, tile=tile, overlap=overlap)
+    return lambda: estimate(net, near, far, h_near, h_far, tile=tile, overlap=overlap,
+                            symmetries=symmetries)
 
 
 # ---- the run -----------------------------------------------------------------------
@@ -161,6 +163,7 @@ class Bench:
         repeats, warmup = self.timing(section)
         params = {"model": model, "size": size, "tile": int(self.cfg.infer.tile),
                   "overlap": int(self.cfg.infer.overlap),
+                  "symmetries": int(self.cfg.infer.symmetries),
                   "h_near": float(self.cfg.capture.near), "h_far": float(self.cfg.capture.far),
                   "overrides": self.overrides, "seed": int(self.cfg.seed)}
         key = json.dumps([params, repeats, warmup])
@@ -597,6 +600,7 @@ def bench_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
               "settings": {"sections": names, "repeats": int(cfg.task.repeats),
                            "warmup": int(cfg.task.warmup), "device": str(b.device),
                            "tile": int(cfg.infer.tile), "overlap": int(cfg.infer.overlap),
+                           "symmetries": int(cfg.infer.symmetries),
                            "overrides": b.overrides, "small_weights": weights_label("small"),
                            "task": OmegaConf.to_container(cfg.task, resolve=True)},
               "sections": {k: s.to_json() for k, s in sections.items()},
