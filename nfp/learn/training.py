@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from nfp.errors import ConfigError, check_choice
+from nfp.errors import ConfigError, InputError, check_choice
 from nfp.io import write_png
 from nfp.io.viz import contact_sheet
 from nfp.learn.model import MaterialModel
@@ -85,6 +85,40 @@ def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
 def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor]) -> Tensor:
     """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones."""
     return F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
+
+
+STAGE_PARTS = {"denoiser": ("denoiser",), "predictor": ("predictor",),
+               "joint": ("denoiser", "predictor")}  # what each stage trains, in order
+
+
+def checkpoint_weights(path: str | Path, model: MaterialModel) -> MaterialModel:
+    """Load a training checkpoint's weights into ``model`` (its architecture) in place:
+    the EMA average where the run kept one (what its validation saw and its bundle holds).
+
+    Raises:
+        InputError: naming the file: not a checkpoint of this architecture.
+    """
+    path = Path(path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        state = {k.removeprefix("model."): v for k, v in ckpt["state_dict"].items()}
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        if missing or unexpected:
+            raise ValueError(f"{len(missing)} weights missing, {len(unexpected)} unexpected "
+                             f"(e.g. {(missing or unexpected)[0]})")
+        if ckpt.get("ema"):
+            parts = STAGE_PARTS[ckpt["hyper_parameters"]["stage"]]
+            params = [p for part in parts for p in getattr(model, part).parameters()]
+            if len(params) != len(ckpt["ema"]):
+                raise ValueError(f"{len(ckpt['ema'])} averaged tensors for {len(params)} "
+                                 "parameters")
+            with torch.no_grad():
+                for p, avg in zip(params, ckpt["ema"], strict=True):
+                    p.copy_(avg)
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError) as err:
+        reason = str(err).strip().splitlines()[0][:200]  # one line, not a key listing
+        raise InputError(path, f"is not a training checkpoint of this model: {reason}") from None
+    return model
 
 
 class NfpModule(L.LightningModule):
@@ -164,9 +198,8 @@ class NfpModule(L.LightningModule):
 
     # ---- optimisation ----------------------------------------------------------------
     def trainable(self) -> list[torch.nn.Parameter]:
-        parts = {"denoiser": [self.model.denoiser], "predictor": [self.model.predictor],
-                 "joint": [self.model.denoiser, self.model.predictor]}[self.hparams.stage]
-        return [p for part in parts for p in part.parameters()]
+        parts = STAGE_PARTS[self.hparams.stage]
+        return [p for part in parts for p in getattr(self.model, part).parameters()]
 
     def configure_optimizers(self) -> dict[str, Any]:
         params = self.trainable()

@@ -11,11 +11,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from nfp.app import runner as app
 from nfp.app.loading import compose_config
 from nfp.errors import ConfigError, InputError
-from nfp.learn.model import load_bundle
+from nfp.learn.model import build_model, load_bundle
+from nfp.learn.training import checkpoint_weights
 
 REPO = Path(__file__).resolve().parents[2]
 # Samples of 32 px (not the default 256 px) for 16-px crops: the materials are generated
@@ -219,6 +221,16 @@ def test_ema_weights_are_validated_and_exported(tmp_path):
     key = next(k for k in exported if k.endswith("weight"))
     state = {k.removeprefix("model.predictor."): v for k, v in live["state_dict"].items()}
     assert not torch.equal(exported[key], state[key])
+    # A checkpoint scored on its own (benchmarks/validate_checkpoints.py): its EMA weights
+    # (the bundle's, one average update later).
+    run = tmp_path / "ema"
+    model = checkpoint_weights(run / "checkpoints" / "last.ckpt",
+                               build_model(OmegaConf.load(run / "config_resolved.yaml")))
+    for p, avg in zip(model.predictor.parameters(), live["ema"], strict=True):
+        assert torch.equal(p, avg)  # the checkpoint's average, not its live weights
+    torch.testing.assert_close(model.predictor.state_dict(), exported, atol=1e-3, rtol=0)
+    with pytest.raises(InputError, match=r"weights\.safetensors.*is not a training checkpoint"):
+        checkpoint_weights(tmp_path / "ema" / "bundle" / "weights.safetensors", model)
 
 
 def test_clean_fraction_and_curriculum(tmp_path):

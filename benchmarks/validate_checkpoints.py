@@ -1,0 +1,124 @@
+"""Choose a model on validation: score bundles and training checkpoints on the validation set.
+
+    python benchmarks/validate_checkpoints.py default RUN/checkpoints/step0001000.ckpt ... \
+        [--count 24] [--inputs ideal handheld] [--symmetries 1] [--json OUT.json]
+    python benchmarks/validate_checkpoints.py --export RUN/checkpoints/step0001000.ckpt \
+        --run RUN --out BUNDLE [--json OUT.json] [--note "why this one"]
+
+Candidates are bundle names or folders (``default``) and Lightning checkpoints of a
+training run (``.ckpt``), scored with the weights their bundle would hold (the EMA average
+where the run kept one), in the architecture of ``--base``. The materials are the first
+``--count`` of the validation set, ``data.val_sources`` (procedural seed 4243: never the
+test materials), whole 256-px samples with the seeds and metrics of ``task=eval``, ideal
+and/or hand-held captures. Prints N, D, R, S and re-rendering RMSE per candidate and input
+kind, and each candidate's ratio to the first one.
+
+``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
+and the ``--json`` scores of that checkpoint as its validation metrics).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from nfp import registry
+from nfp.app.loading import compose_config, load_model
+from nfp.evaluation.protocol import as_material
+from nfp.learn.data import dataset
+from nfp.learn.inference import estimate
+from nfp.learn.model import MaterialModel, build_model, save_bundle
+from nfp.learn.training import checkpoint_weights
+
+KEYS = ("N", "D", "R", "S", "render_rmse")
+PICK = {"ideal": ("near", "far"), "handheld": ("noisy_near", "noisy_far")}
+
+
+def candidate(spec: str, base: str) -> MaterialModel:
+    """A bundle by name or folder, or a training checkpoint in ``base``'s architecture."""
+    if spec.endswith(".ckpt"):
+        return checkpoint_weights(spec, load_model(base))
+    return load_model(spec)
+
+
+def score(model: MaterialModel, samples: list[dict], inputs: str, symmetries: int
+          ) -> dict[str, float]:
+    """Mean map and re-rendering RMSE of ``model`` on the samples."""
+    metrics = [registry.build("metric", {"name": n}) for n in ("map_rmse", "render_rmse")]
+    c = model.capture
+    rows = []
+    for i, sample in enumerate(samples):
+        near, far = (sample[k][None] for k in PICK[inputs])
+        est = estimate(model, near, far, float(c["near"]), float(c["far"]),
+                       float(c.get("exposure_ratio", 1.0)), symmetries=symmetries).svbrdf
+        row: dict[str, float] = {}
+        for metric in metrics:
+            row.update(metric(est, as_material(sample["maps"]), i))
+        rows.append(row)
+    return {k: sum(r[k] for r in rows) / len(rows) for k in KEYS}
+
+
+def export(ckpt: str, run: Path, out: Path, scores: dict | None, note: str | None) -> None:
+    cfg = OmegaConf.load(run / "config_resolved.yaml")
+    model = checkpoint_weights(ckpt, build_model(cfg))
+    facts = json.loads((run / "train_summary.json").read_text())
+    saved = torch.load(ckpt, map_location="cpu", weights_only=True)
+    training = {"stage": facts["stage"], "steps": int(saved["global_step"]),
+                "initialised_from": facts.get("initialised_from"), "checkpoint": Path(ckpt).name}
+    if scores is not None:
+        training["val_metrics"] = scores[ckpt]
+    if note:
+        training["selected"] = note
+    save_bundle(model, out, {"training": training})
+    print(f"bundle: {out}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("candidates", nargs="*", help="bundle names or folders, .ckpt files")
+    ap.add_argument("--base", default="default", help="architecture of the .ckpt candidates")
+    ap.add_argument("--count", type=int, default=24, help="validation materials")
+    ap.add_argument("--inputs", nargs="+", choices=tuple(PICK), default=["ideal", "handheld"])
+    ap.add_argument("--symmetries", type=int, default=1, help="infer.symmetries")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (1 on a shared machine: OpenMP threads spin)")
+    ap.add_argument("--json", help="write the scores here (after every candidate)")
+    ap.add_argument("--export", help="a .ckpt to write as a bundle (with --run, --out)")
+    ap.add_argument("--run", type=Path, help="the training run folder of --export")
+    ap.add_argument("--out", type=Path, help="the bundle folder --export writes")
+    ap.add_argument("--note", help="why this checkpoint (the bundle's training.selected)")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    if args.export:
+        if args.run is None or args.out is None:
+            ap.error("--export needs --run and --out")
+        scores = json.loads(Path(args.json).read_text()) if args.json else None
+        export(args.export, args.run, args.out, scores and scores.get("ideal"), args.note)
+        return
+    if not args.candidates:
+        ap.error("name at least one candidate")
+    ds = dataset(compose_config(["task=eval"]), "val", 256, args.count)
+    samples = [ds[i] for i in range(args.count)]
+    results: dict[str, dict[str, dict[str, float]]] = {k: {} for k in args.inputs}
+    for spec in args.candidates:
+        model = candidate(spec, args.base)
+        for inputs in args.inputs:
+            results[inputs][spec] = score(model, samples, inputs, args.symmetries)
+            print(f"{inputs:8s} " + " ".join(f"{k}={results[inputs][spec][k]:.4f}"
+                                             for k in KEYS) + f"  {spec}", flush=True)
+        if args.json:
+            Path(args.json).write_text(json.dumps(results, indent=1))
+    first = args.candidates[0]
+    print(f"\nrelative to {first} (N D R S render):")
+    for inputs, table in results.items():
+        for spec, row in table.items():
+            rel = " ".join(f"{row[k] / table[first][k]:.3f}" for k in KEYS)
+            print(f"{inputs:8s} {rel}  {spec}")
+
+
+if __name__ == "__main__":
+    main()
