@@ -30,8 +30,8 @@ from nfp.physics.metrics import capture_rmse, render_configs
 log = logging.getLogger("nfp.eval")
 
 KEYS = ["N", "D", "R", "S", "render_rmse", "lpips"]
-DENOISE_KEY = "denoise_rmse"  # only for methods with a denoiser, hand-held inputs
-NOISY_KEY = "noisy_rmse"  # the noisy inputs' RMSE to the ideal captures, beside it
+DENOISE_KEY = "denoise_rmse"  # only for models: their denoised captures' RMSE to the ideal
+NOISY_KEY = "noisy_rmse"  # the inputs' RMSE to the ideal captures, beside it (0 if ideal)
 
 
 def metric_keys(rows: list[dict[str, Any]]) -> list[str]:
@@ -67,9 +67,9 @@ def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any
             row.update(metric(est, gt, i))
         if isinstance(method, RefinedMethod):
             row["refine"] = method.last_report
-        # RMSE of the denoised captures to the ideal ones, next to the noisy inputs' own
-        # (the denoiser helps where it is lower; ideal inputs would give 0 for both)
-        if hasattr(method, "denoise") and ev.inputs == "handheld":
+        # RMSE of the denoised captures to the ideal ones, next to the inputs' own: the
+        # denoiser helps where it is lower, and on ideal inputs it should stay near 0
+        if hasattr(method, "denoise"):
             clean = sample["near"][None], sample["far"][None]
             row[DENOISE_KEY] = float(capture_rmse(*method.denoise(scene.near, scene.far), *clean))
             row[NOISY_KEY] = float(capture_rmse(scene.near, scene.far, *clean))

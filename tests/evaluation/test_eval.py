@@ -138,7 +138,7 @@ def test_eval_needs_a_method(tmp_path):
         app.run(tiny_cfg(), tmp_path)
 
 
-def test_handheld_eval_reports_the_denoiser_against_its_noisy_inputs():
+def test_eval_reports_the_denoiser_against_its_inputs():
     from nfp.evaluation.protocol import ModelMethod
     from nfp.learn.model import build_model
 
@@ -151,7 +151,8 @@ def test_handheld_eval_reports_the_denoiser_against_its_noisy_inputs():
         assert row["denoise_rmse"] == pytest.approx(row["noisy_rmse"], rel=1e-6)
     assert {"denoise_rmse", "noisy_rmse"} <= set(record["mean"])
     ideal, _ = evaluate(method, "identity", tiny_cfg("data.test_size=1"))
-    assert "noisy_rmse" not in ideal["mean"]  # ideal inputs: nothing to denoise
+    # ideal inputs: nothing to denoise, and an identity "denoiser" leaves them as they are
+    assert ideal["mean"]["noisy_rmse"] == 0 and ideal["mean"]["denoise_rmse"] == 0
 
 
 def test_eval_warns_when_its_captures_differ_from_the_models(caplog):
