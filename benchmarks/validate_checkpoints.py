@@ -11,7 +11,8 @@ where the run kept one), in the architecture of ``--base``. The materials are th
 ``--count`` of the validation set, ``data.val_sources`` (procedural seed 4243: never the
 test materials), whole 256-px samples with the seeds and metrics of ``task=eval``, ideal
 and/or hand-held captures. Prints N, D, R, S and re-rendering RMSE per candidate and input
-kind, and each candidate's ratio to the first one.
+kind, the denoised captures' RMSE to the ideal ones (``denoise_rmse``, as ``task=eval``),
+and each candidate's ratio to the first one.
 
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
 and the ``--json`` scores of that checkpoint as its validation metrics).
@@ -33,8 +34,9 @@ from nfp.learn.data import dataset
 from nfp.learn.inference import estimate
 from nfp.learn.model import MaterialModel, build_model, save_bundle
 from nfp.learn.training import checkpoint_weights
+from nfp.physics.metrics import capture_rmse
 
-KEYS = ("N", "D", "R", "S", "render_rmse")
+KEYS = ("N", "D", "R", "S", "render_rmse", "denoise_rmse")
 PICK = {"ideal": ("near", "far"), "handheld": ("noisy_near", "noisy_far")}
 
 
@@ -58,6 +60,9 @@ def score(model: MaterialModel, samples: list[dict], inputs: str, symmetries: in
         row: dict[str, float] = {}
         for metric in metrics:
             row.update(metric(est, as_material(sample["maps"]), i))
+        with torch.no_grad():  # task=eval's denoise_rmse: the denoised to the ideal captures
+            row["denoise_rmse"] = float(capture_rmse(*model.denoiser(near, far),
+                                                     sample["near"][None], sample["far"][None]))
         rows.append(row)
     return {k: sum(r[k] for r in rows) / len(rows) for k in KEYS}
 
@@ -113,7 +118,7 @@ def main() -> None:
         if args.json:
             Path(args.json).write_text(json.dumps(results, indent=1))
     first = args.candidates[0]
-    print(f"\nrelative to {first} (N D R S render):")
+    print(f"\nrelative to {first} ({' '.join(KEYS)}):")
     for inputs, table in results.items():
         for spec, row in table.items():
             rel = " ".join(f"{row[k] / table[first][k]:.3f}" for k in KEYS)
