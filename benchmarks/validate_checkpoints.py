@@ -72,10 +72,14 @@ def export(ckpt: str, run: Path, out: Path, scores: dict | None, note: str | Non
     model = checkpoint_weights(ckpt, build_model(cfg))
     facts = json.loads((run / "train_summary.json").read_text())
     saved = torch.load(ckpt, map_location="cpu", weights_only=True)
-    training = {"stage": facts["stage"], "steps": int(saved["global_step"]),
+    steps = int(saved["global_step"])
+    training = {"stage": facts["stage"], "steps": steps,
                 "initialised_from": facts.get("initialised_from"), "checkpoint": Path(ckpt).name}
-    if scores is not None:
-        training["val_metrics"] = scores[ckpt]
+    if steps == int(facts["steps"]):  # the run's last checkpoint: its wall time is the run's
+        training["wall_time_s"] = facts["wall_time_s"]
+    if scores is not None:  # this script's validation, per input kind
+        training["val_metrics"] = {inputs: table[ckpt] for inputs, table in scores.items()
+                                   if ckpt in table}
     if note:
         training["selected"] = note
     save_bundle(model, out, {"training": training})
@@ -102,7 +106,7 @@ def main() -> None:
         if args.run is None or args.out is None:
             ap.error("--export needs --run and --out")
         scores = json.loads(Path(args.json).read_text()) if args.json else None
-        export(args.export, args.run, args.out, scores and scores.get("ideal"), args.note)
+        export(args.export, args.run, args.out, scores, args.note)
         return
     if not args.candidates:
         ap.error("name at least one candidate")
