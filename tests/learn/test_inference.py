@@ -241,8 +241,9 @@ def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captu
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a ring/disc "
-                   "under a saturated highlight (measured: diffuse 0.126 RMSE to its mean "
-                   "inside the disc of a d=0.3, r=0.3 material, specular 0.131 for a metal)")
+                   "under a saturated highlight (session-8 default, measured: diffuse 0.061 "
+                   "RMSE to its mean inside the disc of a d=0.3, r=0.3 material, 0.126 "
+                   "before; specular 0.138 for a metal, 0.131 before)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
     from nfp.learn.data import quantize
