@@ -240,6 +240,27 @@ def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captu
         estimate(small_model, *captures, h_near, h_far)
 
 
+@pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default's denoiser changes "
+                   "clean captures (session-8 default, measured: near 21 %, far 83 %; the far "
+                   "comes out brighter and green). Constraining it in the joint stage "
+                   "(train.denoise_weight=1) cost roughness on validation (MODEL_CARD.md)")
+def test_the_default_denoiser_leaves_clean_captures_clean():
+    """Issue 12: a denoiser that leaves clean captures clean. On ideal captures of unseen
+    validation materials, each denoised capture is within 10 % of its input (mean absolute
+    difference over the mean)."""
+    from nfp.app.loading import load_model
+    from nfp.learn.data import dataset
+
+    model = load_model("default").eval()
+    ds = dataset(compose_config(["task=eval"]), "val", 128, 4)
+    for i in range(len(ds)):
+        near, far = ds[i]["near"][None], ds[i]["far"][None]
+        with torch.no_grad():
+            outs = model.denoiser(near, far)
+        for got, want in zip(outs, (near, far), strict=True):
+            assert float((got - want).abs().mean() / want.mean()) < 0.1
+
+
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a ring/disc "
                    "under a saturated highlight (session-8 default, measured: diffuse 0.061 "
                    "RMSE to its mean inside the disc of a d=0.3, r=0.3 material, 0.126 "
