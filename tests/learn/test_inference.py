@@ -241,7 +241,7 @@ def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captu
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default's denoiser changes "
-                   "clean captures (session-8 default, measured: near 21 %, far 83 %; the far "
+                   "clean captures (session-8 default, measured: near 21 %, far 82 %; the far "
                    "comes out brighter and green). Constraining it in the joint stage "
                    "(train.denoise_weight=1) cost roughness on validation (MODEL_CARD.md)")
 def test_the_default_denoiser_leaves_clean_captures_clean():
@@ -262,9 +262,9 @@ def test_the_default_denoiser_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a ring/disc "
-                   "under a saturated highlight (session-8 default, measured: diffuse 0.061 "
+                   "under a saturated highlight (session-8 default, measured: diffuse 0.052 "
                    "RMSE to its mean inside the disc of a d=0.3, r=0.3 material, 0.126 "
-                   "before; specular 0.138 for a metal, 0.131 before)")
+                   "before; specular 0.139 for a metal, 0.131 before)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
     from nfp.learn.data import quantize
