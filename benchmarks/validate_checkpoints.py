@@ -9,7 +9,7 @@ Candidates are bundle names or folders (``default``) and Lightning checkpoints o
 training run (``.ckpt``), scored with the weights their bundle would hold (the EMA average
 where the run kept one), in the architecture of ``--base``. The materials are the first
 ``--count`` of the validation set, ``data.val_sources`` (procedural seed 4243: never the
-test materials), whole 256-px samples with the seeds and metrics of ``task=eval``, ideal
+test materials), whole 256-px samples through ``task=eval``'s loop and metrics, ideal
 and/or hand-held captures. Prints N, D, R, S and re-rendering RMSE per candidate and input
 kind, the denoised captures' RMSE to the ideal ones (``denoise_rmse``, as ``task=eval``),
 and each candidate's ratio to the first one.
@@ -27,17 +27,14 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from nfp import registry
 from nfp.app.loading import compose_config, load_model
-from nfp.evaluation.protocol import as_material
-from nfp.learn.data import dataset
-from nfp.learn.inference import estimate
+from nfp.evaluation.protocol import ModelMethod
+from nfp.evaluation.testset import evaluate
 from nfp.learn.model import MaterialModel, build_model, save_bundle
 from nfp.learn.training import checkpoint_weights
-from nfp.physics.metrics import capture_rmse
 
 KEYS = ("N", "D", "R", "S", "render_rmse", "denoise_rmse")
-PICK = {"ideal": ("near", "far"), "handheld": ("noisy_near", "noisy_far")}
+INPUTS = ("ideal", "handheld")
 
 
 def candidate(spec: str, base: str) -> MaterialModel:
@@ -47,24 +44,13 @@ def candidate(spec: str, base: str) -> MaterialModel:
     return load_model(spec)
 
 
-def score(model: MaterialModel, samples: list[dict], inputs: str, symmetries: int
-          ) -> dict[str, float]:
-    """Mean map and re-rendering RMSE of ``model`` on the samples."""
-    metrics = [registry.build("metric", {"name": n}) for n in ("map_rmse", "render_rmse")]
-    c = model.capture
-    rows = []
-    for i, sample in enumerate(samples):
-        near, far = (sample[k][None] for k in PICK[inputs])
-        est = estimate(model, near, far, float(c["near"]), float(c["far"]),
-                       float(c.get("exposure_ratio", 1.0)), symmetries=symmetries).svbrdf
-        row: dict[str, float] = {}
-        for metric in metrics:
-            row.update(metric(est, as_material(sample["maps"]), i))
-        with torch.no_grad():  # task=eval's denoise_rmse: the denoised to the ideal captures
-            row["denoise_rmse"] = float(capture_rmse(*model.denoiser(near, far),
-                                                     sample["near"][None], sample["far"][None]))
-        rows.append(row)
-    return {k: sum(r[k] for r in rows) / len(rows) for k in KEYS}
+def score(model: MaterialModel, count: int, inputs: str, symmetries: int) -> dict[str, float]:
+    """Mean figures of ``model`` on the first ``count`` validation materials: the loop and
+    metrics of ``task=eval`` (:func:`nfp.evaluation.testset.evaluate`) on the val split."""
+    cfg = compose_config(["task=eval", f"data.val_size={count}", f"eval.inputs={inputs}",
+                          "eval.grid_rows=0"])
+    record, _ = evaluate(ModelMethod(model, symmetries), "candidate", cfg, split="val")
+    return {k: record["mean"][k] for k in KEYS}
 
 
 def export(ckpt: str, run: Path, out: Path, scores: dict | None, note: str | None) -> None:
@@ -91,7 +77,7 @@ def main() -> None:
     ap.add_argument("candidates", nargs="*", help="bundle names or folders, .ckpt files")
     ap.add_argument("--base", default="default", help="architecture of the .ckpt candidates")
     ap.add_argument("--count", type=int, default=24, help="validation materials")
-    ap.add_argument("--inputs", nargs="+", choices=tuple(PICK), default=["ideal", "handheld"])
+    ap.add_argument("--inputs", nargs="+", choices=INPUTS, default=["ideal", "handheld"])
     ap.add_argument("--symmetries", type=int, default=1, help="infer.symmetries")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 on a shared machine: OpenMP threads spin)")
@@ -110,13 +96,11 @@ def main() -> None:
         return
     if not args.candidates:
         ap.error("name at least one candidate")
-    ds = dataset(compose_config(["task=eval"]), "val", 256, args.count)
-    samples = [ds[i] for i in range(args.count)]
     results: dict[str, dict[str, dict[str, float]]] = {k: {} for k in args.inputs}
     for spec in args.candidates:
         model = candidate(spec, args.base)
         for inputs in args.inputs:
-            results[inputs][spec] = score(model, samples, inputs, args.symmetries)
+            results[inputs][spec] = score(model, args.count, inputs, args.symmetries)
             print(f"{inputs:8s} " + " ".join(f"{k}={results[inputs][spec][k]:.4f}"
                                              for k in KEYS) + f"  {spec}", flush=True)
         if args.json:

@@ -40,11 +40,13 @@ def metric_keys(rows: list[dict[str, Any]]) -> list[str]:
     return KEYS + ([DENOISE_KEY, NOISY_KEY] if any(DENOISE_KEY in r for r in rows) else [])
 
 
-def evaluate(method: Method, label: str, cfg: DictConfig) -> tuple[dict[str, Any], list]:
-    """Run ``method`` on the test set; returns the metrics record and the grid rows."""
+def evaluate(method: Method, label: str, cfg: DictConfig, split: str = "test"
+             ) -> tuple[dict[str, Any], list]:
+    """Run ``method`` on the test set (or ``split="val"``: the validation set, to choose
+    a checkpoint on); returns the metrics record and the grid rows."""
     ev = cfg.eval
     check_choice("eval.inputs", ev.inputs, ("ideal", "handheld"))
-    ds = dataset(cfg, "test", int(ev.resolution))
+    ds = dataset(cfg, split, int(ev.resolution))
     metrics = [registry.build("metric", node)
                for node in OmegaConf.to_container(cfg.metrics, resolve=True).values()]
     render_seed = int(cfg.metrics.get("render_rmse", {}).get("seed", 0))

@@ -130,7 +130,6 @@ def test_folder_split_is_disjoint_and_complete(tmp_path):
         split_files(files, "train", 1)
 
 
-
 def test_validation_materials_are_never_test_materials(tmp_path):
     """Checkpoints are chosen on validation: the shipped configs keep it apart from the
     test set, and a config that validates on the test materials is refused."""
@@ -146,6 +145,7 @@ def test_validation_materials_are_never_test_materials(tmp_path):
     ok = compose_config([f"data.root={tmp_path}", "data=deschaintre_split",
                          f"data.val_sources=[{{kind: folder, root: {tmp_path}, part: train}}]"])
     check_val_apart(list(ok.data.val_sources), list(ok.data.eval_sources))  # disjoint parts
+
 
 def test_training_crops_are_windows_of_whole_samples():
     """A 16-px crop of a 48-px sample is the material generated at 48 px, cropped, and

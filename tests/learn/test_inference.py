@@ -234,6 +234,7 @@ def test_symmetry_ensembles_keep_the_shape_and_refuse_other_counts(small_model):
     with pytest.raises(ConfigError, match=r"infer\.symmetries must be one of"):
         estimate(small_model, near, far, 2.414, 10.0, symmetries=3)
 
+
 @pytest.mark.parametrize("h_near, h_far", [(0.0, 10.0), (-1.0, 10.0), (10.0, 10.0), (12.0, 4.0)])
 def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captures):
     with pytest.raises(ConfigError, match=r"0 < h_near < h_far"):
