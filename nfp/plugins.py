@@ -34,7 +34,8 @@ import importlib.util
 import os
 import sys
 import types
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,6 +56,20 @@ class _State:
 
 
 _state = _State()
+
+
+@contextmanager
+def discovery_scope() -> Iterator[None]:
+    """Forget, on leaving, the config folders and entry points discovered inside: a plugin
+    folder tried in a test (or a notebook cell) does not stay on the search path of later
+    runs. The plugins' registrations are the registry's and stay."""
+    dirs, loaded = list(_state.config_dirs), set(_state.entry_points)
+    try:
+        yield
+    finally:
+        _state.config_dirs[:] = dirs
+        _state.entry_points.clear()
+        _state.entry_points.update(loaded)
 
 
 def discover(plugin_dirs: Iterable[str | Path] = (), entry_points: bool = True) -> list[Path]:

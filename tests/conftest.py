@@ -14,17 +14,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 @pytest.fixture(autouse=True)
-def _plugin_discovery_state():
-    """Restores what plugin discovery remembers (config folders, loaded entry points), so a
-    test's plugin folder does not stay on the search path of the runs of later tests."""
+def _plugin_discovery_scope():
+    """A test's plugin folder does not stay on the search path of later tests' runs."""
     from nfp import plugins
 
-    state = plugins._state
-    dirs, loaded = list(state.config_dirs), set(state.entry_points)
-    yield
-    state.config_dirs[:] = dirs
-    state.entry_points.clear()
-    state.entry_points.update(loaded)
+    with plugins.discovery_scope():
+        yield
 
 
 @pytest.fixture(scope="session")

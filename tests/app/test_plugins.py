@@ -162,6 +162,15 @@ def test_mocked_entry_point_registers_and_adds_config(monkeypatch, tmp_path):
         registry.registry("noise").unregister("ep_noise")
 
 
+def test_discovery_scope_forgets_the_folders_found_inside(tmp_path):
+    root = tmp_path / "scoped"
+    (root / "conf" / "noise").mkdir(parents=True)
+    before = plugins.discover()
+    with plugins.discovery_scope():
+        assert (root / "conf").resolve() in plugins.discover([root])
+    assert plugins.discover() == before
+
+
 def test_entry_point_spec_violations(monkeypatch):
     def nothing() -> None:
         pass
