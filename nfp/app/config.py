@@ -125,7 +125,9 @@ class TrainConfig:
     normal_weight: float = 0.0  # predictor/joint stages: weight of the normals' angular loss
     stage1_render_weight: float = 0.0  # predictor stage: weight of the rendering loss
     ema: float = 0.0  # decay of the weights' moving average for validation and bundle (0: off)
-    max_minutes: float | None = None  # stop after this many minutes (then bundle, like a finish)
+    # stop after this many minutes (then bundle, like a finish); the lr cosine ends by then
+    # too, or at the last step if that comes first (nfp.learn.training.BudgetCosine)
+    max_minutes: float | None = None
     threads: int | None = None  # torch threads of the training process (null: torch's default)
     init: TrainInit = field(default_factory=TrainInit)
 

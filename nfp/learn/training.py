@@ -8,6 +8,9 @@ hand-held captures with L1 on the maps plus a rendering loss.
 
 from __future__ import annotations
 
+import math
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -87,6 +90,65 @@ def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor]) -> Tensor:
     return F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
 
 
+class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
+    """Cosine from each group's initial lr to ``lr_min``, over whichever ends first:
+    ``max_steps`` optimiser steps, or ``budget_s`` seconds of this fit.
+
+    The progress is ``p = p0 + (1 - p0) max((step - s0) / (max_steps - s0), t / budget_s)``,
+    never decreasing, and ``lr = lr_min + (lr0 - lr_min) (1 + cos(pi p)) / 2``; ``t`` counts
+    from :meth:`start_clock`, and ``p0``, ``s0`` are the progress and step then (0, or a
+    resumed run's): a resumed run fits the rest of its schedule into its remaining steps
+    and its own budget (``max_steps``, ``lr_min`` and the budget are the resumed command's,
+    not the checkpoint's). A time-budgeted run so ends at the bottom of its schedule however
+    fast the machine is (a fixed step count either overshoots the budget, stopping at a high
+    lr, or leaves it unused). Without a budget it is the closed form of
+    ``CosineAnnealingLR``. With one, the lr depends on the machine's speed, as the step
+    where the budget stops a run always did.
+
+    Args:
+        clock: seconds (monotonic); tests pass a fake one.
+    """
+
+    NOT_STATE = ("optimizer", "max_steps", "lr_min", "budget_s", "_clock", "_p0", "_s0", "_t0")
+
+    def __init__(self, optimizer: torch.optim.Optimizer, max_steps: int, lr_min: float,
+                 budget_s: float | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if budget_s is not None and budget_s <= 0:
+            raise ConfigError(f"train.max_minutes must be positive, got {budget_s / 60:g}")
+        self.max_steps, self.lr_min, self.budget_s = max(1, int(max_steps)), lr_min, budget_s
+        self.progress, self.bound = 0.0, "steps"  # which limit drives the schedule
+        self._clock = clock
+        self.start_clock()
+        super().__init__(optimizer)
+
+    def start_clock(self) -> None:
+        """The rest of the schedule runs from now: from the progress and step reached."""
+        step = max(0, getattr(self, "last_epoch", 0))  # unset before the base class's set-up
+        self._p0, self._s0, self._t0 = self.progress, step, self._clock()
+
+    def get_lr(self) -> list[float]:
+        rest = (self.last_epoch - self._s0) / max(1, self.max_steps - self._s0)
+        if self.budget_s:
+            by_time = (self._clock() - self._t0) / self.budget_s
+            if by_time > rest:
+                rest, self.bound = by_time, "time"
+        p = self._p0 + (1 - self._p0) * rest
+        self.progress = min(1.0, max(self.progress, p))
+        f = (1 + math.cos(math.pi * self.progress)) / 2
+        return [self.lr_min + (base - self.lr_min) * f for base in self.base_lrs]
+
+    def state_dict(self) -> dict[str, Any]:
+        """Numbers and lists only (checkpoints load with ``weights_only=True``); the limits
+        are the resumed command's, and the clock restarts with the resumed fit."""
+        return {k: v for k, v in self.__dict__.items() if k not in self.NOT_STATE}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        super().load_state_dict(state_dict)
+        if "progress" not in state_dict:  # a run checkpointed with CosineAnnealingLR
+            self.progress = min(1.0, self.last_epoch / self.max_steps)
+
+
 STAGE_PARTS = {"denoiser": ("denoiser",), "predictor": ("predictor",),
                "joint": ("denoiser", "predictor")}  # what each stage trains, in order
 
@@ -127,7 +189,8 @@ class NfpModule(L.LightningModule):
     Args:
         model: the estimator; only the parts of the stage are optimised.
         stage: ``denoiser``, ``predictor`` or ``joint``.
-        lr, lr_min: cosine schedule from ``lr`` to ``lr_min`` over ``max_steps``.
+        lr, lr_min: cosine schedule from ``lr`` to ``lr_min`` over ``max_steps``, or over
+            ``budget_s`` seconds of fitting where that ends first (:class:`BudgetCosine`).
         render_weight, render_views: rendering-loss weight and views (joint stage).
         denoise_weight: joint stage: weight of the denoiser's L1 to the clean captures,
             which keeps its output an image (0: the maps' losses alone steer it).
@@ -143,7 +206,8 @@ class NfpModule(L.LightningModule):
                  max_steps: int, render_weight: float = 1.0, render_views: int = 3,
                  denoise_weight: float = 0.0, normal_weight: float = 0.0,
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
-                 grid_dir: str | None = None, seed: int = 0) -> None:
+                 grid_dir: str | None = None, seed: int = 0,
+                 budget_s: float | None = None) -> None:
         super().__init__()
         check_choice("stage", stage, STAGES)
         if not 0.0 <= ema < 1.0:
@@ -196,6 +260,12 @@ class NfpModule(L.LightningModule):
     def on_fit_start(self) -> None:
         self._ema = [t.to(self.device) for t in self._ema]
 
+    def on_train_start(self) -> None:  # after a resumed run's scheduler state is restored
+        self.schedule().start_clock()
+
+    def schedule(self) -> BudgetCosine:
+        return self.lr_schedulers()  # type: ignore[return-value]
+
     # ---- optimisation ----------------------------------------------------------------
     def trainable(self) -> list[torch.nn.Parameter]:
         parts = STAGE_PARTS[self.hparams.stage]
@@ -207,8 +277,8 @@ class NfpModule(L.LightningModule):
             raise ConfigError(f"stage={self.hparams.stage} has nothing to train "
                               "(is the denoiser 'none'?)")
         opt = torch.optim.Adam(params, lr=self.hparams.lr)
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
-            opt, T_max=max(1, self.hparams.max_steps), eta_min=self.hparams.lr_min)
+        sched = BudgetCosine(opt, self.hparams.max_steps, self.hparams.lr_min,
+                             self.hparams.budget_s)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
     # ---- steps -----------------------------------------------------------------------

@@ -160,6 +160,87 @@ def test_resumed_log_keeps_the_earlier_columns_and_rows(tmp_path):
                     ("11", "0.3", "", "1.0")]
 
 
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def budget_cosine(max_steps: int, budget_s: float | None, clock: FakeClock | None = None):
+    from nfp.learn.training import BudgetCosine
+
+    opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+    return opt, BudgetCosine(opt, max_steps, 0.1, budget_s, clock or FakeClock())
+
+
+def test_budget_cosine_without_a_budget_is_the_step_cosine():
+    opt, sched = budget_cosine(10, None)
+    ref_opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+    ref = torch.optim.lr_scheduler.CosineAnnealingLR(ref_opt, T_max=10, eta_min=0.1)
+    for _ in range(10):
+        opt.step(), sched.step(), ref_opt.step(), ref.step()
+        assert sched.get_last_lr()[0] == pytest.approx(ref.get_last_lr()[0], rel=1e-9)
+    assert sched.get_last_lr()[0] == pytest.approx(0.1) and sched.bound == "steps"
+
+
+def test_budget_cosine_ends_with_the_time_budget_and_never_rises():
+    clock = FakeClock()
+    opt, sched = budget_cosine(1000, 10.0, clock)
+    lrs = []
+    for _ in range(10):  # 1 s per step: the budget, not the 1000 steps, ends the schedule
+        clock.t += 1.0
+        opt.step(), sched.step()
+        lrs.append(sched.get_last_lr()[0])
+    assert lrs[4] == pytest.approx(0.1 + 0.9 * 0.5)  # half the budget: half-way down
+    assert lrs[-1] == pytest.approx(0.1) and sched.progress == 1.0 and sched.bound == "time"
+    clock.t -= 5.0  # a clock that seems to go back does not raise the lr
+    opt.step(), sched.step()
+    assert sched.get_last_lr()[0] == pytest.approx(0.1)
+
+
+def test_budget_cosine_resumes_the_rest_of_its_schedule_in_a_new_budget(tmp_path):
+    clock = FakeClock()
+    opt, sched = budget_cosine(1000, 10.0, clock)
+    for _ in range(5):
+        clock.t += 1.0
+        opt.step(), sched.step()
+    torch.save({"sched": sched.state_dict()}, tmp_path / "s.pt")
+    state = torch.load(tmp_path / "s.pt", weights_only=True)["sched"]  # as checkpoints load
+    clock = FakeClock()
+    opt, resumed = budget_cosine(1000, 4.0, clock)  # resumed with a 4-s budget
+    resumed.load_state_dict(state)
+    resumed.start_clock()
+    assert resumed.progress == pytest.approx(0.5)
+    clock.t += 2.0  # half the new budget: half of the remaining half
+    opt.step(), resumed.step()
+    assert resumed.progress == pytest.approx(0.75)
+    opt, longer = budget_cosine(15, None)  # resumed at step 5 with 15 steps in all
+    longer.load_state_dict(state)
+    longer.start_clock()
+    for _ in range(5):  # half of the 10 steps left
+        opt.step(), longer.step()
+    assert longer.progress == pytest.approx(0.75)
+    ref_opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+    old = torch.optim.lr_scheduler.CosineAnnealingLR(ref_opt, T_max=10)  # earlier checkpoints
+    for _ in range(5):
+        ref_opt.step(), old.step()
+    opt, converted = budget_cosine(10, None)
+    converted.load_state_dict(old.state_dict())
+    converted.start_clock()
+    opt.step(), converted.step()
+    assert converted.progress == pytest.approx(0.6)
+
+
+def test_a_time_budgeted_run_ends_at_the_bottom_of_its_schedule(tmp_path):
+    facts = train(tmp_path, "predictor", 100000, "train.max_minutes=0.002", "train.lr=1e-3",
+                  "train.lr_min=1e-5")
+    assert 0 < facts["steps"] < 100000
+    assert facts["schedule"]["bound"] == "time" and facts["schedule"]["progress"] == 1.0
+    assert facts["schedule"]["lr_end"] == pytest.approx(1e-5)
+
+
 def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     res = subprocess.run(

@@ -162,6 +162,12 @@ class AppendingCSVLogger(CSVLogger):
         return self._experiment
 
 
+def budget_seconds(cfg: DictConfig) -> float | None:
+    """``train.max_minutes`` in seconds (``None``: no time budget)."""
+    minutes = cfg.train.get("max_minutes")
+    return float(minutes) * 60 if minutes else None
+
+
 def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckpoint]:
     ckpt = ModelCheckpoint(dirpath=out_dir / "checkpoints", save_last=True, save_top_k=-1,
                            every_n_train_steps=int(cfg.train.ckpt_every),
@@ -181,9 +187,7 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
         loggers.append(TensorBoardLogger(out_dir, name="tensorboard", version=""))
     except ImportError:
         pass
-    minutes = cfg.train.get("max_minutes")
-    stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt",
-                        float(minutes) * 60 if minutes else None)
+    stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt", budget_seconds(cfg))
     trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=[ckpt, stop],
                         **options)
     return trainer, ckpt
@@ -233,6 +237,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         normal_weight=float(cfg.train.get("normal_weight") or 0),
         stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
         ema=float(cfg.train.get("ema") or 0), grid_dir=str(out_dir / "val"), seed=int(cfg.seed),
+        budget_s=budget_seconds(cfg),
     )
     data = NfpDataModule(cfg, max_steps)
     trainer, ckpt = make_trainer(cfg, out_dir)
@@ -246,8 +251,11 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     module.swap_ema()  # the bundle gets the averaged weights
     wall = time.time() - start
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    sched = module.schedule()
     facts = {"stage": stage, "steps": int(trainer.global_step), "wall_time_s": round(wall, 1),
-             "initialised_from": loaded, "val_metrics": metrics}
+             "initialised_from": loaded, "val_metrics": metrics,
+             "schedule": {"progress": round(sched.progress, 4), "bound": sched.bound,
+                          "lr_end": sched.get_last_lr()[0]}}
     # Every rank records a fingerprint of its weights (distributed runs must agree);
     # only rank 0 writes the shared outputs.
     with atomic_write(out_dir / "ranks" / f"rank{trainer.global_rank}.json") as tmp:
