@@ -24,7 +24,7 @@ data:
   curriculum: [[0.75, 128]]
 train:
   init: {denoiser: default, predictor: default}
-  steps: {joint: 6000}
+  steps: {joint: 6000}  # an upper bound: the lr cosine ends with max_minutes if that comes first
   lr: 1.0e-4
   ema: 0.998
   normal_weight: 0.5

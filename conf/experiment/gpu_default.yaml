@@ -21,7 +21,7 @@ data:
   num_workers: 6
   curriculum: []
 train:
-  steps: {joint: 6000}
+  steps: {joint: 6000}  # an upper bound: the lr cosine ends with max_minutes, however fast
   lr: 3.0e-4
   max_minutes: 6.5  # + bank, start-up, final validation and export inside 9 minutes
   threads: null
