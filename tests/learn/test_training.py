@@ -234,11 +234,14 @@ def test_budget_cosine_resumes_the_rest_of_its_schedule_in_a_new_budget(tmp_path
 
 
 def test_a_time_budgeted_run_ends_at_the_bottom_of_its_schedule(tmp_path):
-    facts = train(tmp_path, "predictor", 100000, "train.max_minutes=0.002", "train.lr=1e-3",
-                  "train.lr_min=1e-5")
+    facts = train(tmp_path, "predictor", 100000, "train.max_minutes=0.05", "train.lr=1e-3",
+                  "train.lr_min=1e-5", "trainer.log_every_n_steps=1")
     assert 0 < facts["steps"] < 100000
     assert facts["schedule"]["bound"] == "time" and facts["schedule"]["progress"] == 1.0
     assert facts["schedule"]["lr_end"] == pytest.approx(1e-5)
+    with (tmp_path / "logs" / "metrics.csv").open() as f:
+        lrs = [float(r["lr-Adam"]) for r in csv.DictReader(f) if r.get("lr-Adam")]
+    assert len(lrs) >= 2 and lrs[0] <= 1e-3 and lrs == sorted(lrs, reverse=True)  # falling
 
 
 def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):

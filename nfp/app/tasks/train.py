@@ -12,7 +12,7 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from omegaconf import DictConfig, OmegaConf
@@ -188,7 +188,8 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
     except ImportError:
         pass
     stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt", budget_seconds(cfg))
-    trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=[ckpt, stop],
+    lr = LearningRateMonitor(logging_interval="step")  # logs/metrics.csv column lr-Adam
+    trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=[ckpt, stop, lr],
                         **options)
     return trainer, ckpt
 
