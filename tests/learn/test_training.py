@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -128,9 +129,12 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
             return [(r["step"], r["train/loss"], r["val/loss"]) for r in csv.DictReader(f)]
 
     before = rows()
-    res = subprocess.run([*run, "train.resume=true"], env=env, cwd=REPO, capture_output=True,
-                         text=True, timeout=600)
+    with_bar = [a.replace("enable_progress_bar=false", "enable_progress_bar=true") for a in run]
+    res = subprocess.run([*with_bar, "train.resume=true"], env=env, cwd=REPO,
+                         capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
+    # the resumed run's bar counts the run's steps: a total and an ETA from its start
+    assert re.search(rf"Epoch 0:[^\r\n]* {step + 1}/60 \[", res.stdout), res.stdout[-2000:]
     assert json.loads((tmp_path / "train_summary.json").read_text())["steps"] == 60
     after = rows()
     # The earlier rows survive, validation rows included, although the resumed run logs

@@ -12,7 +12,12 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.callbacks import (
+    Callback,
+    LearningRateMonitor,
+    ModelCheckpoint,
+    TQDMProgressBar,
+)
 from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from omegaconf import DictConfig, OmegaConf
@@ -131,6 +136,31 @@ class StopOnSignal(Callback):
             trainer.should_stop = True
 
 
+class StepProgressBar(TQDMProgressBar):
+    """Lightning's bar, counting the run's optimiser steps out of ``max_steps``: one total,
+    rate and ETA for the whole run, a resumed one too. (Lightning's counts an epoch's
+    batches; a run resumed mid-epoch gets no total, then a second epoch for the rest.)"""
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        super().on_train_start(trainer, pl_module)
+        self._restart(trainer)
+
+    def on_train_epoch_start(self, trainer: L.Trainer, *args: Any) -> None:
+        super().on_train_epoch_start(trainer, *args)
+        self._restart(trainer)
+
+    def on_train_batch_end(self, trainer: L.Trainer, *args: Any) -> None:
+        super().on_train_batch_end(trainer, *args)
+        self.train_progress_bar.n = trainer.global_step
+        self.train_progress_bar.refresh()
+
+    def _restart(self, trainer: L.Trainer) -> None:
+        bar = self.train_progress_bar
+        bar.reset(total=trainer.max_steps)
+        bar.initial = bar.n = trainer.global_step  # the rate counts this fit's steps
+        bar.set_description(f"Epoch {trainer.current_epoch}")
+
+
 class _AppendingWriter(ExperimentWriter):
     def _check_log_dir_exists(self) -> None:
         """Keep an existing ``metrics.csv`` (Lightning's writer deletes it) and its columns:
@@ -188,8 +218,10 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
     except ImportError:
         pass
     stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt", budget_seconds(cfg))
-    lr = LearningRateMonitor(logging_interval="step")  # logs/metrics.csv column lr-Adam
-    trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=[ckpt, stop, lr],
+    callbacks = [ckpt, stop, LearningRateMonitor(logging_interval="step")]  # lr-Adam column
+    if options.get("enable_progress_bar", True):
+        callbacks.append(StepProgressBar())
+    trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=callbacks,
                         **options)
     return trainer, ckpt
 
