@@ -82,6 +82,17 @@ def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
         torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6, msg=key)
 
 
+def test_a_run_extended_after_its_budget_keeps_one_last_checkpoint(tmp_path):
+    """The budget's stop writes last.ckpt before any periodic checkpoint; the extension's
+    checkpoints replace it (they went to last-v1.ckpt, and a later resume went back)."""
+    cut = train(tmp_path, "predictor", 1000, "train.max_minutes=0.02", "train.ckpt_every=1000")
+    steps = cut["steps"] + 2
+    train(tmp_path, "predictor", steps, "train.ckpt_every=1", "train.resume=true")
+    ckpts = tmp_path / "checkpoints"
+    assert [p.name for p in ckpts.glob("last*.ckpt")] == ["last.ckpt"]
+    assert torch.load(ckpts / "last.ckpt", weights_only=True)["global_step"] == steps
+
+
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match="no checkpoint to resume from"):
         train(tmp_path, "predictor", 2, "train.resume=true")

@@ -199,9 +199,13 @@ def budget_seconds(cfg: DictConfig) -> float | None:
 
 
 def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckpoint]:
+    # No version counter: last.ckpt is always the newest. With one, a run resumed from a
+    # last.ckpt that StopOnSignal wrote (a signal or the budget before the first periodic
+    # checkpoint) saved its later checkpoints as last-v1.ckpt, and a second resume went back.
     ckpt = ModelCheckpoint(dirpath=out_dir / "checkpoints", save_last=True, save_top_k=-1,
                            every_n_train_steps=int(cfg.train.ckpt_every),
-                           filename="step{step:07d}", auto_insert_metric_name=False)
+                           filename="step{step:07d}", auto_insert_metric_name=False,
+                           enable_version_counter=False)
     options = OmegaConf.to_container(cfg.trainer, resolve=True)
     # Lightning rejects a validation interval longer than the (single) training epoch.
     if isinstance(options.get("val_check_interval"), int):
