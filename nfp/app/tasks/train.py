@@ -151,8 +151,10 @@ class StepProgressBar(TQDMProgressBar):
 
     def on_train_batch_end(self, trainer: L.Trainer, *args: Any) -> None:
         super().on_train_batch_end(trainer, *args)
-        self.train_progress_bar.n = trainer.global_step
-        self.train_progress_bar.refresh()
+        step, bar = trainer.global_step, self.train_progress_bar
+        if self.refresh_rate and (step % self.refresh_rate == 0 or step == bar.total):
+            bar.n = step
+            bar.refresh()
 
     def _restart(self, trainer: L.Trainer) -> None:
         bar = self.train_progress_bar
