@@ -106,10 +106,10 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
     where the budget stops a run always did.
 
     Args:
-        clock: seconds (monotonic); tests pass a fake one.
+        clock: seconds (monotonic); tests pass a fake one, distributed runs rank 0's.
     """
 
-    NOT_STATE = ("optimizer", "max_steps", "lr_min", "budget_s", "_clock", "_p0", "_s0", "_t0")
+    NOT_STATE = ("optimizer", "max_steps", "lr_min", "budget_s", "clock", "_p0", "_s0", "_t0")
 
     def __init__(self, optimizer: torch.optim.Optimizer, max_steps: int, lr_min: float,
                  budget_s: float | None = None,
@@ -118,19 +118,19 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
             raise ConfigError(f"train.max_minutes must be positive, got {budget_s / 60:g}")
         self.max_steps, self.lr_min, self.budget_s = max(1, int(max_steps)), lr_min, budget_s
         self.progress, self.bound = 0.0, "steps"  # which limit drives the schedule
-        self._clock = clock
+        self.clock = clock
         self.start_clock()
         super().__init__(optimizer)
 
     def start_clock(self) -> None:
         """The rest of the schedule runs from now: from the progress and step reached."""
         step = max(0, getattr(self, "last_epoch", 0))  # unset before the base class's set-up
-        self._p0, self._s0, self._t0 = self.progress, step, self._clock()
+        self._p0, self._s0, self._t0 = self.progress, step, self.clock()
 
     def get_lr(self) -> list[float]:
         rest = (self.last_epoch - self._s0) / max(1, self.max_steps - self._s0)
         if self.budget_s:
-            by_time = (self._clock() - self._t0) / self.budget_s
+            by_time = (self.clock() - self._t0) / self.budget_s
             if by_time > rest:
                 rest, self.bound = by_time, "time"
         p = self._p0 + (1 - self._p0) * rest
@@ -261,7 +261,12 @@ class NfpModule(L.LightningModule):
         self._ema = [t.to(self.device) for t in self._ema]
 
     def on_train_start(self) -> None:  # after a resumed run's scheduler state is restored
-        self.schedule().start_clock()
+        sched = self.schedule()
+        if self.trainer.world_size > 1 and sched.budget_s:
+            # one clock, rank 0's, so that every rank steps with the same lr
+            strategy = self.trainer.strategy
+            sched.clock = lambda: strategy.broadcast(time.monotonic(), src=0)
+        sched.start_clock()
 
     def schedule(self) -> BudgetCosine:
         return self.lr_schedulers()  # type: ignore[return-value]

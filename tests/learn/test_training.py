@@ -259,17 +259,47 @@ def test_a_time_budgeted_run_ends_at_the_bottom_of_its_schedule(tmp_path):
     assert len(lrs) >= 2 and lrs[0] <= 1e-3 and lrs == sorted(lrs, reverse=True)  # falling
 
 
+def test_another_ranks_signal_or_budget_stops_this_rank_too(tmp_path):
+    """StopOnSignal takes its decisions across ranks (a rank that saved alone would wait
+    for the others at the checkpoint forever)."""
+    import types
+
+    from nfp.app.tasks.train import StopOnSignal, TrainingInterrupted
+
+    others: list[bool] = []  # what the other ranks decide, call by call
+
+    def reduce_boolean_decision(decision: bool, all: bool = True) -> bool:
+        return decision or others.pop(0)
+
+    saved: list[Path] = []
+    trainer = types.SimpleNamespace(
+        strategy=types.SimpleNamespace(reduce_boolean_decision=reduce_boolean_decision),
+        save_checkpoint=saved.append, loggers=[], global_step=5, should_stop=False)
+    stop = StopOnSignal(tmp_path / "last.ckpt")  # no budget, no signal on this rank
+    others[:] = [False, False]
+    stop.on_train_batch_end(trainer)
+    assert not trainer.should_stop and not saved
+    others[:] = [False, True]  # another rank is past the budget
+    stop.on_train_batch_end(trainer)
+    assert trainer.should_stop and saved == [tmp_path / "last.ckpt"]
+    others[:] = [True]  # another rank got SIGTERM
+    with pytest.raises(TrainingInterrupted, match="SIGTERM"):
+        stop.on_train_batch_end(trainer)
+
+
 def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):
+    """Under a time budget too: the ranks stop at the same step and follow one lr
+    schedule (each rank's own clock would give each its own)."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     res = subprocess.run(
         [sys.executable, "-m", "nfp", "task=train", "stage=predictor", "trainer=ddp",
          "trainer.devices=2", "trainer.accelerator=cpu",  # CPU DDP uses gloo
-         "train.steps.predictor=3", "train.val_every=3", "train.ckpt_every=3", *TINY,
-         f"hydra.run.dir={tmp_path}"],
+         "train.steps.predictor=100000", "train.max_minutes=0.05", "train.val_every=100000",
+         "train.ckpt_every=100000", *TINY, f"hydra.run.dir={tmp_path}"],
         capture_output=True, text=True, env=env, timeout=600, cwd=REPO)
     assert res.returncode == 0, res.stderr[-3000:]
     ranks = [json.loads((tmp_path / "ranks" / f"rank{r}.json").read_text()) for r in (0, 1)]
-    assert ranks[0]["steps"] == ranks[1]["steps"] == 3
+    assert 2 <= ranks[0]["steps"] == ranks[1]["steps"] < 100000
     assert ranks[0]["weights_fingerprint"] == pytest.approx(ranks[1]["weights_fingerprint"],
                                                             rel=1e-9)
     assert (tmp_path / "bundle" / "weights.safetensors").is_file()

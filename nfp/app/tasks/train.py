@@ -124,13 +124,19 @@ class StopOnSignal(Callback):
         self._previous = {}
 
     def on_train_batch_end(self, trainer: L.Trainer, *args: Any) -> None:
-        if self.signum:
+        # Every rank of a distributed run stops at the same step (saving is collective):
+        # a signal to one of them, or one rank's clock past the budget, stops them all.
+        strategy = trainer.strategy
+        signalled = strategy.reduce_boolean_decision(bool(self.signum), all=False)
+        if signalled:
+            self.signum = self.signum or signal.SIGTERM
             trainer.save_checkpoint(self.ckpt)
             for logger in trainer.loggers:  # the rows logged so far reach metrics.csv
                 logger.save()
             self.restore()
             raise TrainingInterrupted(self.signum, self.ckpt)
-        if self.budget_s is not None and time.monotonic() - self._start > self.budget_s:
+        over = self.budget_s is not None and time.monotonic() - self._start > self.budget_s
+        if strategy.reduce_boolean_decision(over, all=False):
             log.info("train.max_minutes reached at step %d: stopping", trainer.global_step)
             trainer.save_checkpoint(self.ckpt)
             trainer.should_stop = True
