@@ -117,7 +117,7 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
         if budget_s is not None and budget_s <= 0:
             raise ConfigError(f"train.max_minutes must be positive, got {budget_s / 60:g}")
         self.max_steps, self.lr_min, self.budget_s = max(1, int(max_steps)), lr_min, budget_s
-        self.progress, self.bound = 0.0, "steps"  # which limit drives the schedule
+        self.progress, self.bound = 0.0, "steps"  # the limit that drove the last step
         self.clock = clock
         self.start_clock()
         super().__init__(optimizer)
@@ -129,6 +129,7 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
 
     def get_lr(self) -> list[float]:
         rest = (self.last_epoch - self._s0) / max(1, self.max_steps - self._s0)
+        self.bound = "steps"
         if self.budget_s:
             by_time = (self.clock() - self._t0) / self.budget_s
             if by_time > rest:
