@@ -61,7 +61,9 @@ def export(ckpt: str, run: Path, out: Path, scores: dict | None, note: str | Non
     steps = int(saved["global_step"])
     training = {"stage": facts["stage"], "steps": steps,
                 "initialised_from": facts.get("initialised_from"), "checkpoint": Path(ckpt).name}
-    if steps == int(facts["steps"]):  # the run's last checkpoint: its wall time is the run's
+    if "fit_seconds" in saved:  # fitting time to this checkpoint, over the run's resumes
+        training["wall_time_s"] = round(float(saved["fit_seconds"]), 1)
+    elif steps == int(facts["steps"]):  # older runs: the last checkpoint's is the run's
         training["wall_time_s"] = facts["wall_time_s"]
     if scores is not None:  # this script's validation, per input kind
         training["val_metrics"] = {inputs: table[ckpt] for inputs, table in scores.items()

@@ -223,6 +223,7 @@ class NfpModule(L.LightningModule):
             p.requires_grad_(id(p) in trainable)
         self._ema: list[Tensor] = [p.detach().clone() for p in self.trainable()] if ema else []
         self._live: list[Tensor] = []  # the live weights while the average is swapped in
+        self._earlier_fit_s, self._fit_t0 = 0.0, time.monotonic()  # fit time over resumes
 
     # ---- EMA ---------------------------------------------------------------------------
     def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
@@ -250,11 +251,17 @@ class NfpModule(L.LightningModule):
         if not self.trainer.sanity_checking:
             self.swap_ema()
 
+    def fit_seconds(self) -> float:
+        """Seconds of fitting to this point, over every fit of the run (resumes included)."""
+        return self._earlier_fit_s + time.monotonic() - self._fit_t0
+
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["fit_seconds"] = self.fit_seconds()
         if self._ema:
             checkpoint["ema"] = [t.cpu() for t in self._ema]
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        self._earlier_fit_s = float(checkpoint.get("fit_seconds", 0.0))
         if self._ema and "ema" in checkpoint:
             self._ema = [t.to(self._ema[0].device) for t in checkpoint["ema"]]
 
@@ -268,6 +275,7 @@ class NfpModule(L.LightningModule):
             strategy = self.trainer.strategy
             sched.clock = lambda: strategy.broadcast(time.monotonic(), src=0)
         sched.start_clock()
+        self._fit_t0 = time.monotonic()
 
     def schedule(self) -> BudgetCosine:
         return self.lr_schedulers()  # type: ignore[return-value]

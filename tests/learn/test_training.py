@@ -72,10 +72,15 @@ def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
     an uninterrupted run (same data order, optimiser and schedule state)."""
     full = train(tmp_path / "full", "predictor", 6, "train.ckpt_every=3")
     train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "trainer.max_steps=3")
-    assert torch.load(tmp_path / "cut" / "checkpoints" / "last.ckpt",
-                      weights_only=True)["global_step"] == 3
+    last = tmp_path / "cut" / "checkpoints" / "last.ckpt"
+    ckpt = torch.load(last, weights_only=True)
+    assert ckpt["global_step"] == 3 and ckpt["fit_seconds"] > 0
+    ckpt["fit_seconds"] = 1000.0  # as if the first fit had taken 1000 s
+    torch.save(ckpt, last)
     resumed = train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "train.resume=true")
     assert resumed["steps"] == full["steps"] == 6
+    # fit_time_s counts every fit of the run; wall_time_s is this command's
+    assert 1000.0 < resumed["fit_time_s"] <= 1000.0 + resumed["wall_time_s"]
     a = load_bundle(tmp_path / "full" / "bundle").state_dict()
     b = load_bundle(tmp_path / "cut" / "bundle").state_dict()
     for key in a:

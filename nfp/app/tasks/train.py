@@ -298,6 +298,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     sched = module.schedule()
     facts = {"stage": stage, "steps": int(trainer.global_step), "wall_time_s": round(wall, 1),
+             "fit_time_s": round(module.fit_seconds(), 1),  # every fit, a resumed run's too
              "initialised_from": loaded, "val_metrics": metrics,
              "schedule": {"progress": round(sched.progress, 4), "bound": sched.bound,
                           "lr_end": sched.get_last_lr()[0]}}
