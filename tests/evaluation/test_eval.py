@@ -90,7 +90,13 @@ def test_eval_task_writes_metrics_table_and_grid(tmp_path):
     assert saved["count"] == record["count"] == 3
     assert set(saved["mean"]) == {"N", "D", "R", "S", "render_rmse", "lpips"}
     assert len(saved["per_material"]) == 3 and saved["per_material"][0]["material"]
-    assert "| baseline=mean | 3 |" in (tmp_path / "table.md").read_text()
+    table = (tmp_path / "table.md").read_text()
+    assert "| baseline=mean | 3 |" in table
+    # then one row per material, each column's worst in bold
+    rows = [line for line in table.splitlines() if line.startswith(("| 0 |", "| 1 |", "| 2 |"))]
+    assert [row.split(" | ")[1] for row in rows] == [m["material"] for m in saved["per_material"]]
+    worst = max(saved["per_material"], key=lambda m: m["D"])
+    assert f"**{worst['D']:.4f}**" in rows[worst["index"]].split(" | ")[3]
     assert (tmp_path / "grid.png").is_file()
 
 

@@ -28,9 +28,10 @@ TINY = ["model.width=4", "data.resolution=16", "data.sample_size=32", "data.batc
 
 
 def train(tmp: Path, stage: str, steps: int, *extra: str) -> dict:
+    given = {e.split("=")[0] for e in extra}  # extra overrides replace TINY's
     cfg = compose_config(["task=train", f"stage={stage}", f"train.steps.{stage}={steps}",
                           f"train.val_every={steps}", f"train.ckpt_every={max(1, steps // 2)}",
-                          *TINY, *extra])
+                          *(t for t in TINY if t.split("=")[0] not in given), *extra])
     return app.run(cfg, tmp)
 
 
@@ -253,9 +254,12 @@ def test_budget_cosine_resumes_the_rest_of_its_schedule_in_a_new_budget(tmp_path
     assert converted.progress == pytest.approx(0.6)
 
 
-def test_a_time_budgeted_run_ends_at_the_bottom_of_its_schedule(tmp_path):
+def test_a_time_budgeted_run_ends_at_the_bottom_of_its_schedule(tmp_path, capsys):
     facts = train(tmp_path, "predictor", 100000, "train.max_minutes=0.08", "train.lr=1e-3",
-                  "train.lr_min=1e-5", "trainer.log_every_n_steps=1")
+                  "train.lr_min=1e-5", "trainer.log_every_n_steps=1",
+                  "trainer.enable_progress_bar=true")
+    # the bar shows the budget's time left (4.8 s), not only the 100000 steps' ETA
+    assert re.search(r"budget left=0:00:0[0-5]", capsys.readouterr().out)
     assert 0 < facts["steps"] < 100000
     assert facts["schedule"]["bound"] == "time" and facts["schedule"]["progress"] == 1.0
     assert facts["schedule"]["lr_end"] == pytest.approx(1e-5)

@@ -7,6 +7,7 @@ import json
 import logging
 import signal
 import time
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
@@ -141,11 +142,30 @@ class StopOnSignal(Callback):
             trainer.save_checkpoint(self.ckpt)
             trainer.should_stop = True
 
+    def seconds_left(self) -> float | None:
+        """Seconds of this fit's time budget left (``None``: no budget)."""
+        if self.budget_s is None:
+            return None
+        return max(0.0, self.budget_s - (time.monotonic() - self._start))
+
 
 class StepProgressBar(TQDMProgressBar):
     """Lightning's bar, counting the run's optimiser steps out of ``max_steps``: one total,
     rate and ETA for the whole run, a resumed one too. (Lightning's counts an epoch's
-    batches; a run resumed mid-epoch gets no total, then a second epoch for the rest.)"""
+    batches; a run resumed mid-epoch gets no total, then a second epoch for the rest.)
+    Under a time budget it also shows the budget's time left (``budget left``): the run
+    ends then if its steps take longer, so the steps' ETA would overstate the run."""
+
+    def __init__(self, stop: StopOnSignal | None = None) -> None:
+        super().__init__()
+        self.stop = stop
+
+    def get_metrics(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict[str, Any]:
+        items = super().get_metrics(trainer, pl_module)
+        left = self.stop.seconds_left() if self.stop is not None else None
+        if left is not None:
+            items["budget left"] = str(timedelta(seconds=round(left)))
+        return items
 
     def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         super().on_train_start(trainer, pl_module)
@@ -232,7 +252,7 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
     stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt", budget_seconds(cfg))
     callbacks = [ckpt, stop, LearningRateMonitor(logging_interval="step")]  # lr-Adam column
     if options.get("enable_progress_bar", True):
-        callbacks.append(StepProgressBar())
+        callbacks.append(StepProgressBar(stop))
     trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=callbacks,
                         **options)
     return trainer, ckpt
