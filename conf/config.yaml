@@ -17,7 +17,7 @@ defaults:
   - metrics: default
   - exporters: default  # exporter configs; infer.exporters picks which run
   - baseline: null  # task=eval: baseline=mean | optim instead of a checkpoint
-  - refiner: none  # test-time refinement of the estimate: none | maps | network
+  - refiner: none  # test-time refinement of the estimate: none | maps | network | chain | scales
   - scale: cpu
 
 # Values live in one place (nfp/app/config.py says which): the sections below that are

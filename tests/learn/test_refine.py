@@ -131,7 +131,7 @@ def test_decoder_only_adapts_no_encoder_weight() -> None:
     assert len(chosen) < len(list(net.parameters()))
 
 
-@pytest.mark.parametrize("name", ["maps", "network"])
+@pytest.mark.parametrize("name", ["maps", "network", "scales"])
 def test_time_budget_is_honoured(model, name: str) -> None:
     m = material(64)
     near, far = captures(m)
@@ -139,12 +139,56 @@ def test_time_budget_is_honoured(model, name: str) -> None:
     est = estimate(model, near, far, FACTS.h_near, FACTS.h_far)
     unit = time.perf_counter() - t  # this machine's speed now: a loaded one is slower
     iters = [100_000] if name == "maps" else 100_000
+    size = {"size": 64} if name == "scales" else {}
     t = time.perf_counter()
-    out = build({"name": name, "iterations": iters, "time_s": 1.0})(model, near, far, FACTS, est)
+    out = build({"name": name, "iterations": iters, "time_s": 1.0, **size})(
+        model, near, far, FACTS, est)
     assert out.report["stopped"] == "time" and out.report["iterations"] > 0
     # after the budget: at most the iteration under way (a forward and a backward pass of
     # the network, or less) and the final estimate
     assert time.perf_counter() - t < 1.0 + 1.0 + 8 * unit
+
+
+def test_scales_refiner_undoes_a_global_error_of_d_r_s(model) -> None:
+    """A start whose d, r, s are the truth's shifted as a whole (the refiner's own family,
+    so the answer is known: the opposite shifts): the 7 numbers are found from float
+    captures, and the normals are the start's."""
+    import sys
+
+    # the plugin's module as discovery loaded it (importing plugins/ again would register twice)
+    apply_shift = sys.modules[type(build({"name": "scales"})).__module__].apply_shift
+    m = material(size=32)
+    near, far = capture_pair(m, FACTS.h_near, FACTS.h_far)
+    facts = CaptureFacts(FACTS.h_near, FACTS.h_far, bits=0)
+    wrong = torch.tensor([-0.4, -0.3, -0.5, 0.3, 0.4, 0.4, 0.4]).view(1, 7, 1, 1)
+    bad = apply_shift(m, wrong)
+    out = build({"name": "scales", "iterations": 150, "lr": 0.04, "size": 32, "shift_prior": 0,
+                 "positions": "fixed", "time_s": 600})(model, near, far, facts,
+                                                       start(bad, near, far))
+    found = out.report["shifts"]
+    got = torch.tensor([*found["diffuse"], found["roughness"], *found["specular"]])
+    assert (got + wrong.flatten()).abs().max() < 0.05, got
+    assert max_change(out.svbrdf, m) < 0.1 * max_change(bad, m)
+    assert out.svbrdf.n is bad.n and out.report["data_after"] < 0.1 * out.report["data_before"]
+    # maps: [diffuse] fits d's 3 shifts only (here the only wrong ones) and keeps r and s
+    dark = apply_shift(m, wrong * torch.tensor([1.0, 1, 1, 0, 0, 0, 0]).view(1, 7, 1, 1))
+    only_d = build({"name": "scales", "iterations": 150, "lr": 0.04, "size": 32,
+                    "shift_prior": 0, "maps": ["diffuse"], "positions": "fixed",
+                    "time_s": 600})(model, near, far, facts, start(dark, near, far))
+    shifts = only_d.report["shifts"]
+    assert shifts["roughness"] == 0 and shifts["specular"] == [0, 0, 0]
+    assert (torch.tensor(shifts["diffuse"]) + wrong.flatten()[:3]).abs().max() < 0.05
+    for kept in ("r", "s"):
+        torch.testing.assert_close(getattr(only_d.svbrdf, kept), getattr(dark, kept), atol=2e-4,
+                                   rtol=0)
+
+
+def test_scales_refiner_keeps_the_true_maps(model) -> None:
+    m = material()
+    near, far = captures(m)
+    out = build({"name": "scales", "iterations": 20, "size": 32, "time_s": 600})(
+        model, near, far, FACTS, start(m, near, far))
+    assert max_change(out.svbrdf, m) < 1e-3 and out.report["data_after"] == 0
 
 
 def test_large_images_refine_at_max_size(model) -> None:
@@ -182,6 +226,10 @@ def test_chain_runs_its_steps_in_order(model) -> None:
     ({"name": "network", "layers": "encoder"}, "refiner.layers"),
     ({"name": "network", "iterations": 2.5}, "refiner.iterations"),
     ({"name": "chain", "steps": []}, "refiner.steps"),
+    ({"name": "scales", "iterations": -1}, "refiner.iterations"),
+    ({"name": "scales", "shift_prior": -0.1}, "refiner.shift_prior"),
+    ({"name": "scales", "lr": 0}, "refiner.lr"),
+    ({"name": "scales", "maps": ["normal"]}, "refiner.maps"),
     ({"name": "chain", "steps": [{"name": "maps", "lr": 0}]}, "refiner.lr"),
 ])
 def test_bad_parameters_are_config_errors(params: dict, words: str) -> None:

@@ -1,0 +1,131 @@
+"""``refiner=scales``: fit one global correction per map channel to the photos.
+
+The estimate's diffuse, roughness and specular maps each get one shift per channel in the
+unconstrained space (:func:`nfp.learn.refinement.to_params`: logits, so a shift is about a
+gain on dark values and keeps every value in (0, 1)): 7 numbers in all, normals untouched.
+They are fitted by Adam to the capture-model data term at ``size`` px, with an optional
+prior ``shift_prior`` x the squared shifts, and then applied to the full-resolution maps.
+
+Why so few: the per-pixel fit (``refiner=maps``) needs a strong prior to the estimate, as
+two co-located photos leave the maps' split ambiguous pixel by pixel; that prior also
+keeps it from correcting a global error, such as a diffuse map too dark overall (on the
+held-out files one material's D error is mostly that). Seven numbers are fixed by
+thousands of pixels under a weak prior, and do not change the maps' detail. With no prior
+the global d/s split can still go wrong (validation: a metal whose highlight is clipped
+got D 0.015 -> 0.175), hence ``shift_prior`` (benchmarks/RESULTS.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from nfp.errors import ConfigError
+from nfp.learn.inference import Estimate
+from nfp.learn.model import MaterialModel
+from nfp.learn.refinement import (
+    CaptureFacts,
+    Clock,
+    Refinement,
+    Refiner,
+    data_term,
+    from_params,
+    level_targets,
+    measured_data,
+    to_params,
+)
+from nfp.physics.svbrdf import SVBRDF
+from nfp.registry import register
+
+# channels of to_params' (B, 9, H, W) that can get a shift: d (3), r (1), s (3); not the slopes
+SHIFTED = slice(2, 9)
+CHANNELS = {"diffuse": slice(0, 3), "roughness": slice(3, 4), "specular": slice(4, 7)}  # of SHIFTED
+
+
+@register("refiner", "scales")
+class ScalesRefiner(Refiner):
+    """Args: ``iterations`` and ``lr`` of Adam on the shifts; ``size``: the resolution
+    of the fit (the photos area-downsampled to it); ``shift_prior``: weight of the squared
+    shifts; ``maps``: the maps that get shifts (of diffuse, roughness, specular; the others
+    keep theirs at 0); the rest: :class:`Refiner` (its per-map ``prior`` is not used: the
+    maps' detail stays the estimate's)."""
+
+    name = "scales"
+
+    def __init__(self, iterations: int = 100, lr: float = 0.05, size: int = 128,
+                 shift_prior: float = 0.03, time_s: float = 30.0, target: str = "raw",
+                 saturation: float = 0.95, positions: str = "free",
+                 position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
+                 position_prior: float = 0.0,
+                 maps: Sequence[str] = ("diffuse", "roughness", "specular")) -> None:
+        super().__init__(time_s, None, target, saturation, max(8, int(size)), positions,
+                         position_sigma, position_prior)
+        unknown = sorted(set(maps) - set(CHANNELS))
+        if unknown or not maps:
+            raise ConfigError(f"refiner.maps must list some of {', '.join(CHANNELS)}, got "
+                              f"{list(maps)!r}")
+        self.free = torch.zeros(1, SHIFTED.stop - SHIFTED.start, 1, 1)  # 1: fitted
+        for name in maps:
+            self.free[:, CHANNELS[name]] = 1
+        if not isinstance(iterations, int) or iterations < 0:
+            raise ConfigError(f"refiner.iterations must be an integer >= 0, got {iterations!r}")
+        if not lr > 0:
+            raise ConfigError(f"refiner.lr must be > 0, got {lr}")
+        if not float(shift_prior) >= 0:
+            raise ConfigError(f"refiner.shift_prior must be >= 0, got {shift_prior}")
+        self.iterations, self.lr, self.shift_prior = iterations, float(lr), float(shift_prior)
+
+    def __call__(self, model: MaterialModel, near: Tensor, far: Tensor, facts: CaptureFacts,
+                 est: Estimate) -> Refinement:
+        clock = Clock(self.time_s)
+        m0 = est.svbrdf
+        full = self.targets(model, near, far, facts, est)
+        height = m0.resolution[0]
+        size = min(height, self.max_size)
+        with torch.no_grad():
+            u0 = to_params(m0 if size == height else m0.resize(size))
+        tgt = level_targets(full, m0, size)
+        shift = torch.zeros(1, SHIFTED.stop - SHIFTED.start, 1, 1, dtype=u0.dtype,
+                            device=u0.device, requires_grad=True)
+        moved = self.offsets(facts)
+        opt = torch.optim.Adam([{"params": [shift]}, *self.position_groups(moved)], lr=self.lr)
+        done, stopped = 0, "iterations"
+        for _ in tqdm(range(self.iterations), desc="refine scales", unit="it", leave=False,
+                      disable=None):
+            if clock.over():
+                stopped = "time"
+                break
+            loss = (data_term(shifted(u0, shift * self.free.to(shift)), tgt, moved)
+                    + self.shift_prior * shift.pow(2).sum() + self.position_term(moved))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            done += 1
+        shift = shift.detach() * self.free.to(shift)
+        refined = apply_shift(m0, shift)
+        level = self.report_size(height)
+        report_tgt = tgt if tgt.size == level else level_targets(full, m0, level)
+        d, r, s = shift[0, :3, 0, 0], shift[0, 3, 0, 0], shift[0, 4:, 0, 0]
+        return self.finished(refined, {
+            "refiner": self.name, "data_before": measured_data(m0, report_tgt, facts.moved),
+            "data_after": measured_data(refined, report_tgt, moved), "data_px": report_tgt.size,
+            "iterations": done, "stopped": stopped, "time_s": clock.elapsed,
+            "shifts": {"diffuse": [round(float(v), 4) for v in d],
+                       "roughness": round(float(r), 4),
+                       "specular": [round(float(v), 4) for v in s]}}, moved)
+
+
+def shifted(u: Tensor, shift: Tensor) -> SVBRDF:
+    """Maps of the unconstrained ``u`` ``(B, 9, H, W)`` with ``shift`` ``(1, 7, 1, 1)`` added
+    to its d, r, s channels."""
+    return from_params(torch.cat([u[:, :SHIFTED.start], u[:, SHIFTED] + shift], dim=1))
+
+
+@torch.no_grad()
+def apply_shift(m: SVBRDF, shift: Tensor) -> SVBRDF:
+    """``m`` with the fitted shifts; the normals are ``m``'s own (not re-normalised)."""
+    out = shifted(to_params(m), shift)
+    return SVBRDF(m.n, out.d, out.r, out.s)
