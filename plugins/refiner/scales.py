@@ -1,15 +1,18 @@
 """``refiner=scales``: fit one global correction per map channel to the photos.
 
-The estimate's diffuse, roughness and specular maps each get one shift per channel in the
-unconstrained space (:func:`nfp.learn.refinement.to_params`: logits, so a shift is about a
-gain on dark values and keeps every value in (0, 1)): 7 numbers in all, normals untouched.
-They are fitted by Adam to the capture-model data term at ``size`` px, with an optional
-prior ``shift_prior`` x the squared shifts, and then applied to the full-resolution maps.
+The estimate's diffuse and specular maps (and, with ``maps``, its roughness) each get one
+shift per channel in the unconstrained space (:func:`nfp.learn.refinement.to_params`:
+logits, so a shift is about a gain on dark values and keeps every value in (0, 1)): 6 or 7
+numbers, normals untouched. They are fitted by Adam to the capture-model data term at
+``size`` px under the prior ``shift_prior`` x the squared shifts, and then applied to the
+full-resolution maps. Roughness is not shifted by default: with a hand-held shot's height
+fitted too (``positions: free``), a global roughness trades with it (validation: R 5 %
+worse); with the shots at their nominal positions it gains (benchmarks/RESULTS.md).
 
 Why so few: the per-pixel fit (``refiner=maps``) needs a strong prior to the estimate, as
 two co-located photos leave the maps' split ambiguous pixel by pixel; that prior also
 keeps it from correcting a global error, such as a diffuse map too dark overall (on the
-held-out files one material's D error is mostly that). Seven numbers are fixed by
+held-out files one material's D error is mostly that). Six or seven numbers are fixed by
 thousands of pixels under a weak prior, and do not change the maps' detail. With no prior
 the global d/s split can still go wrong (validation: a metal whose highlight is clipped
 got D 0.015 -> 0.175), hence ``shift_prior`` (benchmarks/RESULTS.md).
@@ -60,7 +63,7 @@ class ScalesRefiner(Refiner):
                  saturation: float = 0.95, positions: str = "free",
                  position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
                  position_prior: float = 0.0,
-                 maps: Sequence[str] = ("diffuse", "roughness", "specular")) -> None:
+                 maps: Sequence[str] = ("diffuse", "specular")) -> None:
         super().__init__(time_s, None, target, saturation, max(8, int(size)), positions,
                          position_sigma, position_prior)
         unknown = sorted(set(maps) - set(CHANNELS))

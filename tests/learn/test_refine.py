@@ -163,8 +163,8 @@ def test_scales_refiner_undoes_a_global_error_of_d_r_s(model) -> None:
     wrong = torch.tensor([-0.4, -0.3, -0.5, 0.3, 0.4, 0.4, 0.4]).view(1, 7, 1, 1)
     bad = apply_shift(m, wrong)
     out = build({"name": "scales", "iterations": 150, "lr": 0.04, "size": 32, "shift_prior": 0,
-                 "positions": "fixed", "time_s": 600})(model, near, far, facts,
-                                                       start(bad, near, far))
+                 "maps": ["diffuse", "roughness", "specular"], "positions": "fixed",
+                 "time_s": 600})(model, near, far, facts, start(bad, near, far))
     found = out.report["shifts"]
     got = torch.tensor([*found["diffuse"], found["roughness"], *found["specular"]])
     assert (got + wrong.flatten()).abs().max() < 0.05, got
