@@ -30,7 +30,7 @@ optim:  # the optim baseline's time per material vs model=small's estimate
   warmup: 0  # no untimed run
 refine:  # seconds per material of each refiner after the shipped model's estimate
   resolution: 256  # px per side
-  refiners: [maps, network]  # conf/refiner/NAME.yaml, as configured there
+  refiners: [maps, network, scales]  # conf/refiner/NAME.yaml, as configured there
   repeats: 1  # one run: each takes up to its time_s
   warmup: 0  # no untimed run
 registration:  # seconds per registration on synthetic phone pairs
