@@ -35,17 +35,15 @@ from nfp.learn.refinement import (
     Refinement,
     Refiner,
     data_term,
-    from_params,
     level_targets,
+    logit,
     measured_data,
-    to_params,
 )
 from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
 
-# channels of to_params' (B, 9, H, W) that can get a shift: d (3), r (1), s (3); not the slopes
-SHIFTED = slice(2, 9)
-CHANNELS = {"diffuse": slice(0, 3), "roughness": slice(3, 4), "specular": slice(4, 7)}  # of SHIFTED
+# the 7 shifts: d (3), r (1), s (3), added to the maps' logits
+CHANNELS = {"diffuse": slice(0, 3), "roughness": slice(3, 4), "specular": slice(4, 7)}
 
 
 @register("refiner", "scales")
@@ -70,7 +68,7 @@ class ScalesRefiner(Refiner):
         if unknown or not maps:
             raise ConfigError(f"refiner.maps must list some of {', '.join(CHANNELS)}, got "
                               f"{list(maps)!r}")
-        self.free = torch.zeros(1, SHIFTED.stop - SHIFTED.start, 1, 1)  # 1: fitted
+        self.free = torch.zeros(1, 7, 1, 1)  # 1: fitted
         for name in maps:
             self.free[:, CHANNELS[name]] = 1
         if not isinstance(iterations, int) or iterations < 0:
@@ -89,10 +87,11 @@ class ScalesRefiner(Refiner):
         height = m0.resolution[0]
         size = min(height, self.max_size)
         with torch.no_grad():
-            u0 = to_params(m0 if size == height else m0.resize(size))
+            small = m0 if size == height else m0.resize(size)
+            logits = map_logits(small)
         tgt = level_targets(full, m0, size)
-        shift = torch.zeros(1, SHIFTED.stop - SHIFTED.start, 1, 1, dtype=u0.dtype,
-                            device=u0.device, requires_grad=True)
+        shift = torch.zeros(1, 7, 1, 1, dtype=small.d.dtype, device=small.d.device,
+                            requires_grad=True)
         moved = self.offsets(facts)
         opt = torch.optim.Adam([{"params": [shift]}, *self.position_groups(moved)], lr=self.lr)
         done, stopped = 0, "iterations"
@@ -101,14 +100,15 @@ class ScalesRefiner(Refiner):
             if clock.over():
                 stopped = "time"
                 break
-            loss = (data_term(shifted(u0, shift * self.free.to(shift)), tgt, moved)
+            loss = (data_term(apply_shift(small, shift * self.free.to(shift), logits), tgt, moved)
                     + self.shift_prior * shift.pow(2).sum() + self.position_term(moved))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             done += 1
         shift = shift.detach() * self.free.to(shift)
-        refined = apply_shift(m0, shift)
+        with torch.no_grad():
+            refined = apply_shift(m0, shift)
         level = self.report_size(height)
         report_tgt = tgt if tgt.size == level else level_targets(full, m0, level)
         d, r, s = shift[0, :3, 0, 0], shift[0, 3, 0, 0], shift[0, 4:, 0, 0]
@@ -121,14 +121,17 @@ class ScalesRefiner(Refiner):
                        "specular": [round(float(v), 4) for v in s]}}, moved)
 
 
-def shifted(u: Tensor, shift: Tensor) -> SVBRDF:
-    """Maps of the unconstrained ``u`` ``(B, 9, H, W)`` with ``shift`` ``(1, 7, 1, 1)`` added
-    to its d, r, s channels."""
-    return from_params(torch.cat([u[:, :SHIFTED.start], u[:, SHIFTED] + shift], dim=1))
+def map_logits(m: SVBRDF) -> tuple[Tensor, Tensor, Tensor]:
+    """The logits of ``m``'s d, r, s, as :func:`nfp.learn.refinement.to_params` takes them."""
+    return logit(m.d), logit(m.r), logit(m.s)
 
 
-@torch.no_grad()
-def apply_shift(m: SVBRDF, shift: Tensor) -> SVBRDF:
-    """``m`` with the fitted shifts; the normals are ``m``'s own (not re-normalised)."""
-    out = shifted(to_params(m), shift)
-    return SVBRDF(m.n, out.d, out.r, out.s)
+def apply_shift(m: SVBRDF, shift: Tensor,
+                logits: tuple[Tensor, Tensor, Tensor] | None = None) -> SVBRDF:
+    """``m`` with ``shift`` ``(1, 7, 1, 1)`` added to the logits of d (3), r (1), s (3)
+    (``logits``: those of ``m``, precomputed); the normals are ``m``'s. Map by map, so a
+    large image needs no 9-channel copy of itself."""
+    ld, lr, ls = map_logits(m) if logits is None else logits
+    return SVBRDF(m.n, torch.sigmoid(ld + shift[:, CHANNELS["diffuse"]]),
+                  torch.sigmoid(lr + shift[:, CHANNELS["roughness"]]),
+                  torch.sigmoid(ls + shift[:, CHANNELS["specular"]]))
