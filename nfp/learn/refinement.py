@@ -397,6 +397,20 @@ def positive_ints(name: str, values: Sequence[int] | int) -> list[int]:
     return items
 
 
+def non_negative_int(name: str, value: Any) -> int:
+    """A count >= 0 from a config value (``refiner.NAME``), or a one-line ConfigError."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise ConfigError(f"refiner.{name} must be an integer >= 0, got {value!r}")
+    return value
+
+
+def positive_float(name: str, value: Any) -> float:
+    """A number > 0 from a config value (``refiner.NAME``), or a one-line ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ConfigError(f"refiner.{name} must be > 0, got {value!r}")
+    return float(value)
+
+
 def build(node: Mapping[str, Any] | DictConfig | None) -> Refiner:
     """The refiner a config node (``cfg.refiner``) selects."""
     from omegaconf import DictConfig, OmegaConf

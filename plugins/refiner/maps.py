@@ -18,7 +18,6 @@ import torch.nn.functional as F
 from torch import Tensor
 from tqdm import tqdm
 
-from nfp.errors import ConfigError
 from nfp.learn.inference import Estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import (
@@ -30,6 +29,7 @@ from nfp.learn.refinement import (
     from_params,
     level_targets,
     measured_data,
+    positive_float,
     positive_ints,
     prior_term,
     pyramid,
@@ -56,9 +56,7 @@ class MapsRefiner(Refiner):
         super().__init__(time_s, prior, target, saturation, max_size, positions,
                          position_sigma, position_prior)
         self.iterations = positive_ints("iterations", iterations)
-        if not lr > 0:
-            raise ConfigError(f"refiner.lr must be > 0, got {lr}")
-        self.lr = float(lr)
+        self.lr = positive_float("lr", lr)
 
     def __call__(self, model: MaterialModel, near: Tensor, far: Tensor, facts: CaptureFacts,
                  est: Estimate) -> Refinement:

@@ -30,6 +30,8 @@ from nfp.learn.refinement import (
     data_term,
     level_targets,
     measured_data,
+    non_negative_int,
+    positive_float,
     prior_term,
 )
 from nfp.physics.svbrdf import SVBRDF
@@ -65,12 +67,9 @@ class NetworkRefiner(Refiner):
                  position_prior: float = 0.0) -> None:
         super().__init__(time_s, prior, target, saturation, max_size, positions,
                          position_sigma, position_prior)
-        if not isinstance(iterations, int) or iterations < 0:
-            raise ConfigError(f"refiner.iterations must be an integer >= 0, got {iterations!r}")
-        if not lr > 0:
-            raise ConfigError(f"refiner.lr must be > 0, got {lr}")
         check_choice("refiner.layers", layers, LAYERS)
-        self.iterations, self.lr, self.layers = iterations, float(lr), layers
+        self.iterations = non_negative_int("iterations", iterations)
+        self.lr, self.layers = positive_float("lr", lr), layers
         self.tile, self.overlap, self.seed = int(tile), int(overlap), int(seed)
 
     def __call__(self, model: MaterialModel, near: Tensor, far: Tensor, facts: CaptureFacts,

@@ -38,6 +38,8 @@ from nfp.learn.refinement import (
     level_targets,
     logit,
     measured_data,
+    non_negative_int,
+    positive_float,
 )
 from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
@@ -62,8 +64,10 @@ class ScalesRefiner(Refiner):
                  position_sigma: Sequence[float] = (0.2, 0.2, 1.0),
                  position_prior: float = 0.0,
                  maps: Sequence[str] = ("diffuse", "specular")) -> None:
-        super().__init__(time_s, None, target, saturation, max(8, int(size)), positions,
-                         position_sigma, position_prior)
+        if not isinstance(size, int) or size < 8:
+            raise ConfigError(f"refiner.size must be an integer >= 8 px, got {size!r}")
+        super().__init__(time_s, None, target, saturation, size, positions, position_sigma,
+                         position_prior)
         unknown = sorted(set(maps) - set(CHANNELS))
         if unknown or not maps:
             raise ConfigError(f"refiner.maps must list some of {', '.join(CHANNELS)}, got "
@@ -71,13 +75,10 @@ class ScalesRefiner(Refiner):
         self.free = torch.zeros(1, 7, 1, 1)  # 1: fitted
         for name in maps:
             self.free[:, CHANNELS[name]] = 1
-        if not isinstance(iterations, int) or iterations < 0:
-            raise ConfigError(f"refiner.iterations must be an integer >= 0, got {iterations!r}")
-        if not lr > 0:
-            raise ConfigError(f"refiner.lr must be > 0, got {lr}")
         if not float(shift_prior) >= 0:
             raise ConfigError(f"refiner.shift_prior must be >= 0, got {shift_prior}")
-        self.iterations, self.lr, self.shift_prior = iterations, float(lr), float(shift_prior)
+        self.iterations = non_negative_int("iterations", iterations)
+        self.lr, self.shift_prior = positive_float("lr", lr), float(shift_prior)
 
     def __call__(self, model: MaterialModel, near: Tensor, far: Tensor, facts: CaptureFacts,
                  est: Estimate) -> Refinement:

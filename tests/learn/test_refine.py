@@ -230,6 +230,7 @@ def test_chain_runs_its_steps_in_order(model) -> None:
     ({"name": "scales", "shift_prior": -0.1}, "refiner.shift_prior"),
     ({"name": "scales", "lr": 0}, "refiner.lr"),
     ({"name": "scales", "maps": ["normal"]}, "refiner.maps"),
+    ({"name": "scales", "size": 4}, "refiner.size"),
     ({"name": "chain", "steps": [{"name": "maps", "lr": 0}]}, "refiner.lr"),
 ])
 def test_bad_parameters_are_config_errors(params: dict, words: str) -> None:
