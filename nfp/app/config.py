@@ -123,6 +123,9 @@ class TrainConfig:
     render_views: int = 3  # joint stage: random light/view configurations per sample
     denoise_weight: float = 0.0  # joint stage: weight of the denoiser's L1 to clean captures
     normal_weight: float = 0.0  # predictor/joint stages: weight of the normals' angular loss
+    # predictor/joint stages: per-map weights of the maps' L1 (train.map_weights.specular=2)
+    map_weights: dict[str, float] = field(default_factory=lambda: dict.fromkeys(
+        ("normal", "diffuse", "roughness", "specular"), 1.0))
     stage1_render_weight: float = 0.0  # predictor stage: weight of the rendering loss
     ema: float = 0.0  # decay of the weights' moving average for validation and bundle (0: off)
     # stop after this many minutes (then bundle, like a finish); the lr cosine ends by then

@@ -29,6 +29,22 @@ from nfp.physics.svbrdf import SVBRDF
 
 STAGES = ("denoiser", "predictor", "joint")
 MAP_SLICES = {"N": slice(0, 3), "D": slice(3, 6), "R": slice(6, 7), "S": slice(7, 10)}
+MAP_NAMES = {"normal": "N", "diffuse": "D", "roughness": "R", "specular": "S"}
+
+
+def channel_weights(map_weights: dict[str, float] | None) -> Tensor:
+    """Per-channel weights ``(10,)`` of the maps' L1 from per-map weights (others: 1).
+
+    Raises:
+        ConfigError: on an unknown map name or a negative weight.
+    """
+    weights = torch.ones(10)
+    for name, value in (map_weights or {}).items():
+        check_choice("train.map_weights key", name, MAP_NAMES)
+        if not value >= 0:
+            raise ConfigError(f"train.map_weights.{name} must be >= 0, got {value}")
+        weights[MAP_SLICES[MAP_NAMES[name]]] = float(value)
+    return weights
 
 
 def map_rmse(pred: Tensor, target: Tensor) -> dict[str, Tensor]:
@@ -196,6 +212,7 @@ class NfpModule(L.LightningModule):
         denoise_weight: joint stage: weight of the denoiser's L1 to the clean captures,
             which keeps its output an image (0: the maps' losses alone steer it).
         normal_weight: predictor and joint stages: weight of :func:`normal_angle_loss`.
+        map_weights: per-map weights of the maps' L1 (``{"specular": 2.0}``; others 1).
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
             uses it in the joint stage only).
         ema: decay of an exponential moving average of the trained weights (0: none);
@@ -206,6 +223,7 @@ class NfpModule(L.LightningModule):
     def __init__(self, model: MaterialModel, stage: str, lr: float, lr_min: float,
                  max_steps: int, render_weight: float = 1.0, render_views: int = 3,
                  denoise_weight: float = 0.0, normal_weight: float = 0.0,
+                 map_weights: dict[str, float] | None = None,
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
                  grid_dir: str | None = None, seed: int = 0,
                  budget_s: float | None = None) -> None:
@@ -215,6 +233,8 @@ class NfpModule(L.LightningModule):
             raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
         self.save_hyperparameters(ignore=["model"])
         self.model = model
+        self.register_buffer("_channel_weights", channel_weights(map_weights).view(1, 10, 1, 1),
+                             persistent=False)
         self._render_gen = torch.Generator().manual_seed(seed)
         # Freeze what the stage does not train (DDP requires every trainable parameter
         # to receive a gradient).
@@ -305,7 +325,7 @@ class NfpModule(L.LightningModule):
             out = self.model(batch["near"], batch["far"], denoise=False, crop=batch.get("crop"))
         else:
             out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
-        loss = F.l1_loss(out.svbrdf, batch["maps"])
+        loss = ((out.svbrdf - batch["maps"]).abs() * self._channel_weights).mean()
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
         if self.hparams.normal_weight > 0:
             nl = normal_angle_loss(out.svbrdf, batch["maps"])

@@ -337,6 +337,35 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
     torch.testing.assert_close(losses[2.5] - losses[0.0], want)
 
 
+def test_map_weights_scale_each_maps_l1():
+    """A specular weight of 3 adds 2x the specular channels' share of the L1; unit
+    weights are the plain L1; unknown maps and negative weights are refused."""
+    from torch.nn import functional as F
+    from torch.utils.data import default_collate
+
+    from nfp.learn.data import dataset
+    from nfp.learn.training import NfpModule, channel_weights
+
+    cfg = compose_config(["stage=predictor", *TINY])
+    batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
+    model = build_model(cfg)
+    losses = {}
+    for weights in ({}, {"specular": 3.0}):
+        module = NfpModule(model, "predictor", lr=1e-4, lr_min=1e-5, max_steps=1,
+                           map_weights=weights)
+        with torch.no_grad():
+            losses[bool(weights)], extras = module._forward(batch)
+    err = (extras["svbrdf"] - batch["maps"]).abs()
+    torch.testing.assert_close(losses[False], F.l1_loss(extras["svbrdf"], batch["maps"]))
+    spec_share = err[:, 7:10].sum() / err.numel()
+    assert float(spec_share) > 0
+    torch.testing.assert_close(losses[True] - losses[False], 2 * spec_share)
+    with pytest.raises(ConfigError, match=r"train\.map_weights key"):
+        channel_weights({"albedo": 2.0})
+    with pytest.raises(ConfigError, match="specular must be >= 0"):
+        channel_weights({"specular": -1.0})
+
+
 def test_normal_angle_loss_is_one_minus_the_cosine():
     from nfp.learn.training import normal_angle_loss
 

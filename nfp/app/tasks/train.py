@@ -300,6 +300,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         render_views=int(cfg.train.render_views),
         denoise_weight=float(cfg.train.denoise_weight),
         normal_weight=float(cfg.train.get("normal_weight") or 0),
+        map_weights=dict(cfg.train.get("map_weights") or {}),
         stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
         ema=float(cfg.train.get("ema") or 0), grid_dir=str(out_dir / "val"), seed=int(cfg.seed),
         budget_s=budget_seconds(cfg),
