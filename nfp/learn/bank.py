@@ -90,6 +90,7 @@ class MaterialBank:
     def _build(self, workers: int) -> None:
         log.info("building material bank %s (%d materials at %d px, once)", self.path,
                  self.count, self.size)
+        self._name_earlier_banks()
         chunks = [(s, min(s + CHUNK, self.count)) for s in range(0, self.count, CHUNK)]
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(self.path) as tmp:
@@ -111,6 +112,17 @@ class MaterialBank:
             bar.close()
             out.flush()
             del out
+
+    def _name_earlier_banks(self) -> None:
+        """Warn of the folder's other banks: each is gigabytes, and a change of the
+        generator's code leaves the earlier ones unused (the cache never deletes a file
+        another run may be reading)."""
+        others = sorted(p for p in self.path.parent.glob("*.npy") if p != self.path)
+        if others:
+            gib = sum(p.stat().st_size for p in others) / 2**30
+            log.warning("%d other material bank(s) in %s hold %.1f GiB (%s): delete those no "
+                        "run uses", len(others), self.path.parent, gib,
+                        ", ".join(p.name for p in others))
 
     def __len__(self) -> int:
         return self.count

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import torch
 
 from nfp import registry
@@ -27,6 +29,15 @@ def test_bank_holds_the_sources_materials_and_is_reused(tmp_path):
     other = MaterialBank({**SPEC, "seed": 4}, 32, 3, workers=0, folder=tmp_path)
     assert other.path != bank.path and len(list(tmp_path.glob("*.npy"))) == 2
     assert not list(tmp_path.glob(".*tmp*"))  # no half-written files left
+
+
+def test_building_a_bank_names_the_earlier_ones(tmp_path, caplog):
+    with caplog.at_level(logging.WARNING, logger="nfp.learn.bank"):
+        MaterialBank(SPEC, 16, 2, workers=0, folder=tmp_path)
+        assert "other material bank" not in caplog.text  # the first bank: nothing to name
+        first = next(tmp_path.glob("*.npy")).name
+        MaterialBank({**SPEC, "seed": 5}, 16, 2, workers=0, folder=tmp_path)
+    assert f"1 other material bank(s) in {tmp_path}" in caplog.text and first in caplog.text
 
 
 def test_banked_training_samples_are_crops_of_the_bank(tmp_path, monkeypatch):
