@@ -242,8 +242,8 @@ def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captu
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default's denoiser changes "
-                   "clean captures (measured on the session-9 default, still failing on "
-                   "session 11's: worst of the 4: near 45 %, far 107 %; the far comes out "
+                   "clean captures (session-11 default, measured, worst of the 4: near "
+                   "45 %, far 106 %; the far comes out "
                    "brighter and green). Constraining it in the joint stage "
                    "(train.denoise_weight=1) cost roughness on validation (MODEL_CARD.md)")
 def test_the_default_denoiser_leaves_clean_captures_clean():
@@ -264,10 +264,9 @@ def test_the_default_denoiser_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a ring/disc "
-                   "under a saturated highlight (measured on the session-9 default, still "
-                   "failing on session 11's: diffuse 0.054 RMSE to its mean inside the disc "
-                   "of a d=0.3, r=0.3 material, 0.029 outside; specular 0.134 inside the "
-                   "disc of a metal)")
+                   "under a saturated highlight (session-11 default, measured: diffuse "
+                   "0.061 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
+                   "0.029 outside; specular 0.129 inside the disc of a metal)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
     from nfp.learn.data import quantize
