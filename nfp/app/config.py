@@ -124,6 +124,7 @@ class TrainConfig:
     denoise_weight: float = 0.0  # joint stage: weight of the denoiser's L1 to clean captures
     normal_weight: float = 0.0  # predictor/joint stages: weight of the normals' angular loss
     # predictor/joint stages: per-map weights of the maps' L1 (train.map_weights.specular=2)
+    # (the names of nfp.physics.svbrdf.MAP_NAMES, spelled out: the schema imports no torch)
     map_weights: dict[str, float] = field(default_factory=lambda: dict.fromkeys(
         ("normal", "diffuse", "roughness", "specular"), 1.0))
     stage1_render_weight: float = 0.0  # predictor stage: weight of the rendering loss

@@ -25,25 +25,25 @@ from nfp.io.viz import contact_sheet
 from nfp.learn.model import MaterialModel
 from nfp.physics.metrics import capture_rmse
 from nfp.physics.render import hemisphere_positions, render, to_ldr
-from nfp.physics.svbrdf import SVBRDF
+from nfp.physics.svbrdf import MAP_NAMES, NETWORK_CHANNELS, SVBRDF
 
 STAGES = ("denoiser", "predictor", "joint")
 MAP_SLICES = {"N": slice(0, 3), "D": slice(3, 6), "R": slice(6, 7), "S": slice(7, 10)}
-MAP_NAMES = {"normal": "N", "diffuse": "D", "roughness": "R", "specular": "S"}
+MAP_SLICE_OF = dict(zip(MAP_NAMES, MAP_SLICES.values(), strict=True))  # "specular" -> 7:10
 
 
 def channel_weights(map_weights: dict[str, float] | None) -> Tensor:
-    """Per-channel weights ``(10,)`` of the maps' L1 from per-map weights (others: 1).
+    """Per-channel weights ``(NETWORK_CHANNELS,)`` of the maps' L1 from per-map weights (others: 1).
 
     Raises:
         ConfigError: on an unknown map name or a negative weight.
     """
-    weights = torch.ones(10)
+    weights = torch.ones(NETWORK_CHANNELS)
     for name, value in (map_weights or {}).items():
         check_choice("train.map_weights key", name, MAP_NAMES)
         if not value >= 0:
             raise ConfigError(f"train.map_weights.{name} must be >= 0, got {value}")
-        weights[MAP_SLICES[MAP_NAMES[name]]] = float(value)
+        weights[MAP_SLICE_OF[name]] = float(value)
     return weights
 
 
@@ -233,7 +233,7 @@ class NfpModule(L.LightningModule):
             raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
         self.save_hyperparameters(ignore=["model"])
         self.model = model
-        self.register_buffer("_channel_weights", channel_weights(map_weights).view(1, 10, 1, 1),
+        self.register_buffer("_channel_weights", channel_weights(map_weights)[None, :, None, None],
                              persistent=False)
         self._render_gen = torch.Generator().manual_seed(seed)
         # Freeze what the stage does not train (DDP requires every trainable parameter

@@ -344,9 +344,11 @@ def test_map_weights_scale_each_maps_l1():
     from torch.utils.data import default_collate
 
     from nfp.learn.data import dataset
-    from nfp.learn.training import NfpModule, channel_weights
+    from nfp.learn.training import MAP_SLICES, NfpModule, channel_weights
+    from nfp.physics.svbrdf import MAP_NAMES
 
     cfg = compose_config(["stage=predictor", *TINY])
+    assert dict(cfg.train.map_weights) == dict.fromkeys(MAP_NAMES, 1.0)  # each map, weight 1
     batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
     model = build_model(cfg)
     losses = {}
@@ -357,7 +359,7 @@ def test_map_weights_scale_each_maps_l1():
             losses[bool(weights)], extras = module._forward(batch)
     err = (extras["svbrdf"] - batch["maps"]).abs()
     torch.testing.assert_close(losses[False], F.l1_loss(extras["svbrdf"], batch["maps"]))
-    spec_share = err[:, 7:10].sum() / err.numel()
+    spec_share = err[:, MAP_SLICES["S"]].sum() / err.numel()
     assert float(spec_share) > 0
     torch.testing.assert_close(losses[True] - losses[False], 2 * spec_share)
     with pytest.raises(ConfigError, match=r"train\.map_weights key"):
