@@ -301,8 +301,11 @@ class MaterialDataset(Dataset):
         sample = make_sample(m, self.spec, self.noise, gen, crop)
         # Clean captures among the "noisy" ones teach the denoiser to leave them clean
         # (drawn only when asked for, so earlier runs keep their random streams).
-        if self.clean_fraction > 0 and float(torch.rand(1, generator=gen)) < self.clean_fraction:
+        clean = (self.clean_fraction > 0
+                 and float(torch.rand(1, generator=gen)) < self.clean_fraction)
+        if clean:
             sample["noisy_near"], sample["noisy_far"] = sample["near"], sample["far"]
+        sample["clean"] = torch.tensor(float(clean))  # 1: the "noisy" captures are the clean ones
         sample["index"] = torch.tensor(index)
         return sample
 

@@ -101,9 +101,15 @@ def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
     return (1 - cos).mean()
 
 
-def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor]) -> Tensor:
-    """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones."""
-    return F.l1_loss(near, batch["near"]) + F.l1_loss(far, batch["far"])
+def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor],
+                 samples: Tensor | None = None) -> Tensor:
+    """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones, over the
+    samples where ``samples`` ``(B,)`` is 1 (all by default; 0 when there are none)."""
+    per = ((near - batch["near"]).abs().flatten(1).mean(1)
+           + (far - batch["far"]).abs().flatten(1).mean(1))
+    if samples is None:
+        return per.mean()
+    return (per * samples).sum() / samples.sum().clamp_min(1)
 
 
 class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
@@ -211,6 +217,11 @@ class NfpModule(L.LightningModule):
         render_weight, render_views: rendering-loss weight and views (joint stage).
         denoise_weight: joint stage: weight of the denoiser's L1 to the clean captures,
             which keeps its output an image (0: the maps' losses alone steer it).
+        clean_weight: joint stage: the same L1 on the samples whose inputs are clean
+            (``data.clean_fraction``) only: the denoiser learns to leave clean captures
+            clean and stays free on hand-held ones.
+        saturated_weight: predictor and joint stages: weight of the maps' L1 on the pixels
+            of the over-exposure mask M_R (1: as elsewhere), where the near highlight clipped.
         normal_weight: predictor and joint stages: weight of :func:`normal_angle_loss`.
         map_weights: per-map weights of the maps' L1 (``{"specular": 2.0}``; others 1).
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
@@ -222,7 +233,8 @@ class NfpModule(L.LightningModule):
 
     def __init__(self, model: MaterialModel, stage: str, lr: float, lr_min: float,
                  max_steps: int, render_weight: float = 1.0, render_views: int = 3,
-                 denoise_weight: float = 0.0, normal_weight: float = 0.0,
+                 denoise_weight: float = 0.0, clean_weight: float = 0.0,
+                 saturated_weight: float = 1.0, normal_weight: float = 0.0,
                  map_weights: dict[str, float] | None = None,
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
                  grid_dir: str | None = None, seed: int = 0,
@@ -231,6 +243,10 @@ class NfpModule(L.LightningModule):
         check_choice("stage", stage, STAGES)
         if not 0.0 <= ema < 1.0:
             raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
+        for name, value in (("denoise_weight", denoise_weight), ("clean_weight", clean_weight),
+                            ("saturated_weight", saturated_weight)):
+            if not value >= 0:
+                raise ConfigError(f"train.{name} must be >= 0, got {value}")
         self.save_hyperparameters(ignore=["model"])
         self.model = model
         self.register_buffer("_channel_weights", channel_weights(map_weights)[None, :, None, None],
@@ -325,7 +341,10 @@ class NfpModule(L.LightningModule):
             out = self.model(batch["near"], batch["far"], denoise=False, crop=batch.get("crop"))
         else:
             out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
-        loss = ((out.svbrdf - batch["maps"]).abs() * self._channel_weights).mean()
+        weights = self._channel_weights
+        if self.hparams.saturated_weight != 1:
+            weights = weights * (1 + (self.hparams.saturated_weight - 1) * out.relation.mask)
+        loss = ((out.svbrdf - batch["maps"]).abs() * weights).mean()
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
         if self.hparams.normal_weight > 0:
             nl = normal_angle_loss(out.svbrdf, batch["maps"])
@@ -342,12 +361,16 @@ class NfpModule(L.LightningModule):
             dl = denoise_loss(out.near, out.far, batch)
             extras["denoise_loss"] = dl
             loss = loss + self.hparams.denoise_weight * dl
+        if stage == "joint" and self.hparams.clean_weight > 0 and "clean" in batch:
+            cl = denoise_loss(out.near, out.far, batch, batch["clean"])
+            extras["clean_loss"] = cl
+            loss = loss + self.hparams.clean_weight * cl
         return loss, extras
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         loss, extras = self._forward(batch)
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["maps"]))
-        for key in ("render_loss", "denoise_loss", "normal_loss"):
+        for key in ("render_loss", "denoise_loss", "clean_loss", "normal_loss"):
             if key in extras:
                 self.log(f"train/{key}", extras[key], batch_size=len(batch["maps"]))
         return loss

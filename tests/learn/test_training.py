@@ -19,6 +19,7 @@ from nfp.app.loading import compose_config
 from nfp.errors import ConfigError, InputError
 from nfp.learn.model import build_model, load_bundle
 from nfp.learn.training import checkpoint_weights
+from nfp.physics.svbrdf import SVBRDF
 
 REPO = Path(__file__).resolve().parents[2]
 # Samples of 32 px (not the default 256 px) for 16-px crops: the materials are generated
@@ -335,6 +336,67 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
     want = 2.5 * l1
     assert float(want) > 0 and "denoise_loss" in extras[2.5] and "denoise_loss" not in extras[0.0]
     torch.testing.assert_close(losses[2.5] - losses[0.0], want)
+
+
+def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone():
+    """clean_weight adds the L1 of the denoised captures to their inputs, averaged over
+    the samples drawn clean (data.clean_fraction) and nothing for the hand-held ones."""
+    from torch.utils.data import default_collate
+
+    from nfp.learn.data import dataset
+    from nfp.learn.training import NfpModule
+
+    cfg = compose_config(["stage=joint", "data.clean_fraction=0.5", *TINY])
+    ds = dataset(cfg, "train", 16)
+    items = [ds[i] for i in range(12)]
+    flags = [float(it["clean"]) for it in items]
+    assert 0 < sum(flags) < len(flags)  # both kinds drawn
+    for it in items:  # a clean sample's inputs are its clean captures
+        assert torch.equal(it["noisy_far"], it["far"]) == bool(it["clean"])
+    batch = default_collate(items)
+    model = build_model(cfg)
+    losses, extras = {}, {}
+    for w in (0.0, 1.5):
+        module = NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, render_weight=0,
+                           clean_weight=w)
+        with torch.no_grad():
+            losses[w], extras[w] = module._forward(batch)
+    out = extras[1.5]
+    per = sum((out[k] - batch[k]).abs().flatten(1).mean(1) for k in ("near", "far"))
+    clean = batch["clean"].bool()
+    want = 1.5 * per[clean].mean()
+    assert float(per[clean].mean()) > 0 and "clean_loss" not in extras[0.0]
+    torch.testing.assert_close(losses[1.5] - losses[0.0], want)
+    with pytest.raises(ConfigError, match="clean_weight must be >= 0"):
+        NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, clean_weight=-1.0)
+
+
+def test_saturated_weight_scales_the_l1_under_the_over_exposure_mask():
+    """saturated_weight w adds (w - 1) x the L1 over the pixels of M_R (the clipped near
+    highlight of a glossy constant material), and nothing where no pixel is clipped."""
+    from nfp.learn.data import quantize
+    from nfp.learn.training import NfpModule
+    from nfp.physics.render import capture_pair
+
+    cfg = compose_config(["stage=predictor", *TINY])
+    model = build_model(cfg)
+    m = SVBRDF.constant(d=0.3, r=0.15, s=0.5, size=32)
+    near, far = (quantize(t, 2.2, 8) for t in capture_pair(m, 2.414, 10.0, 16.0))
+    batch = {"near": near, "far": far, "maps": m.to_network()}
+    losses, extras = {}, {}
+    for w in (1.0, 4.0):
+        module = NfpModule(model, "predictor", lr=1e-4, lr_min=1e-5, max_steps=1,
+                           saturated_weight=w)
+        with torch.no_grad():
+            losses[w], extras[w] = module._forward(batch)
+    mask = model.relation(near, far, 2.414, 10.0, 1.0).mask
+    assert 0 < float(mask.mean()) < 0.5  # a clipped disc at the centre
+    err = (extras[4.0]["svbrdf"] - batch["maps"]).abs()
+    torch.testing.assert_close(losses[4.0] - losses[1.0], 3 * (err * mask).mean())
+    dark = {k: v * 0.2 for k, v in batch.items() if k != "maps"} | {"maps": batch["maps"]}
+    with torch.no_grad():
+        torch.testing.assert_close(module._forward(dark)[0], NfpModule(
+            model, "predictor", lr=1e-4, lr_min=1e-5, max_steps=1)._forward(dark)[0])
 
 
 def test_map_weights_scale_each_maps_l1():

@@ -299,6 +299,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         max_steps=max_steps, render_weight=float(cfg.train.render_weight),
         render_views=int(cfg.train.render_views),
         denoise_weight=float(cfg.train.denoise_weight),
+        clean_weight=float(cfg.train.get("clean_weight") or 0),
+        saturated_weight=float(cfg.train.get("saturated_weight", 1.0)),
         normal_weight=float(cfg.train.get("normal_weight") or 0),
         map_weights=dict(cfg.train.get("map_weights") or {}),
         stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
