@@ -101,6 +101,16 @@ def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
     return (1 - cos).mean()
 
 
+SATURATED_MARGIN = 8  # px: the ring a network puts around a clipped disc lies this close
+
+
+def clipped_region(near: Tensor, level: float, margin: int = SATURATED_MARGIN) -> Tensor:
+    """1 on the pixels of a near capture ``(B, 3, H, W)`` whose RGB max reaches ``level``
+    and on those within ``margin`` px of one (the max over a square), ``(B, 1, H, W)``."""
+    clipped = (near.amax(1, keepdim=True) >= level).to(near.dtype)
+    return F.max_pool2d(clipped, 2 * margin + 1, stride=1, padding=margin)
+
+
 def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor],
                  samples: Tensor | None = None) -> Tensor:
     """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones, over the
@@ -220,8 +230,10 @@ class NfpModule(L.LightningModule):
         clean_weight: joint stage: the same L1 on the samples whose inputs are clean
             (``data.clean_fraction``) only: the denoiser learns to leave clean captures
             clean and stays free on hand-held ones.
-        saturated_weight: predictor and joint stages: weight of the maps' L1 on the pixels
-            of the over-exposure mask M_R (1: as elsewhere), where the near highlight clipped.
+        saturated_weight: predictor and joint stages: weight of the maps' L1 under the
+            input near capture's clipped highlight (:func:`clipped_region` at the relation's
+            ``clip_level``; 1: as elsewhere). Not M_R: that also flags the gained far image,
+            most of a glossy sample.
         normal_weight: predictor and joint stages: weight of :func:`normal_angle_loss`.
         map_weights: per-map weights of the maps' L1 (``{"specular": 2.0}``; others 1).
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
@@ -343,7 +355,9 @@ class NfpModule(L.LightningModule):
             out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
         weights = self._channel_weights
         if self.hparams.saturated_weight != 1:
-            weights = weights * (1 + (self.hparams.saturated_weight - 1) * out.relation.mask)
+            raw_near = batch["near" if stage == "predictor" else "noisy_near"]
+            region = clipped_region(raw_near, self.model.relation.clip_level)
+            weights = weights * (1 + (self.hparams.saturated_weight - 1) * region)
         loss = ((out.svbrdf - batch["maps"]).abs() * weights).mean()
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
         if self.hparams.normal_weight > 0:

@@ -371,11 +371,11 @@ def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone():
         NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, clean_weight=-1.0)
 
 
-def test_saturated_weight_scales_the_l1_under_the_over_exposure_mask():
-    """saturated_weight w adds (w - 1) x the L1 over the pixels of M_R (the clipped near
-    highlight of a glossy constant material), and nothing where no pixel is clipped."""
+def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():
+    """saturated_weight w adds (w - 1) x the L1 over the clipped near highlight of a glossy
+    constant material and its margin, and nothing where no pixel is clipped."""
     from nfp.learn.data import quantize
-    from nfp.learn.training import NfpModule
+    from nfp.learn.training import SATURATED_MARGIN, NfpModule, clipped_region
     from nfp.physics.render import capture_pair
 
     cfg = compose_config(["stage=predictor", *TINY])
@@ -389,8 +389,11 @@ def test_saturated_weight_scales_the_l1_under_the_over_exposure_mask():
                            saturated_weight=w)
         with torch.no_grad():
             losses[w], extras[w] = module._forward(batch)
-    mask = model.relation(near, far, 2.414, 10.0, 1.0).mask
-    assert 0 < float(mask.mean()) < 0.5  # a clipped disc at the centre
+    mask = clipped_region(near, model.relation.clip_level)
+    disc = near.amax(1, keepdim=True) >= model.relation.clip_level
+    assert 0 < float(disc.float().mean()) < float(mask.mean()) < 0.5  # a disc and its margin
+    edge = int(disc[0, 0, 16].nonzero().max())  # the disc's last pixel on row 16
+    assert [float(mask[0, 0, 16, edge + SATURATED_MARGIN + i]) for i in (0, 1)] == [1.0, 0.0]
     err = (extras[4.0]["svbrdf"] - batch["maps"]).abs()
     torch.testing.assert_close(losses[4.0] - losses[1.0], 3 * (err * mask).mean())
     dark = {k: v * 0.2 for k, v in batch.items() if k != "maps"} | {"maps": batch["maps"]}
