@@ -122,7 +122,7 @@ class TrainConfig:
     render_weight: float = 1.0  # joint stage: weight of the rendering loss
     render_views: int = 3  # joint stage: random light/view configurations per sample
     denoise_weight: float = 0.0  # joint stage: weight of the denoiser's L1 to clean captures
-    clean_weight: float = 0.0  # joint stage: that L1 on the clean samples only (clean_fraction)
+    clean_weight: float = 0.0  # joint stage: that L1, relative, on the clean samples only
     saturated_weight: float = 1.0  # predictor/joint stages: maps' L1 weight under a clipped near
     normal_weight: float = 0.0  # predictor/joint stages: weight of the normals' angular loss
     # predictor/joint stages: per-map weights of the maps' L1 (train.map_weights.specular=2)

@@ -112,14 +112,22 @@ def clipped_region(near: Tensor, level: float, margin: int = SATURATED_MARGIN) -
 
 
 def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor],
-                 samples: Tensor | None = None) -> Tensor:
+                 samples: Tensor | None = None, relative: bool = False) -> Tensor:
     """L1 of denoised captures ``(B, 3, H, W)`` each to the batch's clean ones, over the
-    samples where ``samples`` ``(B,)`` is 1 (all by default; 0 when there are none)."""
-    per = ((near - batch["near"]).abs().flatten(1).mean(1)
-           + (far - batch["far"]).abs().flatten(1).mean(1))
+    samples where ``samples`` ``(B,)`` is 1 (all by default; 0 when there are none).
+
+    Args:
+        relative: each image's L1 over its clean image's mean: the far capture, about
+            (h_F / h_N)^2 darker, counts as much as the near one.
+    """
+    per = []
+    for got, key in ((near, "near"), (far, "far")):
+        err = (got - batch[key]).abs().flatten(1).mean(1)
+        per.append(err / batch[key].flatten(1).mean(1).clamp_min(1e-3) if relative else err)
+    total = per[0] + per[1]
     if samples is None:
-        return per.mean()
-    return (per * samples).sum() / samples.sum().clamp_min(1)
+        return total.mean()
+    return (total * samples).sum() / samples.sum().clamp_min(1)
 
 
 class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
@@ -227,9 +235,9 @@ class NfpModule(L.LightningModule):
         render_weight, render_views: rendering-loss weight and views (joint stage).
         denoise_weight: joint stage: weight of the denoiser's L1 to the clean captures,
             which keeps its output an image (0: the maps' losses alone steer it).
-        clean_weight: joint stage: the same L1 on the samples whose inputs are clean
-            (``data.clean_fraction``) only: the denoiser learns to leave clean captures
-            clean and stays free on hand-held ones.
+        clean_weight: joint stage: the same L1, relative to each image's mean, on the
+            samples whose inputs are clean (``data.clean_fraction``) only: the denoiser
+            learns to leave clean captures clean and stays free on hand-held ones.
         saturated_weight: predictor and joint stages: weight of the maps' L1 under the
             input near capture's clipped highlight (:func:`clipped_region` at the relation's
             ``clip_level``; 1: as elsewhere). Not M_R: that also flags the gained far image,
@@ -376,7 +384,7 @@ class NfpModule(L.LightningModule):
             extras["denoise_loss"] = dl
             loss = loss + self.hparams.denoise_weight * dl
         if stage == "joint" and self.hparams.clean_weight > 0 and "clean" in batch:
-            cl = denoise_loss(out.near, out.far, batch, batch["clean"])
+            cl = denoise_loss(out.near, out.far, batch, batch["clean"], relative=True)
             extras["clean_loss"] = cl
             loss = loss + self.hparams.clean_weight * cl
         return loss, extras

@@ -339,8 +339,9 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
 
 
 def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone():
-    """clean_weight adds the L1 of the denoised captures to their inputs, averaged over
-    the samples drawn clean (data.clean_fraction) and nothing for the hand-held ones."""
+    """clean_weight adds the L1 of the denoised captures to their inputs over each input's
+    mean, averaged over the samples drawn clean (data.clean_fraction) and nothing for the
+    hand-held ones."""
     from torch.utils.data import default_collate
 
     from nfp.learn.data import dataset
@@ -362,7 +363,8 @@ def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone():
         with torch.no_grad():
             losses[w], extras[w] = module._forward(batch)
     out = extras[1.5]
-    per = sum((out[k] - batch[k]).abs().flatten(1).mean(1) for k in ("near", "far"))
+    per = sum((out[k] - batch[k]).abs().flatten(1).mean(1) / batch[k].flatten(1).mean(1)
+              for k in ("near", "far"))
     clean = batch["clean"].bool()
     want = 1.5 * per[clean].mean()
     assert float(per[clean].mean()) > 0 and "clean_loss" not in extras[0.0]
