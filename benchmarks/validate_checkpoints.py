@@ -7,12 +7,13 @@
 
 Candidates are bundle names or folders (``default``) and Lightning checkpoints of a
 training run (``.ckpt``), scored with the weights their bundle would hold (the EMA average
-where the run kept one), in the architecture of ``--base``. The materials are the first
-``--count`` of the validation set, ``data.val_sources`` (procedural seed 4243: never the
-test materials), whole 256-px samples through ``task=eval``'s loop and metrics, ideal
-and/or hand-held captures. Prints N, D, R, S and re-rendering RMSE per candidate and input
-kind, the denoised captures' RMSE to the ideal ones (``denoise_rmse``, as ``task=eval``),
-and each candidate's ratio to the first one.
+where the run kept one; ``RUN/checkpoints/x.ckpt:live``: the live weights, which a short
+extension's average still holds much of its start in), in the architecture of ``--base``.
+The materials are the first ``--count`` of the validation set, ``data.val_sources``
+(procedural seed 4243: never the test materials), whole 256-px samples through
+``task=eval``'s loop and metrics, ideal and/or hand-held captures. Prints N, D, R, S and
+re-rendering RMSE per candidate and input kind, the denoised captures' RMSE to the ideal
+ones (``denoise_rmse``, as ``task=eval``), and each candidate's ratio to the first one.
 
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
 and the ``--json`` scores of that checkpoint as its validation metrics).
@@ -37,10 +38,20 @@ KEYS = ("N", "D", "R", "S", "render_rmse", "denoise_rmse")
 INPUTS = ("ideal", "handheld")
 
 
+LIVE = ":live"  # a checkpoint's live weights rather than its average
+
+
+def checkpoint_spec(spec: str) -> tuple[str, bool] | None:
+    """``(path, average)`` of a checkpoint candidate, ``None`` for a bundle."""
+    path = spec.removesuffix(LIVE)
+    return (path, path == spec) if path.endswith(".ckpt") else None
+
+
 def candidate(spec: str, base: str) -> MaterialModel:
     """A bundle by name or folder, or a training checkpoint in ``base``'s architecture."""
-    if spec.endswith(".ckpt"):
-        return checkpoint_weights(spec, load_model(base))
+    ckpt = checkpoint_spec(spec)
+    if ckpt:
+        return checkpoint_weights(ckpt[0], load_model(base), average=ckpt[1])
     return load_model(spec)
 
 
@@ -54,13 +65,15 @@ def score(model: MaterialModel, count: int, inputs: str, symmetries: int) -> dic
 
 
 def export(ckpt: str, run: Path, out: Path, scores: dict | None, note: str | None) -> None:
+    path, average = checkpoint_spec(ckpt) or (ckpt, True)
     cfg = OmegaConf.load(run / "config_resolved.yaml")
-    model = checkpoint_weights(ckpt, build_model(cfg))
+    model = checkpoint_weights(path, build_model(cfg), average=average)
     facts = json.loads((run / "train_summary.json").read_text())
-    saved = torch.load(ckpt, map_location="cpu", weights_only=True)
+    saved = torch.load(path, map_location="cpu", weights_only=True)
     steps = int(saved["global_step"])
     training = {"stage": facts["stage"], "steps": steps,
-                "initialised_from": facts.get("initialised_from"), "checkpoint": Path(ckpt).name}
+                "initialised_from": facts.get("initialised_from"),
+                "checkpoint": Path(path).name + ("" if average else LIVE)}
     if "fit_seconds" in saved:  # fitting time to this checkpoint, over the run's resumes
         training["wall_time_s"] = round(float(saved["fit_seconds"]), 1)
     elif steps == int(facts["steps"]):  # older runs: the last checkpoint's is the run's

@@ -194,9 +194,11 @@ STAGE_PARTS = {"denoiser": ("denoiser",), "predictor": ("predictor",),
                "joint": ("denoiser", "predictor")}  # what each stage trains, in order
 
 
-def checkpoint_weights(path: str | Path, model: MaterialModel) -> MaterialModel:
+def checkpoint_weights(path: str | Path, model: MaterialModel,
+                       average: bool = True) -> MaterialModel:
     """Load a training checkpoint's weights into ``model`` (its architecture) in place:
-    the EMA average where the run kept one (what its validation saw and its bundle holds).
+    the EMA average where the run kept one (what its validation saw and its bundle holds),
+    or the live weights with ``average=False``.
 
     Raises:
         InputError: naming the file: not a checkpoint of this architecture.
@@ -209,7 +211,7 @@ def checkpoint_weights(path: str | Path, model: MaterialModel) -> MaterialModel:
         if missing or unexpected:
             raise ValueError(f"{len(missing)} weights missing, {len(unexpected)} unexpected "
                              f"(e.g. {(missing or unexpected)[0]})")
-        if ckpt.get("ema"):
+        if average and ckpt.get("ema"):
             parts = STAGE_PARTS[ckpt["hyper_parameters"]["stage"]]
             params = [p for part in parts for p in getattr(model, part).parameters()]
             if len(params) != len(ckpt["ema"]):

@@ -465,6 +465,8 @@ def test_ema_weights_are_validated_and_exported(tmp_path):
     for p, avg in zip(model.predictor.parameters(), live["ema"], strict=True):
         assert torch.equal(p, avg)  # the checkpoint's average, not its live weights
     torch.testing.assert_close(model.predictor.state_dict(), exported, atol=1e-3, rtol=0)
+    checkpoint_weights(run / "checkpoints" / "last.ckpt", model, average=False)
+    torch.testing.assert_close(model.predictor.state_dict()[key], state[key], atol=0, rtol=0)
     with pytest.raises(InputError, match=r"weights\.safetensors.*is not a training checkpoint"):
         checkpoint_weights(tmp_path / "ema" / "bundle" / "weights.safetensors", model)
 
