@@ -385,7 +385,7 @@ class NfpModule(L.LightningModule):
             dl = denoise_loss(out.near, out.far, batch)
             extras["denoise_loss"] = dl
             loss = loss + self.hparams.denoise_weight * dl
-        if stage == "joint" and self.hparams.clean_weight > 0 and "clean" in batch:
+        if stage == "joint" and self.hparams.clean_weight > 0:
             cl = denoise_loss(out.near, out.far, batch, batch["clean"], relative=True)
             extras["clean_loss"] = cl
             loss = loss + self.hparams.clean_weight * cl

@@ -338,7 +338,7 @@ def test_joint_denoise_weight_adds_the_denoisers_l1():
     torch.testing.assert_close(losses[2.5] - losses[0.0], want)
 
 
-def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone():
+def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone(tmp_path):
     """clean_weight adds the L1 of the denoised captures to their inputs over each input's
     mean, averaged over the samples drawn clean (data.clean_fraction) and nothing for the
     hand-held ones."""
@@ -371,6 +371,8 @@ def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone():
     torch.testing.assert_close(losses[1.5] - losses[0.0], want)
     with pytest.raises(ConfigError, match="clean_weight must be >= 0"):
         NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, clean_weight=-1.0)
+    with pytest.raises(ConfigError, match=r"clean_weight needs data\.clean_fraction > 0"):
+        train(tmp_path, "joint", 1, "train.clean_weight=1", "data.clean_fraction=0")
 
 
 def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():

@@ -286,6 +286,9 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
                     "weights (the paper fine-tunes the stage-1 networks)")
     if stage == "denoiser" and cfg.denoiser.name == "none":
         raise ConfigError("stage=denoiser needs a trainable denoiser (denoiser=nafnet)")
+    if float(cfg.train.get("clean_weight") or 0) > 0 and not cfg.data.get("clean_fraction"):
+        raise ConfigError("train.clean_weight needs data.clean_fraction > 0: no sample is "
+                          "drawn clean, so the loss would never act")
     if cfg.train.get("threads"):
         torch.set_num_threads(int(cfg.train.threads))
     max_steps = int(cfg.train.max_steps)
