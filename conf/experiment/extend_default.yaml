@@ -2,8 +2,9 @@
 # Continual training of the shipped default model (MODEL_CARD.md, "Training history"): one
 # more joint stage that starts from nfp/models/default (both networks), on a material bank,
 # with the CPU recipe of issue 12: EMA weights, the normals' angular loss, clean captures
-# mixed into the hand-held ones (so the denoiser learns to leave clean photos clean), a
-# 64 -> 128 px crop curriculum, a time budget. Ship the bundle only if it validates better:
+# mixed into the hand-held ones with the denoiser's L1 to its inputs on them (so it learns
+# to leave clean photos clean; MODEL_CARD.md, session 12), a 64 -> 128 px crop curriculum,
+# a time budget. Ship the bundle only if it validates better:
 #   python -m nfp task=train +experiment=extend_default hydra.run.dir=DIR
 #   python -m nfp task=eval checkpoint=DIR/bundle data=deschaintre_split \
 #       data.root=../shared/data/deschaintre2018 [eval.inputs=handheld]
@@ -20,7 +21,7 @@ data:
   batch_size: 8
   sample_size: 256
   bank: 2000  # 256-px procedural materials, generated once (about 4 minutes on 2 cores)
-  clean_fraction: 0.3
+  clean_fraction: 0.5
   curriculum: [[0.75, 128]]
 train:
   init: {denoiser: default, predictor: default}
@@ -28,6 +29,7 @@ train:
   lr: 1.0e-4
   ema: 0.998
   normal_weight: 0.5
+  clean_weight: 0.5  # relative L1 (session 12's run B: the far shot moved 2x faster than A's)
   max_minutes: 85
   threads: 2
   val_every: 500
