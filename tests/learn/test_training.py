@@ -315,23 +315,29 @@ def test_ddp_two_cpu_processes_train_the_same_weights(tmp_path):
     assert (tmp_path / "bundle" / "weights.safetensors").is_file()
 
 
+def forward_at(model, stage: str, batch: dict, key: str, values: tuple, **fixed) -> tuple:
+    """``(losses, extras)`` of ``NfpModule._forward`` on ``batch``, keyed by each value of
+    the hyperparameter ``key`` (a fresh module per value, the other settings ``fixed``)."""
+    from nfp.learn.training import NfpModule
+
+    losses, extras = {}, {}
+    for v in values:
+        module = NfpModule(model, stage, lr=1e-4, lr_min=1e-5, max_steps=1, **fixed, **{key: v})
+        with torch.no_grad():
+            losses[v], extras[v] = module._forward(batch)
+    return losses, extras
+
+
 def test_joint_denoise_weight_adds_the_denoisers_l1():
     """The joint loss gains denoise_weight x the L1 of the denoised to the clean captures."""
     from torch.utils.data import default_collate
 
     from nfp.learn.data import dataset
-    from nfp.learn.model import build_model
-    from nfp.learn.training import NfpModule
 
     cfg = compose_config(["stage=joint", *TINY])
     batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
-    model = build_model(cfg)
-    losses, extras = {}, {}
-    for w in (0.0, 2.5):
-        module = NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, render_weight=0,
-                           denoise_weight=w)
-        with torch.no_grad():
-            losses[w], extras[w] = module._forward(batch)
+    losses, extras = forward_at(build_model(cfg), "joint", batch, "denoise_weight", (0.0, 2.5),
+                                render_weight=0)
     l1 = sum((extras[2.5][k] - batch[k]).abs().mean() for k in ("near", "far"))
     want = 2.5 * l1
     assert float(want) > 0 and "denoise_loss" in extras[2.5] and "denoise_loss" not in extras[0.0]
@@ -356,12 +362,8 @@ def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone(tmp_pat
         assert torch.equal(it["noisy_far"], it["far"]) == bool(it["clean"])
     batch = default_collate(items)
     model = build_model(cfg)
-    losses, extras = {}, {}
-    for w in (0.0, 1.5):
-        module = NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, render_weight=0,
-                           clean_weight=w)
-        with torch.no_grad():
-            losses[w], extras[w] = module._forward(batch)
+    losses, extras = forward_at(model, "joint", batch, "clean_weight", (0.0, 1.5),
+                                render_weight=0)
     out = extras[1.5]
     per = sum((out[k] - batch[k]).abs().flatten(1).mean(1) / batch[k].flatten(1).mean(1)
               for k in ("near", "far"))
@@ -379,7 +381,7 @@ def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():
     """saturated_weight w adds (w - 1) x the L1 over the clipped near highlight of a glossy
     constant material and its margin, and nothing where no pixel is clipped."""
     from nfp.learn.data import quantize
-    from nfp.learn.training import SATURATED_MARGIN, NfpModule, clipped_region
+    from nfp.learn.training import SATURATED_MARGIN, clipped_region
     from nfp.physics.render import capture_pair
 
     cfg = compose_config(["stage=predictor", *TINY])
@@ -387,12 +389,7 @@ def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():
     m = SVBRDF.constant(d=0.3, r=0.15, s=0.5, size=32)
     near, far = (quantize(t, 2.2, 8) for t in capture_pair(m, 2.414, 10.0, 16.0))
     batch = {"near": near, "far": far, "maps": m.to_network()}
-    losses, extras = {}, {}
-    for w in (1.0, 4.0):
-        module = NfpModule(model, "predictor", lr=1e-4, lr_min=1e-5, max_steps=1,
-                           saturated_weight=w)
-        with torch.no_grad():
-            losses[w], extras[w] = module._forward(batch)
+    losses, extras = forward_at(model, "predictor", batch, "saturated_weight", (1.0, 4.0))
     mask = clipped_region(near, model.relation.clip_level)
     disc = near.amax(1, keepdim=True) >= model.relation.clip_level
     assert 0 < float(disc.float().mean()) < float(mask.mean()) < 0.5  # a disc and its margin
@@ -401,9 +398,8 @@ def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():
     err = (extras[4.0]["svbrdf"] - batch["maps"]).abs()
     torch.testing.assert_close(losses[4.0] - losses[1.0], 3 * (err * mask).mean())
     dark = {k: v * 0.2 for k, v in batch.items() if k != "maps"} | {"maps": batch["maps"]}
-    with torch.no_grad():
-        torch.testing.assert_close(module._forward(dark)[0], NfpModule(
-            model, "predictor", lr=1e-4, lr_min=1e-5, max_steps=1)._forward(dark)[0])
+    dark_losses, _ = forward_at(model, "predictor", dark, "saturated_weight", (1.0, 4.0))
+    torch.testing.assert_close(dark_losses[4.0], dark_losses[1.0])  # nothing clips
 
 
 def test_map_weights_scale_each_maps_l1():
