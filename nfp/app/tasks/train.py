@@ -286,7 +286,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
                     "weights (the paper fine-tunes the stage-1 networks)")
     if stage == "denoiser" and cfg.denoiser.name == "none":
         raise ConfigError("stage=denoiser needs a trainable denoiser (denoiser=nafnet)")
-    if float(cfg.train.get("clean_weight") or 0) > 0 and not cfg.data.get("clean_fraction"):
+    clean_weight = float(cfg.train.get("clean_weight") or 0)
+    if clean_weight > 0 and not cfg.data.get("clean_fraction"):
         raise ConfigError("train.clean_weight needs data.clean_fraction > 0: no sample is "
                           "drawn clean, so the loss would never act")
     if cfg.train.get("threads"):
@@ -302,7 +303,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         max_steps=max_steps, render_weight=float(cfg.train.render_weight),
         render_views=int(cfg.train.render_views),
         denoise_weight=float(cfg.train.denoise_weight),
-        clean_weight=float(cfg.train.get("clean_weight") or 0),
+        clean_weight=clean_weight,
         saturated_weight=float(cfg.train.get("saturated_weight", 1.0)),
         normal_weight=float(cfg.train.get("normal_weight") or 0),
         map_weights=dict(cfg.train.get("map_weights") or {}),
