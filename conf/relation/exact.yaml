@@ -6,3 +6,4 @@ threshold: 0.95
 eps: 1.0e-4
 clip_level: 0.99
 min_unsaturated: 0.5
+mask_from: denoised  # M_R of the denoised pair, or raw: of the undenoised captures

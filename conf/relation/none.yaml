@@ -3,3 +3,4 @@ name: none
 kl: centre
 window: 1
 threshold: 0.95
+mask_from: denoised  # M_R of the denoised pair, or raw: of the undenoised captures

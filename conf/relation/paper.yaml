@@ -6,3 +6,4 @@ threshold: 0.95  # over-exposure mask threshold
 eps: 1.0e-4  # floor of the denominator (0 at the centre pixel)
 clip_level: 0.99  # value at which a pixel counts as saturated for K_L
 min_unsaturated: 0.5  # auto: unsaturated fraction of the window needed to trust it
+mask_from: denoised  # M_R of the denoised pair, or raw: of the undenoised captures

@@ -81,7 +81,7 @@ class MaterialModel(nn.Module):
         k_l = self.relation.measure_kl(raw_near, raw_far, h_n, h_f, ratio, crop)
         if denoise:
             near, far = self.denoiser(near, far)
-        rel = self.relation(near, far, h_n, h_f, ratio, crop, k_l=k_l)
+        rel = self.relation(near, far, h_n, h_f, ratio, crop, k_l=k_l, raw=(raw_near, raw_far))
         out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
         return ModelOutput(out, near, far, rel)
 

@@ -21,6 +21,10 @@ from nfp.errors import ConfigError, InputError, check_choice
 from nfp.physics.render import grid_coords
 
 KL_MODES = ("nominal", "centre", "auto")
+# Which images the over-exposure mask M_R looks at: the (denoised) pair the relation map is
+# formed from, or the undenoised captures (a denoiser can brighten a matte sample past the
+# threshold: the session-11 default flags 55 % of one that clips nowhere).
+MASK_SOURCES = ("denoised", "raw")
 # Below this a (mean) far-image value is treated as black when forming K_L.
 DARK_FLOOR = 1e-5
 
@@ -173,6 +177,8 @@ class RelationExtractor:
         clip_level: pixel value at which a capture counts as saturated for K_L.
         min_unsaturated: fraction of the K_L window that must be unsaturated for ``auto``
             to trust the centre ratio.
+        mask_from: ``denoised`` (M_R of the pair given) or ``raw`` (M_R of the undenoised
+            captures passed as ``raw``, see :meth:`__call__`).
     """
 
     theta_power: int = 1
@@ -188,16 +194,19 @@ class RelationExtractor:
         eps: float = 1e-4,
         clip_level: float = 0.99,
         min_unsaturated: float = 0.5,
+        mask_from: str = "denoised",
     ) -> None:
         kl = self.default_kl if kl is None else kl
         window = self.default_window if window is None else window
         check_choice("relation.kl", kl, KL_MODES)
+        check_choice("relation.mask_from", mask_from, MASK_SOURCES)
         if window < 1:
             raise ConfigError(f"relation.window must be >= 1, got {window}")
         if eps <= 0:
             raise ConfigError(f"relation.eps must be > 0, got {eps}")
         self.kl, self.window, self.threshold, self.eps = kl, window, threshold, eps
         self.clip_level, self.min_unsaturated = clip_level, min_unsaturated
+        self.mask_from = mask_from
 
     def measure_kl(self, near: Tensor, far: Tensor, h_near: float, h_far: float,
                    exposure_ratio: float = 1.0, crop: Tensor | None = None) -> Tensor:
@@ -215,6 +224,7 @@ class RelationExtractor:
     def __call__(
         self, near: Tensor, far: Tensor, h_near: float, h_far: float,
         exposure_ratio: float = 1.0, crop: Tensor | None = None, k_l: Tensor | None = None,
+        raw: tuple[Tensor, Tensor] | None = None,
     ) -> RelationResult:
         """Relation map of a near/far pair.
 
@@ -227,6 +237,9 @@ class RelationExtractor:
                 are those of the whole sample.
             k_l: K_L ``(B,)`` measured elsewhere (:meth:`measure_kl` on the undenoised
                 captures when ``near``/``far`` are denoised); ``None``: measured here.
+            raw: the undenoised near and far captures ``(B, 3, H, W)``, or their RGB max
+                ``(B, 1, H, W)``, for ``mask_from=raw``; ``None``: ``near`` and ``far``
+                are the captures.
         """
         _check_pair(near, far)
         _, _, h, w = near.shape
@@ -240,7 +253,8 @@ class RelationExtractor:
         k_theta = cos_n / cos_f
         gain = k_l.view(-1, 1, 1, 1) * k_theta**self.theta_power
         relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_gap)
-        mask = self.over_exposure(near, self.mask_gain(k_l, gain) * far)
+        m_near, m_far = raw if self.mask_from == "raw" and raw is not None else (near, far)
+        mask = self.over_exposure(m_near, self.mask_gain(k_l, gain) * m_far)
         return RelationResult(relation, relation_log, mask, k_l, k_theta, gain)
 
     def relation_map(

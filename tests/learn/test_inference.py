@@ -95,6 +95,39 @@ def test_a_brighter_far_exposure_is_brought_to_the_trained_one():
     assert (ignored.svbrdf.d - plain.svbrdf.d).abs().max() > 1e-3
 
 
+class Brighten(nn.Module):
+    """A 'denoiser' that brightens both captures 1.6x (as the trained one can on matte
+    samples)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.unused = nn.Parameter(torch.zeros(()))  # estimate() reads the device from it
+
+    def forward(self, near: torch.Tensor, far: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return (near * 1.6).clamp(0, 1), (far * 1.6).clamp(0, 1)
+
+
+@pytest.mark.parametrize("mask_from", ["denoised", "raw"])
+def test_inference_and_training_see_the_same_mask(mask_from):
+    """estimate() (tiled, far exposure brought to the trained one) and the training forward
+    form M_R alike; with ``mask_from=raw`` it is the raw captures' mask."""
+    cfg = compose_config(["denoiser=none", f"relation.mask_from={mask_from}"])
+    base = build_model(cfg)
+    model = MaterialModel(Brighten(), PointwisePredictor(), base.relation, base.capture,
+                          base.config)
+    m = SVBRDF.constant(d=0.35, r=0.3, s=0.04, size=96)
+    near, far = capture_pair(m, 2.414, 10.0, 16.0)
+    train_mask = model(near.clamp(0, 1), far.clamp(0, 1)).relation.mask
+    infer_mask = estimate(model, near, far * 4, 2.414, 10.0, exposure_ratio=1 / 4,
+                          tile=64, overlap=16).relation.mask
+    torch.testing.assert_close(infer_mask, train_mask, rtol=0, atol=0)
+    raw_flagged = base.relation(near.clamp(0, 1), far.clamp(0, 1), 2.414, 10.0).mask.mean()
+    if mask_from == "raw":
+        assert train_mask.mean() == raw_flagged
+    else:  # the brightened pair over-exposes more
+        assert train_mask.mean() > raw_flagged
+
+
 def test_tiled_network_output_has_no_seams():
     """The real (small) network on tiles: the tiled result stays close to the whole-image
     one, and is no rougher across tile borders than elsewhere."""

@@ -158,6 +158,27 @@ def test_mask_flags_near_and_gained_far():
     assert out.mask.sum() == 2
 
 
+def test_mask_from_raw_reads_the_undenoised_captures():
+    """``mask_from=raw``: M_R flags what the raw captures (or their RGB max) over-expose, not
+    what a denoiser brightened."""
+    raw_near, raw_far = torch.full((1, 3, 8, 8), 0.5), torch.full((1, 3, 8, 8), 0.01)
+    raw_near[:, 1, 2, 3] = 1.0
+    near, far = raw_near.clone(), raw_far.clone()
+    near[:, :, 6, 6] = 0.97  # brightened by the denoiser
+    near[:, :, 2, 3] = 0.9  # a clipped pixel the denoiser pulled down
+    by_denoised = extractor("exact", kl="nominal")(near, far, H_N, H_F, raw=(raw_near, raw_far))
+    assert by_denoised.mask[0, 0, 6, 6] == 1 and by_denoised.mask.sum() == 1
+    ex = extractor("exact", kl="nominal", mask_from="raw")
+    by_raw = ex(near, far, H_N, H_F, raw=(raw_near, raw_far))
+    assert by_raw.mask[0, 0, 2, 3] == 1 and by_raw.mask.sum() == 1
+    rgb_max = ex(near, far, H_N, H_F, raw=(raw_near.amax(1, True), raw_far.amax(1, True)))
+    torch.testing.assert_close(rgb_max.mask, by_raw.mask, rtol=0, atol=0)
+    torch.testing.assert_close(by_raw.relation, by_denoised.relation)  # only the mask moves
+    assert ex(near, far, H_N, H_F).mask[0, 0, 6, 6] == 1  # no raw given: the pair is raw
+    with pytest.raises(ConfigError, match="mask_from"):
+        extractor("exact", mask_from="noisy")
+
+
 def test_bad_inputs_are_clear_errors():
     ex = extractor("exact")
     with pytest.raises(InputError, match="does not match"):
