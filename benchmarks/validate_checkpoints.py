@@ -3,12 +3,13 @@
     python benchmarks/validate_checkpoints.py default RUN/checkpoints/step0001000.ckpt ... \
         [--count 24] [--inputs ideal handheld] [--symmetries 1] [--json OUT.json]
     python benchmarks/validate_checkpoints.py --export RUN/checkpoints/step0001000.ckpt \
-        --run RUN --out BUNDLE [--json OUT.json] [--note "why this one"]
+        --out BUNDLE [--json OUT.json] [--note "why this one"]
 
 Candidates are bundle names or folders (``default``) and Lightning checkpoints of a
 training run (``.ckpt``), scored with the weights their bundle would hold (the EMA average
 where the run kept one; ``RUN/checkpoints/x.ckpt:live``: the live weights, which a short
-extension's average still holds much of its start in), in the architecture of ``--base``.
+extension's average still holds much of its start in), in the model its run's resolved
+config builds (``RUN/config_resolved.yaml``: its relation and capture settings too).
 The materials are the first ``--count`` of the validation set, ``data.val_sources``
 (procedural seed 4243: never the test materials), whole 256-px samples through
 ``task=eval``'s loop and metrics, ideal and/or hand-held captures. Prints N, D, R, S and
@@ -23,12 +24,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
 
 from nfp.app.loading import compose_config, load_model
+from nfp.app.runner import RESOLVED_CONFIG
+from nfp.errors import InputError, NfpError
 from nfp.evaluation.protocol import ModelMethod
 from nfp.evaluation.testset import evaluate
 from nfp.learn.model import MaterialModel, build_model, save_bundle
@@ -47,12 +51,28 @@ def checkpoint_spec(spec: str) -> tuple[str, bool] | None:
     return (path, path == spec) if path.endswith(".ckpt") else None
 
 
-def candidate(spec: str, base: str) -> MaterialModel:
-    """A bundle by name or folder, or a training checkpoint in ``base``'s architecture."""
+def run_of(ckpt: str) -> Path:
+    """The training run folder of ``RUN/checkpoints/x.ckpt``.
+
+    Raises:
+        InputError: naming the checkpoint, when it or its run's resolved config is missing.
+    """
+    if not Path(ckpt).is_file():
+        raise InputError(ckpt, "does not exist")
+    run = Path(ckpt).resolve().parent.parent
+    if not (run / RESOLVED_CONFIG).is_file():
+        raise InputError(ckpt, f"has no {RESOLVED_CONFIG} in {run} (is it in RUN/checkpoints/?)")
+    return run
+
+
+def candidate(spec: str) -> MaterialModel:
+    """A bundle by name or folder, or a training checkpoint in its run's model."""
     ckpt = checkpoint_spec(spec)
-    if ckpt:
-        return checkpoint_weights(ckpt[0], load_model(base), average=ckpt[1])
-    return load_model(spec)
+    if ckpt is None:
+        return load_model(spec)
+    path, average = ckpt
+    cfg = OmegaConf.load(run_of(path) / RESOLVED_CONFIG)
+    return checkpoint_weights(path, build_model(cfg), average=average)
 
 
 def score(model: MaterialModel, count: int, inputs: str, symmetries: int) -> dict[str, float]:
@@ -64,10 +84,12 @@ def score(model: MaterialModel, count: int, inputs: str, symmetries: int) -> dic
     return {k: record["mean"][k] for k in KEYS}
 
 
-def export(ckpt: str, run: Path, out: Path, scores: dict | None, note: str | None) -> None:
-    path, average = checkpoint_spec(ckpt) or (ckpt, True)
-    cfg = OmegaConf.load(run / "config_resolved.yaml")
-    model = checkpoint_weights(path, build_model(cfg), average=average)
+def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
+    spec = checkpoint_spec(ckpt)
+    if spec is None:
+        raise InputError(ckpt, "is not a training checkpoint (RUN/checkpoints/x.ckpt[:live])")
+    path, average = spec
+    model, run = candidate(ckpt), run_of(path)
     facts = json.loads((run / "train_summary.json").read_text())
     saved = torch.load(path, map_location="cpu", weights_only=True)
     steps = int(saved["global_step"])
@@ -90,30 +112,28 @@ def export(ckpt: str, run: Path, out: Path, scores: dict | None, note: str | Non
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("candidates", nargs="*", help="bundle names or folders, .ckpt files")
-    ap.add_argument("--base", default="default", help="architecture of the .ckpt candidates")
     ap.add_argument("--count", type=int, default=24, help="validation materials")
     ap.add_argument("--inputs", nargs="+", choices=INPUTS, default=["ideal", "handheld"])
     ap.add_argument("--symmetries", type=int, default=1, help="infer.symmetries")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 on a shared machine: OpenMP threads spin)")
     ap.add_argument("--json", help="write the scores here (after every candidate)")
-    ap.add_argument("--export", help="a .ckpt to write as a bundle (with --run, --out)")
-    ap.add_argument("--run", type=Path, help="the training run folder of --export")
+    ap.add_argument("--export", help="a .ckpt to write as a bundle (with --out)")
     ap.add_argument("--out", type=Path, help="the bundle folder --export writes")
     ap.add_argument("--note", help="why this checkpoint (the bundle's training.selected)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if args.export:
-        if args.run is None or args.out is None:
-            ap.error("--export needs --run and --out")
+        if args.out is None:
+            ap.error("--export needs --out")
         scores = json.loads(Path(args.json).read_text()) if args.json else None
-        export(args.export, args.run, args.out, scores, args.note)
+        export(args.export, args.out, scores, args.note)
         return
     if not args.candidates:
         ap.error("name at least one candidate")
     results: dict[str, dict[str, dict[str, float]]] = {k: {} for k in args.inputs}
     for spec in args.candidates:
-        model = candidate(spec, args.base)
+        model = candidate(spec)
         for inputs in args.inputs:
             results[inputs][spec] = score(model, args.count, inputs, args.symmetries)
             print(f"{inputs:8s} " + " ".join(f"{k}={results[inputs][spec][k]:.4f}"
@@ -129,4 +149,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except NfpError as exc:  # a bad candidate: one line naming it
+        print(f"validate_checkpoints: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

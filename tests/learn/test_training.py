@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import re
@@ -12,7 +13,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from nfp.app import runner as app
 from nfp.app.loading import compose_config
@@ -445,10 +445,20 @@ def test_normal_angle_loss_is_one_minus_the_cosine():
     assert float(normal_angle_loss(tilted, maps)) == pytest.approx(1 - float(torch.cos(theta)))
 
 
+def validate_script():
+    """``benchmarks/validate_checkpoints.py`` as a module (benchmarks/ is not a package)."""
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "validate_checkpoints.py"
+    spec = importlib.util.spec_from_file_location("validate_checkpoints", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_ema_weights_are_validated_and_exported(tmp_path):
     """With train.ema the bundle holds the average: between the initial and the final live
-    weights, not equal to the live ones."""
-    facts = train(tmp_path / "ema", "predictor", 4, "train.ema=0.5")
+    weights, not equal to the live ones. The validation script scores and exports a
+    checkpoint in its own run's model (here one with M_R of the raw captures)."""
+    facts = train(tmp_path / "ema", "predictor", 4, "train.ema=0.5", "relation.mask_from=raw")
     live = torch.load(tmp_path / "ema" / "checkpoints" / "last.ckpt", weights_only=True)
     assert facts["steps"] == 4 and "ema" in live
     exported = load_bundle(tmp_path / "ema" / "bundle").predictor.state_dict()
@@ -456,15 +466,22 @@ def test_ema_weights_are_validated_and_exported(tmp_path):
     state = {k.removeprefix("model.predictor."): v for k, v in live["state_dict"].items()}
     assert not torch.equal(exported[key], state[key])
     # A checkpoint scored on its own (benchmarks/validate_checkpoints.py): its EMA weights
-    # (the bundle's, one average update later).
-    run = tmp_path / "ema"
-    model = checkpoint_weights(run / "checkpoints" / "last.ckpt",
-                               build_model(OmegaConf.load(run / "config_resolved.yaml")))
+    # (the bundle's, one average update later), in its run's model.
+    run, script = tmp_path / "ema", validate_script()
+    model = script.candidate(str(run / "checkpoints" / "last.ckpt"))
+    assert model.relation.mask_from == "raw"
     for p, avg in zip(model.predictor.parameters(), live["ema"], strict=True):
         assert torch.equal(p, avg)  # the checkpoint's average, not its live weights
     torch.testing.assert_close(model.predictor.state_dict(), exported, atol=1e-3, rtol=0)
-    checkpoint_weights(run / "checkpoints" / "last.ckpt", model, average=False)
+    model = script.candidate(str(run / "checkpoints" / "last.ckpt") + script.LIVE)
     torch.testing.assert_close(model.predictor.state_dict()[key], state[key], atol=0, rtol=0)
+    script.export(str(run / "checkpoints" / "last.ckpt"), tmp_path / "out", None, "test")
+    again = load_bundle(tmp_path / "out")
+    assert again.relation.mask_from == "raw"
+    torch.testing.assert_close(again.predictor.state_dict(), exported, atol=1e-3, rtol=0)
+    (tmp_path / "elsewhere.ckpt").write_bytes((run / "checkpoints" / "last.ckpt").read_bytes())
+    with pytest.raises(InputError, match=r"elsewhere\.ckpt.*no config_resolved\.yaml"):
+        script.candidate(str(tmp_path / "elsewhere.ckpt"))
     with pytest.raises(InputError, match=r"weights\.safetensors.*is not a training checkpoint"):
         checkpoint_weights(tmp_path / "ema" / "bundle" / "weights.safetensors", model)
 
