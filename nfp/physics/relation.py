@@ -22,8 +22,9 @@ from nfp.physics.render import grid_coords
 
 KL_MODES = ("nominal", "centre", "auto")
 # Which images the over-exposure mask M_R looks at: the (denoised) pair the relation map is
-# formed from, or the undenoised captures (a denoiser can brighten a matte sample past the
-# threshold: the session-11 default flags 55 % of one that clips nowhere).
+# formed from, or the undenoised captures. A denoiser can brighten pixels past the
+# threshold: with the session-12 default's, M_R covers 63 % of a matte constant sample
+# (d 0.3, r 0.3, s 0.04), against 14 % of the raw captures.
 MASK_SOURCES = ("denoised", "raw")
 # Below this a (mean) far-image value is treated as black when forming K_L.
 DARK_FLOOR = 1e-5
