@@ -232,9 +232,10 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
 
     both = tiled(denoise, h, w, tile, overlap).clamp_(0, 1)
     dn, df = both[:, :3], both[:, 3:]
-    # M_R (mask_from=raw) reads only the captures' RGB max: (B, 1, H, W), not clamped copies.
-    rgb_max = near.amax(1, keepdim=True).clamp_(0, 1), far.amax(1, keepdim=True).mul_(
-        far_gain).clamp_(0, 1)
+    rgb_max = None
+    if model.relation.mask_from == "raw":  # M_R reads only the RGB max: no clamped copies
+        rgb_max = (near.amax(1, keepdim=True).clamp_(0, 1),
+                   far.amax(1, keepdim=True).mul_(far_gain).clamp_(0, 1))
     rel = model.relation(dn, df, h_near, h_far, trained_ratio,
                          k_l=centre_kl(model, near, far, far_gain, h_near, h_far, trained_ratio),
                          raw=rgb_max)
