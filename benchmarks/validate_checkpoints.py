@@ -65,14 +65,17 @@ def run_of(ckpt: str) -> Path:
     return run
 
 
+def checkpoint_model(path: str, average: bool) -> tuple[MaterialModel, Path]:
+    """A training checkpoint's weights in its run's model, and the run folder."""
+    run = run_of(path)
+    model = build_model(OmegaConf.load(run / RESOLVED_CONFIG))
+    return checkpoint_weights(path, model, average=average), run
+
+
 def candidate(spec: str) -> MaterialModel:
     """A bundle by name or folder, or a training checkpoint in its run's model."""
     ckpt = checkpoint_spec(spec)
-    if ckpt is None:
-        return load_model(spec)
-    path, average = ckpt
-    cfg = OmegaConf.load(run_of(path) / RESOLVED_CONFIG)
-    return checkpoint_weights(path, build_model(cfg), average=average)
+    return load_model(spec) if ckpt is None else checkpoint_model(*ckpt)[0]
 
 
 def score(model: MaterialModel, count: int, inputs: str, symmetries: int) -> dict[str, float]:
@@ -89,7 +92,7 @@ def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
     if spec is None:
         raise InputError(ckpt, "is not a training checkpoint (RUN/checkpoints/x.ckpt[:live])")
     path, average = spec
-    model, run = candidate(ckpt), run_of(path)
+    model, run = checkpoint_model(path, average)
     facts = json.loads((run / "train_summary.json").read_text())
     saved = torch.load(path, map_location="cpu", weights_only=True)
     steps = int(saved["global_step"])

@@ -254,7 +254,14 @@ class RelationExtractor:
         k_theta = cos_n / cos_f
         gain = k_l.view(-1, 1, 1, 1) * k_theta**self.theta_power
         relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_gap)
-        m_near, m_far = raw if self.mask_from == "raw" and raw is not None else (near, far)
+        m_near, m_far = (near, far)
+        if self.mask_from == "raw" and raw is not None:
+            m_near, m_far = raw
+            want = (near.shape[0], h, w)
+            for t in raw:  # broadcasting a wrong shape would give a wrong mask silently
+                if t.dim() != 4 or t.shape[1] not in (1, 3) or (t.shape[0], *t.shape[2:]) != want:
+                    raise InputError(None, f"raw captures must be (B, 3 or 1, H, W) like "
+                                     f"{tuple(near.shape)}, got {tuple(t.shape)}")
         mask = self.over_exposure(m_near, self.mask_gain(k_l, gain) * m_far)
         return RelationResult(relation, relation_log, mask, k_l, k_theta, gain)
 

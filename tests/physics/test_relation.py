@@ -177,6 +177,8 @@ def test_mask_from_raw_reads_the_undenoised_captures():
     assert ex(near, far, H_N, H_F).mask[0, 0, 6, 6] == 1  # no raw given: the pair is raw
     with pytest.raises(ConfigError, match="mask_from"):
         extractor("exact", mask_from="noisy")
+    with pytest.raises(InputError, match=r"raw captures must be .*got \(1, 1, 8, 1\)"):
+        ex(near, far, H_N, H_F, raw=(raw_near, raw_far[..., :1].amax(1, True)))
 
 
 def test_bad_inputs_are_clear_errors():
