@@ -130,6 +130,10 @@ class TrainConfig:
     map_weights: dict[str, float] = field(default_factory=lambda: dict.fromkeys(
         ("normal", "diffuse", "roughness", "specular"), 1.0))
     stage1_render_weight: float = 0.0  # predictor stage: weight of the rendering loss
+    # joint stage: each network's lr (and lr_min) as a multiple of train.lr: a predictor
+    # refitting to a changed denoiser can move faster than the denoiser it follows
+    part_lr: dict[str, float] = field(default_factory=lambda: dict.fromkeys(
+        ("denoiser", "predictor"), 1.0))
     ema: float = 0.0  # decay of the weights' moving average for validation and bundle (0: off)
     # stop after this many minutes (then bundle, like a finish); the lr cosine ends by then
     # too, or at the last step if that comes first (nfp.learn.training.BudgetCosine)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -131,7 +131,7 @@ def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor],
 
 
 class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
-    """Cosine from each group's initial lr to ``lr_min``, over whichever ends first:
+    """Cosine from each group's initial lr to its ``lr_min``, over whichever ends first:
     ``max_steps`` optimiser steps, or ``budget_s`` seconds of this fit.
 
     The progress is ``p = p0 + (1 - p0) max((step - s0) / (max_steps - s0), t / budget_s)``,
@@ -146,17 +146,22 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
     where the budget stops a run always did.
 
     Args:
+        lr_min: the floor, one for every group or one per group.
         clock: seconds (monotonic); tests pass a fake one, distributed runs rank 0's.
     """
 
     NOT_STATE = ("optimizer", "max_steps", "lr_min", "budget_s", "clock", "_p0", "_s0", "_t0")
 
-    def __init__(self, optimizer: torch.optim.Optimizer, max_steps: int, lr_min: float,
-                 budget_s: float | None = None,
+    def __init__(self, optimizer: torch.optim.Optimizer, max_steps: int,
+                 lr_min: float | Sequence[float], budget_s: float | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if budget_s is not None and budget_s <= 0:
             raise ConfigError(f"train.max_minutes must be positive, got {budget_s / 60:g}")
-        self.max_steps, self.lr_min, self.budget_s = max(1, int(max_steps)), lr_min, budget_s
+        groups = len(optimizer.param_groups)
+        mins = [float(lr_min)] * groups if isinstance(lr_min, int | float) else list(lr_min)
+        if len(mins) != groups:
+            raise ValueError(f"lr_min: {len(mins)} values for {groups} parameter groups")
+        self.max_steps, self.lr_min, self.budget_s = max(1, int(max_steps)), mins, budget_s
         self.progress, self.bound = 0.0, "steps"  # the limit that drove the last step
         self.clock = clock
         self.start_clock()
@@ -177,7 +182,8 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
         p = self._p0 + (1 - self._p0) * rest
         self.progress = min(1.0, max(self.progress, p))
         f = (1 + math.cos(math.pi * self.progress)) / 2
-        return [self.lr_min + (base - self.lr_min) * f for base in self.base_lrs]
+        return [low + (base - low) * f for base, low in zip(self.base_lrs, self.lr_min,
+                                                             strict=True)]
 
     def state_dict(self) -> dict[str, Any]:
         """Numbers and lists only (checkpoints load with ``weights_only=True``); the limits
@@ -248,6 +254,8 @@ class NfpModule(L.LightningModule):
         map_weights: per-map weights of the maps' L1 (``{"specular": 2.0}``; others 1).
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
             uses it in the joint stage only).
+        part_lr: each network's lr and lr_min as a multiple of ``lr`` and ``lr_min``
+            (``{"predictor": 2.0}``; others 1).
         ema: decay of an exponential moving average of the trained weights (0: none);
             validation and the exported bundle use the average.
         grid_dir: where validation image grids are written.
@@ -260,7 +268,8 @@ class NfpModule(L.LightningModule):
                  map_weights: dict[str, float] | None = None,
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
                  grid_dir: str | None = None, seed: int = 0,
-                 budget_s: float | None = None) -> None:
+                 budget_s: float | None = None,
+                 part_lr: dict[str, float] | None = None) -> None:
         super().__init__()
         check_choice("stage", stage, STAGES)
         if not 0.0 <= ema < 1.0:
@@ -269,6 +278,10 @@ class NfpModule(L.LightningModule):
                             ("saturated_weight", saturated_weight)):
             if not value >= 0:
                 raise ConfigError(f"train.{name} must be >= 0, got {value}")
+        for part, value in (part_lr or {}).items():
+            check_choice("train.part_lr key", part, STAGE_PARTS["joint"])
+            if not value > 0:
+                raise ConfigError(f"train.part_lr.{part} must be > 0, got {value}")
         self.save_hyperparameters(ignore=["model"])
         self.model = model
         self.register_buffer("_channel_weights", channel_weights(map_weights)[None, :, None, None],
@@ -344,13 +357,18 @@ class NfpModule(L.LightningModule):
         return [p for part in parts for p in getattr(self.model, part).parameters()]
 
     def configure_optimizers(self) -> dict[str, Any]:
-        params = self.trainable()
-        if not params:
+        if not self.trainable():
             raise ConfigError(f"stage={self.hparams.stage} has nothing to train "
                               "(is the denoiser 'none'?)")
-        opt = torch.optim.Adam(params, lr=self.hparams.lr)
-        sched = BudgetCosine(opt, self.hparams.max_steps, self.hparams.lr_min,
-                             self.hparams.budget_s)
+        # one group per network, in trainable()'s order (the EMA's)
+        part_lr = self.hparams.part_lr or {}
+        groups = [(part, params, part_lr.get(part, 1.0)) for part in STAGE_PARTS[self.hparams.stage]
+                  if (params := list(getattr(self.model, part).parameters()))]
+        # named groups: the lr log's columns (lr-Adam/denoiser) and train_summary's lr_end
+        opt = torch.optim.Adam([{"params": p, "lr": self.hparams.lr * k, "name": part}
+                                for part, p, k in groups])
+        sched = BudgetCosine(opt, self.hparams.max_steps,
+                             [self.hparams.lr_min * k for *_, k in groups], self.hparams.budget_s)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
     # ---- steps -----------------------------------------------------------------------

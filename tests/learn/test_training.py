@@ -18,7 +18,7 @@ from nfp.app import runner as app
 from nfp.app.loading import compose_config
 from nfp.errors import ConfigError, InputError
 from nfp.learn.model import build_model, load_bundle
-from nfp.learn.training import checkpoint_weights
+from nfp.learn.training import NfpModule, checkpoint_weights
 from nfp.physics.svbrdf import SVBRDF
 
 REPO = Path(__file__).resolve().parents[2]
@@ -67,6 +67,23 @@ def test_joint_stage_starts_from_stage_one_weights(tmp_path):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
     for a, b in zip(pred.values(), joint.predictor.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
+
+
+def test_part_lr_gives_each_network_its_own_lr_and_floor(tmp_path):
+    facts = train(tmp_path, "joint", 4, "train.lr=1e-3", "train.lr_min=1e-4",
+                  "train.part_lr.denoiser=0.25", "train.part_lr.predictor=2",
+                  "trainer.log_every_n_steps=1")
+    assert facts["schedule"]["lr_end"] == {"denoiser": pytest.approx(2.5e-5),
+                                           "predictor": pytest.approx(2e-4)}
+    with (tmp_path / "logs" / "metrics.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r.get("lr-Adam/denoiser")]
+    first = rows[0]
+    assert float(first["lr-Adam/denoiser"]) == pytest.approx(2.5e-4)
+    assert float(first["lr-Adam/predictor"]) == pytest.approx(2e-3)
+    model = build_model(compose_config(["stage=joint", *TINY]))
+    for key, value in (("denoiser", 0), ("noise", 1)):
+        with pytest.raises(ConfigError, match="part_lr"):
+            NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, part_lr={key: value})
 
 
 def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
@@ -263,9 +280,9 @@ def test_a_time_budgeted_run_ends_at_the_bottom_of_its_schedule(tmp_path, capsys
     assert re.search(r"budget left=0:00:0[0-5]", capsys.readouterr().out)
     assert 0 < facts["steps"] < 100000
     assert facts["schedule"]["bound"] == "time" and facts["schedule"]["progress"] == 1.0
-    assert facts["schedule"]["lr_end"] == pytest.approx(1e-5)
+    assert facts["schedule"]["lr_end"] == {"predictor": pytest.approx(1e-5)}
     with (tmp_path / "logs" / "metrics.csv").open() as f:
-        lrs = [float(r["lr-Adam"]) for r in csv.DictReader(f) if r.get("lr-Adam")]
+        lrs = [float(r[key]) for r in csv.DictReader(f) if r.get(key := "lr-Adam/predictor")]
     assert len(lrs) >= 2 and lrs[0] <= 1e-3 and lrs == sorted(lrs, reverse=True)  # falling
 
 

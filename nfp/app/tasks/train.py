@@ -250,7 +250,7 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
     except ImportError:
         pass
     stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt", budget_seconds(cfg))
-    callbacks = [ckpt, stop, LearningRateMonitor(logging_interval="step")]  # lr-Adam column
+    callbacks = [ckpt, stop, LearningRateMonitor(logging_interval="step")]  # lr-Adam/PART columns
     if options.get("enable_progress_bar", True):
         callbacks.append(StepProgressBar(stop))
     trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=callbacks,
@@ -309,7 +309,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         map_weights=dict(cfg.train.get("map_weights") or {}),
         stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
         ema=float(cfg.train.get("ema") or 0), grid_dir=str(out_dir / "val"), seed=int(cfg.seed),
-        budget_s=budget_seconds(cfg),
+        budget_s=budget_seconds(cfg), part_lr=dict(cfg.train.get("part_lr") or {}),
     )
     data = NfpDataModule(cfg, max_steps)
     trainer, ckpt = make_trainer(cfg, out_dir)
@@ -328,7 +328,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
              "fit_time_s": round(module.fit_seconds(), 1),  # every fit, a resumed run's too
              "initialised_from": loaded, "val_metrics": metrics,
              "schedule": {"progress": round(sched.progress, 4), "bound": sched.bound,
-                          "lr_end": sched.get_last_lr()[0]}}
+                          "lr_end": {g["name"]: g["lr"] for g in sched.optimizer.param_groups}}}
     # Every rank records a fingerprint of its weights (distributed runs must agree);
     # only rank 0 writes the shared outputs.
     with atomic_write(out_dir / "ranks" / f"rank{trainer.global_rank}.json") as tmp:
