@@ -332,6 +332,15 @@ class NfpModule(L.LightningModule):
             checkpoint["ema"] = [t.cpu() for t in self._ema]
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # before Lightning restores the optimiser, whose own error would be a traceback
+        want = [part for part in STAGE_PARTS[self.hparams.stage]
+                if any(True for _ in getattr(self.model, part).parameters())]
+        for state in checkpoint.get("optimizer_states", []):
+            held = [g.get("name", "?") for g in state["param_groups"]]
+            if held != want:
+                raise ConfigError(f"the resumed checkpoint's optimiser holds the groups {held}, "
+                                  f"this run trains {want}: resume with the stage and nfp "
+                                  "version that started it, or train into a new hydra.run.dir")
         self._earlier_fit_s = float(checkpoint.get("fit_seconds", 0.0))
         if self._ema and "ema" in checkpoint:
             self._ema = [t.to(self._ema[0].device) for t in checkpoint["ema"]]

@@ -106,6 +106,17 @@ def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
         torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6, msg=key)
 
 
+def test_a_checkpoint_whose_optimiser_groups_differ_is_refused_on_resume(tmp_path):
+    train(tmp_path, "predictor", 4, "train.ckpt_every=2", "trainer.max_steps=2")
+    last = tmp_path / "checkpoints" / "last.ckpt"
+    ckpt = torch.load(last, weights_only=True)
+    del ckpt["optimizer_states"][0]["param_groups"][0]["name"]  # saved before named groups
+    torch.save(ckpt, last)
+    with pytest.raises(ConfigError, match=r"optimiser holds the groups \['\?'\], this run "
+                                          r"trains \['predictor'\]"):
+        train(tmp_path, "predictor", 4, "train.ckpt_every=2", "train.resume=true")
+
+
 def test_a_run_extended_after_its_budget_keeps_one_last_checkpoint(tmp_path):
     """The budget's stop writes last.ckpt before any periodic checkpoint; the extension's
     checkpoints replace it (they went to last-v1.ckpt, and a later resume went back)."""
