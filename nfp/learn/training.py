@@ -333,8 +333,7 @@ class NfpModule(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # before Lightning restores the optimiser, whose own error would be a traceback
-        want = [part for part in STAGE_PARTS[self.hparams.stage]
-                if any(True for _ in getattr(self.model, part).parameters())]
+        want = [part for part, _ in self.parts()]
         for state in checkpoint.get("optimizer_states", []):
             held = [g.get("name", "?") for g in state["param_groups"]]
             if held != want:
@@ -361,9 +360,13 @@ class NfpModule(L.LightningModule):
         return self.lr_schedulers()  # type: ignore[return-value]
 
     # ---- optimisation ----------------------------------------------------------------
+    def parts(self) -> list[tuple[str, list[torch.nn.Parameter]]]:
+        """``(network, its parameters)`` of each network the stage trains that has any."""
+        return [(part, params) for part in STAGE_PARTS[self.hparams.stage]
+                if (params := list(getattr(self.model, part).parameters()))]
+
     def trainable(self) -> list[torch.nn.Parameter]:
-        parts = STAGE_PARTS[self.hparams.stage]
-        return [p for part in parts for p in getattr(self.model, part).parameters()]
+        return [p for _, params in self.parts() for p in params]
 
     def configure_optimizers(self) -> dict[str, Any]:
         if not self.trainable():
@@ -371,8 +374,7 @@ class NfpModule(L.LightningModule):
                               "(is the denoiser 'none'?)")
         # one group per network, in trainable()'s order (the EMA's)
         part_lr = self.hparams.part_lr or {}
-        groups = [(part, params, part_lr.get(part, 1.0)) for part in STAGE_PARTS[self.hparams.stage]
-                  if (params := list(getattr(self.model, part).parameters()))]
+        groups = [(part, params, part_lr.get(part, 1.0)) for part, params in self.parts()]
         # named groups: the lr log's columns (lr-Adam/denoiser) and train_summary's lr_end
         opt = torch.optim.Adam([{"params": p, "lr": self.hparams.lr * k, "name": part}
                                 for part, p, k in groups])
