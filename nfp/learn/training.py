@@ -146,22 +146,21 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
     where the budget stops a run always did.
 
     Args:
-        lr_min: the floor, one for every group or one per group.
+        lr_min: each parameter group's floor.
         clock: seconds (monotonic); tests pass a fake one, distributed runs rank 0's.
     """
 
     NOT_STATE = ("optimizer", "max_steps", "lr_min", "budget_s", "clock", "_p0", "_s0", "_t0")
 
     def __init__(self, optimizer: torch.optim.Optimizer, max_steps: int,
-                 lr_min: float | Sequence[float], budget_s: float | None = None,
+                 lr_min: Sequence[float], budget_s: float | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if budget_s is not None and budget_s <= 0:
             raise ConfigError(f"train.max_minutes must be positive, got {budget_s / 60:g}")
-        groups = len(optimizer.param_groups)
-        mins = [float(lr_min)] * groups if isinstance(lr_min, int | float) else list(lr_min)
-        if len(mins) != groups:
-            raise ValueError(f"lr_min: {len(mins)} values for {groups} parameter groups")
-        self.max_steps, self.lr_min, self.budget_s = max(1, int(max_steps)), mins, budget_s
+        if len(lr_min) != len(optimizer.param_groups):
+            raise ValueError(f"lr_min: {len(lr_min)} values for "
+                             f"{len(optimizer.param_groups)} parameter groups")
+        self.max_steps, self.lr_min, self.budget_s = max(1, int(max_steps)), list(lr_min), budget_s
         self.progress, self.bound = 0.0, "steps"  # the limit that drove the last step
         self.clock = clock
         self.start_clock()
@@ -369,12 +368,12 @@ class NfpModule(L.LightningModule):
         return [p for _, params in self.parts() for p in params]
 
     def configure_optimizers(self) -> dict[str, Any]:
-        if not self.trainable():
+        part_lr = self.hparams.part_lr or {}
+        # one group per network, in trainable()'s order (the EMA's)
+        groups = [(part, params, part_lr.get(part, 1.0)) for part, params in self.parts()]
+        if not groups:
             raise ConfigError(f"stage={self.hparams.stage} has nothing to train "
                               "(is the denoiser 'none'?)")
-        # one group per network, in trainable()'s order (the EMA's)
-        part_lr = self.hparams.part_lr or {}
-        groups = [(part, params, part_lr.get(part, 1.0)) for part, params in self.parts()]
         # named groups: the lr log's columns (lr-Adam/denoiser) and train_summary's lr_end
         opt = torch.optim.Adam([{"params": p, "lr": self.hparams.lr * k, "name": part}
                                 for part, p, k in groups])

@@ -222,7 +222,7 @@ def budget_cosine(max_steps: int, budget_s: float | None, clock: FakeClock | Non
     from nfp.learn.training import BudgetCosine
 
     opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
-    return opt, BudgetCosine(opt, max_steps, 0.1, budget_s, clock or FakeClock())
+    return opt, BudgetCosine(opt, max_steps, [0.1], budget_s, clock or FakeClock())
 
 
 def test_budget_cosine_without_a_budget_is_the_step_cosine():
