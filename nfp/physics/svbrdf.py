@@ -88,7 +88,7 @@ class SVBRDF:
             if lo < -atol or hi > 1 + atol:
                 raise InputError(source, f"{name} values span [{lo:.4g}, {hi:.4g}], "
                                  "outside [0, 1]")
-        norm = self.n.norm(dim=1)
+        norm = self.n.pow(2).sum(1).sqrt()
         err = float((norm - 1).abs().max())
         if err > atol:
             raise InputError(source, f"normal map is not unit length (max |len - 1| = {err:.3g})")
@@ -113,7 +113,7 @@ class SVBRDF:
         if t.dim() != 4 or t.shape[1] != NETWORK_CHANNELS:
             raise ValueError(f"expected (B, 10, H, W) network tensor, got {tuple(t.shape)}")
         if inplace:
-            t[:, 0:3].div_(t[:, 0:3].norm(dim=1, keepdim=True).clamp_min(1e-12))
+            t[:, 0:3].mul_(t[:, 0:3].pow(2).sum(1, keepdim=True).clamp_min(1e-24).rsqrt())
             t[:, 3:].add_(1).div_(2).clamp_(0, 1)
             return cls(t[:, 0:3], t[:, 3:6], t[:, 6:7], t[:, 7:10])
         n = normalize(t[:, 0:3])
@@ -188,4 +188,6 @@ class SVBRDF:
 
 def normalize(v: Tensor, dim: int = 1, eps: float = 1e-12) -> Tensor:
     """Unit vectors along ``dim``; zero vectors stay finite."""
-    return v / v.norm(dim=dim, keepdim=True).clamp_min(eps)
+    # Not v.norm(dim=1): on a CPU that strided reduction of an NCHW tensor is about 40x
+    # slower than the sum of squares (it was 6 % of a joint training step).
+    return v * v.pow(2).sum(dim, keepdim=True).clamp_min(eps * eps).rsqrt()

@@ -125,3 +125,18 @@ def test_loader_reports_mismatches_clearly(tmp_path):
     (tmp_path / "junk.pth").write_bytes(b"not a checkpoint")
     with pytest.raises(InputError, match="not a loadable torch checkpoint"):
         read_state_dict(tmp_path / "junk.pth")
+
+
+def test_layer_norm_2d_matches_the_per_pixel_channel_statistics():
+    from nfp.learn.nets.nafnet import LayerNorm2d
+
+    norm = LayerNorm2d(6)
+    with torch.no_grad():
+        norm.weight.uniform_(0.5, 2)
+        norm.bias.uniform_(-1, 1)
+    x = torch.randn(2, 6, 7, 9) * 3 + 1
+    mu, var = x.mean(1, keepdim=True), x.var(1, keepdim=True, unbiased=False)
+    want = (x - mu) / (var + norm.eps).sqrt() * norm.weight.view(1, -1, 1, 1) \
+        + norm.bias.view(1, -1, 1, 1)
+    got = norm(x)
+    assert got.is_contiguous() and torch.allclose(got, want, atol=1e-5)

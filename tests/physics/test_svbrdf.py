@@ -84,3 +84,16 @@ def test_constant_material():
     m.validate()
     assert m.d[1, :, 2, 2].tolist() == pytest.approx([0.1, 0.2, 0.3])
     assert m.n[0, :, 0, 0].tolist() == [0, 0, 1] and m.dtype == torch.float64
+
+
+def test_normalize_gives_unit_vectors_keeps_zeros_finite_and_has_exact_gradients():
+    v = torch.randn(2, 3, 5, 5, dtype=torch.float64)
+    v[0, :, 0, 0] = 0
+    u = normalize(v)
+    assert torch.all(u[0, :, 0, 0] == 0)
+    length = u.pow(2).sum(1).sqrt()
+    length[0, 0, 0] = 1
+    assert torch.allclose(length, torch.ones_like(length), atol=1e-12)
+    assert torch.allclose(u, v / v.norm(dim=1, keepdim=True).clamp_min(1e-12))
+    w = torch.randn(1, 3, 3, 3, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(normalize, (w,))
