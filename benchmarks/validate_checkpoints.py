@@ -1,7 +1,7 @@
 """Choose a model on validation: score bundles and training checkpoints on the validation set.
 
     python benchmarks/validate_checkpoints.py default RUN/checkpoints/step0001000.ckpt ... \
-        [--count 24] [--inputs ideal handheld] [--symmetries 1] [--json OUT.json]
+        [--count 24] [--inputs ideal handheld] [--symmetries 2] [--json OUT.json]
     python benchmarks/validate_checkpoints.py --export RUN/checkpoints/step0001000.ckpt \
         --out BUNDLE [--json OUT.json] [--note "why this one"]
 
@@ -35,6 +35,7 @@ from nfp.app.runner import RESOLVED_CONFIG
 from nfp.errors import InputError, NfpError
 from nfp.evaluation.protocol import ModelMethod
 from nfp.evaluation.testset import evaluate
+from nfp.learn.inference import DEFAULT_SYMMETRIES
 from nfp.learn.model import MaterialModel, build_model, save_bundle
 from nfp.learn.training import checkpoint_weights
 
@@ -117,7 +118,8 @@ def main() -> None:
     ap.add_argument("candidates", nargs="*", help="bundle names or folders, .ckpt files")
     ap.add_argument("--count", type=int, default=24, help="validation materials")
     ap.add_argument("--inputs", nargs="+", choices=INPUTS, default=["ideal", "handheld"])
-    ap.add_argument("--symmetries", type=int, default=1, help="infer.symmetries")
+    ap.add_argument("--symmetries", type=int, default=DEFAULT_SYMMETRIES,
+                    help="infer.symmetries (default: the default of every entry point)")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 on a shared machine: OpenMP threads spin)")
     ap.add_argument("--json", help="write the scores here (after every candidate)")

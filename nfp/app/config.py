@@ -154,8 +154,9 @@ class InferConfig:
     tile: int = 288
     overlap: int = 32  # overlap of neighbouring tiles, blended with a raised cosine
     # 1, 2, 4 or 8: average the maps over that many symmetries of the square (a test-time
-    # ensemble at that many times the cost; benchmarks/RESULTS.md has what it buys).
-    symmetries: int = 1
+    # ensemble at that many times the cost; MODEL_CARD.md has what it buys). The default is
+    # nfp.learn.inference.DEFAULT_SYMMETRIES (a test checks they agree).
+    symmetries: int = 2
     strict: bool = False  # refuse photos declared at other capture distances than the model's
     # Exporter plugins run after the maps are written (their configs: exporters.<name>).
     exporters: list[str] = field(default_factory=lambda: ["gltf", "viewer"])

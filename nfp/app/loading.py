@@ -20,7 +20,7 @@ from nfp._resources import CONF_DIR
 from nfp.app.config import register_configs
 from nfp.errors import ConfigError, InputError
 from nfp.evaluation.protocol import Method, ModelMethod, RefinedMethod, warn_capture_mismatch
-from nfp.learn.inference import Estimate, estimate
+from nfp.learn.inference import DEFAULT_SYMMETRIES, Estimate, estimate
 from nfp.learn.model import (
     BUNDLE_FILES,
     MaterialModel,
@@ -204,7 +204,8 @@ def build_method(cfg: DictConfig) -> tuple[Method, str]:
         model = load_checkpoint(cfg)
         warn_capture_mismatch(cfg, model.capture, str(cfg.checkpoint))
         symmetries = int(cfg.infer.symmetries)
-        label = str(cfg.checkpoint) + (f" x{symmetries} symmetries" if symmetries > 1 else "")
+        label = str(cfg.checkpoint) + (f" x{symmetries} symmetries"
+                                       if symmetries != DEFAULT_SYMMETRIES else "")
         if refiner.name == "none":
             return ModelMethod(model, symmetries), label
         return (RefinedMethod(model, refiner, CaptureFacts.from_config(cfg),

@@ -19,7 +19,7 @@ from omegaconf import DictConfig
 from torch import Tensor
 
 from nfp.io.viz import Tile
-from nfp.learn.inference import OVERLAP, TILE, estimate
+from nfp.learn.inference import DEFAULT_SYMMETRIES, OVERLAP, TILE, estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import CaptureFacts, Refiner
 from nfp.physics.metrics import RenderConfigs, rerender
@@ -65,7 +65,7 @@ class ModelMethod:
     (the captures are taken as the model was trained; ``task=eval`` warns where they are
     not), averaged over ``symmetries`` symmetries of the square."""
 
-    def __init__(self, model: MaterialModel, symmetries: int = 1) -> None:
+    def __init__(self, model: MaterialModel, symmetries: int = DEFAULT_SYMMETRIES) -> None:
         self.model, self.symmetries = model.eval(), symmetries
 
     def __call__(self, scene: Scene) -> SVBRDF:
@@ -89,7 +89,8 @@ class RefinedMethod(ModelMethod):
     """
 
     def __init__(self, model: MaterialModel, refiner: Refiner, facts: CaptureFacts,
-                 tile: int = TILE, overlap: int = OVERLAP, symmetries: int = 1) -> None:
+                 tile: int = TILE, overlap: int = OVERLAP,
+                 symmetries: int = DEFAULT_SYMMETRIES) -> None:
         super().__init__(model, symmetries)
         self.refiner, self.facts, self.tile, self.overlap = refiner, facts, tile, overlap
         self.last_report: dict[str, Any] = {}

@@ -41,6 +41,10 @@ SYMMETRIES: dict[int, tuple[tuple[bool, int], ...]] = {
     4: ((False, 0), (True, 0), (False, 2), (True, 2)),
     8: tuple((mirror, k) for k in range(4) for mirror in (False, True)),
 }
+# The ensemble every entry point runs unless told otherwise (``infer.symmetries``): the
+# photos and their mirror image. On the validation set it lowers every map's RMSE and the
+# re-rendering error by 1-3 % (MODEL_CARD.md, session 15) inside the 0.5-s budget at 256 px.
+DEFAULT_SYMMETRIES = 2
 
 
 def check_captures(near: Any, far: Any) -> tuple[Tensor, Tensor]:
@@ -166,7 +170,7 @@ def untransform_maps(m: SVBRDF, mirror: bool, k: int) -> SVBRDF:
 @torch.no_grad()
 def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
              exposure_ratio: float = 1.0, tile: int = TILE, overlap: int = OVERLAP,
-             symmetries: int = 1) -> Estimate:
+             symmetries: int = DEFAULT_SYMMETRIES) -> Estimate:
     """Maps of registered captures ``(B, 3, H, W)`` (linear, clipped to [0, 1] here): the
     one forward path of inference (:meth:`MaterialModel.predict`, every task, the API).
 

@@ -20,7 +20,7 @@ from nfp import plugins, registry
 from nfp._resources import MODELS_DIR
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write
-from nfp.learn.inference import estimate
+from nfp.learn.inference import DEFAULT_SYMMETRIES, estimate
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.relation import RelationResult
 from nfp.physics.svbrdf import SVBRDF
@@ -85,7 +85,8 @@ class MaterialModel(nn.Module):
         out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
         return ModelOutput(out, near, far, rel)
 
-    def predict(self, near: Tensor, far: Tensor, symmetries: int = 1) -> SVBRDF:
+    def predict(self, near: Tensor, far: Tensor, symmetries: int = DEFAULT_SYMMETRIES
+                ) -> SVBRDF:
         """Maps of linear ``(B, 3, H, W)`` captures taken as the model was trained (its
         ``capture`` distances and exposure ratio): :func:`nfp.learn.inference.estimate`,
         tiled above its tile size, averaged over ``symmetries`` (1, 2, 4, 8) symmetries of

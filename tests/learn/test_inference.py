@@ -15,6 +15,7 @@ from nfp.app.loading import compose_config
 from nfp.app.tasks.plan import plan
 from nfp.errors import ConfigError, InputError
 from nfp.learn.inference import (
+    DEFAULT_SYMMETRIES,
     OVERLAP,
     TILE,
     blend_window,
@@ -218,9 +219,10 @@ def test_predict_is_estimate_with_the_models_own_capture(small_model):
     near, far = torch.rand(2, 3, 48, 40, generator=gen), torch.rand(2, 3, 48, 40, generator=gen)
     c = small_model.capture
     small_model.train()
-    got = small_model.predict(near, far)
+    got = small_model.predict(near, far, symmetries=1)  # one run: the training forward's
     assert small_model.training
-    want = estimate(small_model, near, far, c["near"], c["far"], c["exposure_ratio"]).svbrdf
+    want = estimate(small_model, near, far, c["near"], c["far"], c["exposure_ratio"],
+                    symmetries=1).svbrdf
     assert not small_model.training
     with torch.no_grad():
         forward = SVBRDF.from_network(small_model(near, far).svbrdf)
@@ -258,7 +260,7 @@ def test_the_symmetry_ensemble_is_equivariant(mirror, k, small_model):
 def test_symmetry_ensembles_keep_the_shape_and_refuse_other_counts(small_model):
     gen = torch.Generator().manual_seed(6)  # not square: 8 turns by quarter turns and back
     near, far = torch.rand(1, 3, 32, 44, generator=gen), torch.rand(1, 3, 32, 44, generator=gen)
-    plain = estimate(small_model, near, far, 2.414, 10.0).svbrdf
+    plain = estimate(small_model, near, far, 2.414, 10.0, symmetries=1).svbrdf
     for sym in (2, 4, 8):
         got = small_model.predict(near, far, sym)
         assert got.n.shape == plain.n.shape
@@ -266,6 +268,16 @@ def test_symmetry_ensembles_keep_the_shape_and_refuse_other_counts(small_model):
         assert 0 < float((got.d - plain.d).abs().mean()) < 0.1  # an average near the run
     with pytest.raises(ConfigError, match=r"infer\.symmetries must be one of"):
         estimate(small_model, near, far, 2.414, 10.0, symmetries=3)
+
+
+def test_every_entry_point_runs_the_default_ensemble(small_model):
+    """``infer.symmetries`` (tasks), ``estimate`` and ``predict`` (the API) default alike."""
+    assert int(compose_config([]).infer.symmetries) == DEFAULT_SYMMETRIES == 2
+    gen = torch.Generator().manual_seed(7)
+    near, far = torch.rand(1, 3, 24, 24, generator=gen), torch.rand(1, 3, 24, 24, generator=gen)
+    ensemble = estimate(small_model, near, far, 2.414, 10.0, symmetries=2).svbrdf.d
+    assert torch.equal(estimate(small_model, near, far, 2.414, 10.0).svbrdf.d, ensemble)
+    assert torch.equal(small_model.predict(near, far).d, ensemble)
 
 
 @pytest.mark.parametrize("h_near, h_far", [(0.0, 10.0), (-1.0, 10.0), (10.0, 10.0), (12.0, 4.0)])

@@ -44,7 +44,7 @@ from nfp.evaluation.protocol import Scene, as_material
 from nfp.io.outputs import StagedOutputs
 from nfp.learn import refinement
 from nfp.learn.data import dataset
-from nfp.learn.inference import estimate, tile_starts
+from nfp.learn.inference import DEFAULT_SYMMETRIES, estimate, tile_starts
 from nfp.learn.model import CONFIG_FILE, DEFAULT_MODEL, MaterialModel, resolve_device
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.learn.nets.profile import count_macs, count_parameters
@@ -91,8 +91,8 @@ def random_pair(size: int, seed: int, device: torch.device) -> tuple[torch.Tenso
 
 
 def inference_job(model: str, size: int, tile: int, overlap: int, h_near: float, h_far: float,
-                  overrides: list[str], seed: int, device: str, symmetries: int = 1
-                  ) -> Callable[[], Any]:
+                  overrides: list[str], seed: int, device: str,
+                  symmetries: int = DEFAULT_SYMMETRIES) -> Callable[[], Any]:
     """Child set-up of one inference configuration: the model and the inputs; the workload
     is :func:`nfp.learn.inference.estimate` (denoise, relation, predict; tiled above ``tile``)."""
     dev = torch.device(device)
