@@ -140,3 +140,7 @@ def test_layer_norm_2d_matches_the_per_pixel_channel_statistics():
         + norm.bias.view(1, -1, 1, 1)
     got = norm(x)
     assert got.is_contiguous() and torch.allclose(got, want, atol=1e-5)
+    # inference runs channels-last: the format is kept (an NCHW copy made it 1.7x slower)
+    got = norm(x.contiguous(memory_format=torch.channels_last))
+    assert got.is_contiguous(memory_format=torch.channels_last)
+    assert torch.allclose(got, want, atol=1e-5)

@@ -53,10 +53,12 @@ class LayerNorm2d(nn.Module):
         self.eps = eps
 
     def forward(self, x: Tensor) -> Tensor:
-        # The fused kernel over a channels-last view, back in NCHW: 1.7x faster forward and
-        # backward on a CPU than the mean / variance / affine ops written out.
-        y = F.layer_norm(x.permute(0, 2, 3, 1), (x.shape[1],), self.weight, self.bias, self.eps)
-        return y.permute(0, 3, 1, 2).contiguous()
+        # The fused kernel over a channels-last view: 1.7x faster forward and backward on a
+        # CPU than the mean / variance / affine ops written out. The output keeps the
+        # input's memory format (NCHW in training, channels-last at inference).
+        y = F.layer_norm(x.permute(0, 2, 3, 1), (x.shape[1],), self.weight, self.bias,
+                         self.eps).permute(0, 3, 1, 2)
+        return y if x.is_contiguous(memory_format=torch.channels_last) else y.contiguous()
 
 
 class SimpleGate(nn.Module):
