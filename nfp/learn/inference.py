@@ -203,18 +203,23 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     # format: task=bench at 256 px on CPU, model=small 0.232 -> 0.163 s, model=paper 1.67 -> 1.22 s.
     model.to(memory_format=torch.channels_last)
     (_, _), *others = SYMMETRIES[symmetries]  # the first is the identity
-    first = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
     if not others:
-        return first
-    total = list(first.svbrdf.maps().values())  # n, d, r, s; summed into in place
+        return _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
+    # The other symmetries run first and keep only their maps, summed in place; the
+    # identity runs last, so its denoised pair and relation map (returned) are not held
+    # through the other runs: at 4096 px the ensemble's peak memory is one run's plus
+    # one set of maps (about 0.7 GB).
+    total: list[Tensor] = []
     for mirror, k in others:
         est = _estimate_once(model, transform_image(near, mirror, k),
                              transform_image(far, mirror, k), h_near, h_far, exposure_ratio,
                              tile, overlap)
-        for acc, t in zip(total, untransform_maps(est.svbrdf, mirror, k).maps().values(),
-                          strict=True):
-            acc.add_(t)
-    n, d, r, s = (t / symmetries for t in total)
+        maps = list(untransform_maps(est.svbrdf, mirror, k).maps().values())
+        del est
+        total = maps if not total else [acc.add_(t) for acc, t in zip(total, maps, strict=True)]
+    first = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
+    n, d, r, s = (acc.add_(t).div_(symmetries)
+                  for acc, t in zip(total, first.svbrdf.maps().values(), strict=True))
     return Estimate(SVBRDF(normalize(n), d, r, s), first.near, first.far, first.relation)
 
 
