@@ -43,7 +43,7 @@ SYMMETRIES: dict[int, tuple[tuple[bool, int], ...]] = {
 }
 # The ensemble every entry point runs unless told otherwise (``infer.symmetries``): the
 # photos and their mirror image. On the validation set it lowers every map's RMSE and the
-# re-rendering error by 1-3 % (MODEL_CARD.md, session 15) inside the 0.5-s budget at 256 px.
+# re-rendering error by 0.7-2.6 % (MODEL_CARD.md, session 15) inside the 0.5-s budget at 256 px.
 DEFAULT_SYMMETRIES = 2
 
 

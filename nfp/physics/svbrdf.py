@@ -113,7 +113,7 @@ class SVBRDF:
         if t.dim() != 4 or t.shape[1] != NETWORK_CHANNELS:
             raise ValueError(f"expected (B, 10, H, W) network tensor, got {tuple(t.shape)}")
         if inplace:
-            t[:, 0:3].mul_(t[:, 0:3].pow(2).sum(1, keepdim=True).clamp_min(1e-24).rsqrt())
+            t[:, 0:3].mul_(inverse_length(t[:, 0:3]))
             t[:, 3:].add_(1).div_(2).clamp_(0, 1)
             return cls(t[:, 0:3], t[:, 3:6], t[:, 6:7], t[:, 7:10])
         n = normalize(t[:, 0:3])
@@ -186,8 +186,13 @@ class SVBRDF:
         return cls(n, full(d, 3), full(r, 1), full(s, 3))
 
 
-def normalize(v: Tensor, dim: int = 1, eps: float = 1e-12) -> Tensor:
-    """Unit vectors along ``dim``; zero vectors stay finite."""
+def inverse_length(v: Tensor, dim: int = 1, eps: float = 1e-12) -> Tensor:
+    """``1 / max(|v|, eps)`` along ``dim`` (kept as a size-1 dimension)."""
     # Not v.norm(dim=1): on a CPU that strided reduction of an NCHW tensor is about 40x
     # slower than the sum of squares (it was 6 % of a joint training step).
-    return v * v.pow(2).sum(dim, keepdim=True).clamp_min(eps * eps).rsqrt()
+    return v.pow(2).sum(dim, keepdim=True).clamp_min(eps * eps).rsqrt()
+
+
+def normalize(v: Tensor, dim: int = 1, eps: float = 1e-12) -> Tensor:
+    """Unit vectors along ``dim``; zero vectors stay finite."""
+    return v * inverse_length(v, dim, eps)
