@@ -282,7 +282,10 @@ class NfpModule(L.LightningModule):
             if not value > 0:
                 raise ConfigError(f"train.part_lr.{part} must be > 0, got {value}")
         self.save_hyperparameters(ignore=["model"])
-        self.model = model
+        # Channels-last weights make every convolution's output channels-last: the CPU's
+        # oneDNN kernels and LayerNorm2d then run without layout copies (the recipe's joint
+        # step, 4 x 256 px on one thread: 6.0 -> 4.3 s; benchmarks/README.md).
+        self.model = model.to(memory_format=torch.channels_last)
         self.register_buffer("_channel_weights", channel_weights(map_weights)[None, :, None, None],
                              persistent=False)
         self._render_gen = torch.Generator().manual_seed(seed)

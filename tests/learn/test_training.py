@@ -356,6 +356,35 @@ def forward_at(model, stage: str, batch: dict, key: str, values: tuple, **fixed)
     return losses, extras
 
 
+def test_training_runs_channels_last_with_the_same_loss_and_gradients():
+    """NfpModule puts the networks in channels-last memory format (the faster layout on a
+    CPU); the joint loss and every gradient are those of the NCHW model."""
+    import copy
+
+    from torch.utils.data import default_collate
+
+    from nfp.learn.data import dataset
+
+    cfg = compose_config(["stage=joint", *TINY])
+    batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
+    nchw = build_model(cfg)
+    grads = []
+    for model in (nchw, copy.deepcopy(nchw)):
+        if grads:  # the second: through NfpModule
+            model = NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1,
+                              render_weight=0).model
+            conv = next(m for m in model.modules() if isinstance(m, torch.nn.Conv2d)
+                        and m.kernel_size == (3, 3))
+            assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+        else:
+            assert not next(model.parameters()).is_contiguous(memory_format=torch.channels_last)
+        out = model(batch["noisy_near"], batch["noisy_far"])
+        (out.svbrdf - batch["maps"]).abs().mean().backward()
+        grads.append([p.grad for p in model.parameters()])
+    for want, got in zip(*grads, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6)
+
+
 def test_joint_denoise_weight_adds_the_denoisers_l1():
     """The joint loss gains denoise_weight x the L1 of the denoised to the clean captures."""
     from torch.utils.data import default_collate
