@@ -235,7 +235,8 @@ class NfpModule(L.LightningModule):
     """One training stage of a :class:`MaterialModel`.
 
     Args:
-        model: the estimator; only the parts of the stage are optimised.
+        model: the estimator; only the parts of the stage are optimised. It is put in
+            channels-last memory format, in place.
         stage: ``denoiser``, ``predictor`` or ``joint``.
         lr, lr_min: cosine schedule from ``lr`` to ``lr_min`` over ``max_steps``, or over
             ``budget_s`` seconds of fitting where that ends first (:class:`BudgetCosine`).

@@ -358,30 +358,35 @@ def forward_at(model, stage: str, batch: dict, key: str, values: tuple, **fixed)
 
 def test_training_runs_channels_last_with_the_same_loss_and_gradients():
     """NfpModule puts the networks in channels-last memory format (the faster layout on a
-    CPU); the joint loss and every gradient are those of the NCHW model."""
+    CPU), in place; the joint loss and every gradient are those of the NCHW model."""
     import copy
 
     from torch.utils.data import default_collate
 
     from nfp.learn.data import dataset
 
+    def first_3x3(model: torch.nn.Module) -> torch.Tensor:
+        return next(m.weight for m in model.modules()
+                    if isinstance(m, torch.nn.Conv2d) and m.kernel_size == (3, 3))
+
+    def loss_and_grads(model: torch.nn.Module) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        out = model(batch["noisy_near"], batch["noisy_far"])
+        loss = (out.svbrdf - batch["maps"]).abs().mean()
+        loss.backward()
+        return loss.detach(), [p.grad for p in model.parameters()]
+
     cfg = compose_config(["stage=joint", *TINY])
     batch = default_collate([dataset(cfg, "val", 16)[i] for i in range(2)])
     nchw = build_model(cfg)
-    grads = []
-    for model in (nchw, copy.deepcopy(nchw)):
-        if grads:  # the second: through NfpModule
-            model = NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1,
-                              render_weight=0).model
-            conv = next(m for m in model.modules() if isinstance(m, torch.nn.Conv2d)
-                        and m.kernel_size == (3, 3))
-            assert conv.weight.is_contiguous(memory_format=torch.channels_last)
-        else:
-            assert not next(model.parameters()).is_contiguous(memory_format=torch.channels_last)
-        out = model(batch["noisy_near"], batch["noisy_far"])
-        (out.svbrdf - batch["maps"]).abs().mean().backward()
-        grads.append([p.grad for p in model.parameters()])
-    for want, got in zip(*grads, strict=True):
+    converted = copy.deepcopy(nchw)
+    module = NfpModule(converted, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, render_weight=0)
+    assert module.model is converted
+    assert first_3x3(converted).is_contiguous(memory_format=torch.channels_last)
+    assert not first_3x3(nchw).is_contiguous(memory_format=torch.channels_last)
+    want_loss, want_grads = loss_and_grads(nchw)
+    got_loss, got_grads = loss_and_grads(converted)
+    torch.testing.assert_close(got_loss, want_loss)
+    for got, want in zip(got_grads, want_grads, strict=True):
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6)
 
 
