@@ -366,8 +366,9 @@ def test_training_runs_channels_last_with_the_same_loss_and_gradients():
     from nfp.learn.data import dataset
 
     def first_3x3(model: torch.nn.Module) -> torch.Tensor:
-        return next(m.weight for m in model.modules()
-                    if isinstance(m, torch.nn.Conv2d) and m.kernel_size == (3, 3))
+        # a full (not depthwise) 3x3: a (C, 1, 3, 3) weight reads as both layouts
+        return next(m.weight for m in model.modules() if isinstance(m, torch.nn.Conv2d)
+                    and m.kernel_size == (3, 3) and m.groups == 1 and m.in_channels > 1)
 
     def loss_and_grads(model: torch.nn.Module) -> tuple[torch.Tensor, list[torch.Tensor]]:
         out = model(batch["noisy_near"], batch["noisy_far"])
