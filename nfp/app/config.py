@@ -105,6 +105,10 @@ class TrainInit:
 
     denoiser: str | None = None
     predictor: str | None = None
+    # the network may hold more NAFBlocks per stage than these weights (predictor.sizes=
+    # {...} with more blocks): the added ones start as identities, so training extends the
+    # shipped model's function with capacity (their lr: train.part_lr.grown)
+    grow: bool = False
 
 
 @dataclass
@@ -132,8 +136,9 @@ class TrainConfig:
     stage1_render_weight: float = 0.0  # predictor stage: weight of the rendering loss
     # joint stage: each network's lr (and lr_min) as a multiple of train.lr: a predictor
     # refitting to a changed denoiser can move faster than the denoiser it follows
+    # (grown: the NAFBlocks added by train.init.grow, which start from random weights)
     part_lr: dict[str, float] = field(default_factory=lambda: dict.fromkeys(
-        ("denoiser", "predictor"), 1.0))
+        ("denoiser", "predictor", "grown"), 1.0))
     ema: float = 0.0  # decay of the weights' moving average for validation and bundle (0: off)
     # stop after this many minutes (then bundle, like a finish); the lr cosine ends by then
     # too, or at the last step if that comes first (nfp.learn.training.BudgetCosine)

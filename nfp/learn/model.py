@@ -22,6 +22,7 @@ from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write
 from nfp.learn.inference import DEFAULT_SYMMETRIES, estimate
 from nfp.learn.nets.interfaces import PredictorInputs
+from nfp.learn.nets.nafnet import NAFBlock
 from nfp.physics.relation import RelationResult
 from nfp.physics.svbrdf import SVBRDF
 
@@ -274,6 +275,31 @@ def load_state_strict(module: nn.Module, state: dict[str, Tensor], source: str |
                 parts.append(f"{label} keys: {shown}")
         raise InputError(source, "weights do not match the network (" + "; ".join(parts) + ")")
     module.load_state_dict(state, strict=True)
+
+
+def load_state_grown(module: nn.Module, state: dict[str, Tensor], source: str | Path) -> list[str]:
+    """Load the weights of a network with fewer NAFBlocks per stage into ``module``.
+
+    Every NAFBlock the weights lack (the later blocks of a stage that grew) starts as an
+    identity, its residual scales ``beta`` and ``gamma`` zero, so the grown network computes
+    exactly what the source did; anything else must match as in :func:`load_state_strict`.
+    Returns the added blocks' parameter names (training gives them their own lr).
+
+    Raises:
+        InputError: naming ``source``: the weights fit no growth of the source's network.
+    """
+    added = [name for name, sub in module.named_modules()
+             if isinstance(sub, NAFBlock) and not any(k.startswith(f"{name}.") for k in state)]
+    if len(added) == sum(isinstance(sub, NAFBlock) for sub in module.modules()):
+        raise InputError(source, "shares no NAFBlock with the network it should grow into")
+    filled = dict(state)
+    own = module.state_dict()
+    for name in added:
+        for key in ("beta", "gamma"):
+            own[f"{name}.{key}"].zero_()  # state_dict tensors share the parameters' storage
+        filled.update({k: v for k, v in own.items() if k.startswith(f"{name}.")})
+    load_state_strict(module, filled, source)
+    return [n for n, _ in module.named_parameters() if any(n.startswith(f"{b}.") for b in added)]
 
 
 def resolve_device(name: str) -> torch.device:

@@ -197,6 +197,7 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
 
 STAGE_PARTS = {"denoiser": ("denoiser",), "predictor": ("predictor",),
                "joint": ("denoiser", "predictor")}  # what each stage trains, in order
+GROWN = "grown"  # the optimiser group of the blocks train.init.grow added
 
 
 def checkpoint_weights(path: str | Path, model: MaterialModel,
@@ -255,7 +256,9 @@ class NfpModule(L.LightningModule):
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
             uses it in the joint stage only).
         part_lr: each network's lr and lr_min as a multiple of ``lr`` and ``lr_min``
-            (``{"predictor": 2.0}``; others 1).
+            (``{"predictor": 2.0}``; others 1); key ``grown``: the ``grown`` parameters'.
+        grown: names (``predictor.…``) of the parameters of NAFBlocks added to a shipped
+            network (``train.init.grow``): their own optimiser group and lr.
         ema: decay of an exponential moving average of the trained weights (0: none);
             validation and the exported bundle use the average.
         grid_dir: where validation image grids are written.
@@ -269,7 +272,8 @@ class NfpModule(L.LightningModule):
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
                  grid_dir: str | None = None, seed: int = 0,
                  budget_s: float | None = None,
-                 part_lr: dict[str, float] | None = None) -> None:
+                 part_lr: dict[str, float] | None = None,
+                 grown: list[str] | None = None) -> None:
         super().__init__()
         check_choice("stage", stage, STAGES)
         if not 0.0 <= ema < 1.0:
@@ -279,7 +283,7 @@ class NfpModule(L.LightningModule):
             if not value >= 0:
                 raise ConfigError(f"train.{name} must be >= 0, got {value}")
         for part, value in (part_lr or {}).items():
-            check_choice("train.part_lr key", part, STAGE_PARTS["joint"])
+            check_choice("train.part_lr key", part, (*STAGE_PARTS["joint"], GROWN))
             if not value > 0:
                 raise ConfigError(f"train.part_lr.{part} must be > 0, got {value}")
         self.save_hyperparameters(ignore=["model"])
@@ -336,7 +340,7 @@ class NfpModule(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # before Lightning restores the optimiser, whose own error would be a traceback
-        want = [part for part, _ in self.parts()]
+        want = [name for name, _ in self.groups()]
         for state in checkpoint.get("optimizer_states", []):
             held = [g.get("name", "?") for g in state["param_groups"]]
             if held != want:
@@ -371,10 +375,17 @@ class NfpModule(L.LightningModule):
     def trainable(self) -> list[torch.nn.Parameter]:
         return [p for _, params in self.parts() for p in params]
 
+    def groups(self) -> list[tuple[str, list[torch.nn.Parameter]]]:
+        """Optimiser groups: one per trained network, its ``grown`` blocks apart."""
+        named = dict(self.model.named_parameters())
+        new = {id(named[n]) for n in self.hparams.grown or ()}
+        groups = [(part, [p for p in params if id(p) not in new]) for part, params in self.parts()]
+        groups.append((GROWN, [p for p in self.trainable() if id(p) in new]))
+        return [(name, params) for name, params in groups if params]
+
     def configure_optimizers(self) -> dict[str, Any]:
         part_lr = self.hparams.part_lr or {}
-        # one group per network, in trainable()'s order (the EMA's)
-        groups = [(part, params, part_lr.get(part, 1.0)) for part, params in self.parts()]
+        groups = [(name, params, part_lr.get(name, 1.0)) for name, params in self.groups()]
         if not groups:
             raise ConfigError(f"stage={self.hparams.stage} has nothing to train "
                               "(is the denoiser 'none'?)")

@@ -34,6 +34,7 @@ from nfp.learn.model import (
     bundle_folder,
     checkpoint_path,
     is_bundle,
+    load_state_grown,
     load_state_strict,
     read_state_dict,
     save_bundle,
@@ -59,16 +60,28 @@ def component_state(path: str | Path, component: str) -> dict[str, torch.Tensor]
     raise InputError(path, f"holds no {component} weights")
 
 
-def initialise(model: MaterialModel, init: DictConfig) -> list[str]:
-    """Load stage-1 weights named in ``train.init`` (explicitly, component by component)."""
-    loaded = []
+def initialise(model: MaterialModel, init: DictConfig) -> tuple[list[str], list[str]]:
+    """Load stage-1 weights named in ``train.init`` (explicitly, component by component).
+
+    Returns what was loaded (lines for the log and the bundle) and, with ``train.init.grow``,
+    the names of the parameters of the NAFBlocks the weights lacked (``predictor.…``).
+    """
+    loaded, grown = [], []
     for component in ("denoiser", "predictor"):
         path = init.get(component)
-        if path:
-            target = getattr(model, component)
-            load_state_strict(target, component_state(path, component), path)
+        if not path:
+            continue
+        target = getattr(model, component)
+        state = component_state(path, component)
+        if init.get("grow"):
+            added = load_state_grown(target, state, path)
+            grown += [f"{component}.{name}" for name in added]
+            blocks = sum(name.endswith(".beta") for name in added)  # one beta per NAFBlock
+            loaded.append(f"{component} <- {path}" + (f" (+{blocks} NAFBlocks)" if added else ""))
+        else:
+            load_state_strict(target, state, path)
             loaded.append(f"{component} <- {path}")
-    return loaded
+    return loaded, grown
 
 
 def without_untrained_denoiser(model: MaterialModel) -> None:
@@ -295,7 +308,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     max_steps = int(cfg.train.max_steps)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     model = build_model(cfg)
-    loaded = initialise(model, cfg.train.init)
+    loaded, grown = initialise(model, cfg.train.init)
     for line in loaded:
         log.info("initialised %s", line)
     module = NfpModule(
@@ -310,6 +323,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
         ema=float(cfg.train.get("ema") or 0), grid_dir=str(out_dir / "val"), seed=int(cfg.seed),
         budget_s=budget_seconds(cfg), part_lr=dict(cfg.train.get("part_lr") or {}),
+        grown=grown,
     )
     data = NfpDataModule(cfg, max_steps)
     trainer, ckpt = make_trainer(cfg, out_dir)
