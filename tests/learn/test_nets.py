@@ -8,9 +8,9 @@ import torch
 
 from nfp import registry
 from nfp.errors import InputError
-from nfp.learn.model import load_state_strict, read_state_dict
+from nfp.learn.model import load_state_grown, load_state_strict, read_state_dict
 from nfp.learn.nets.interfaces import PredictorInputs
-from nfp.learn.nets.nafnet import NAFUNet, TwoBranchNet
+from nfp.learn.nets.nafnet import NAFBlock, NAFUNet, TwoBranchNet
 from nfp.learn.nets.profile import count_macs, count_parameters
 from nfp.plugins import discover
 
@@ -144,3 +144,43 @@ def test_layer_norm_2d_matches_the_per_pixel_channel_statistics():
     got = norm(x.contiguous(memory_format=torch.channels_last))
     assert got.is_contiguous(memory_format=torch.channels_last)
     assert torch.allclose(got, want, atol=1e-5)
+
+
+GROWN = {"width": 8, "enc_blocks": [1, 1, 2, 3], "middle_blocks": 3, "dec_blocks": [2, 1, 1, 1]}
+
+
+def randomised(net: torch.nn.Module, seed: int) -> torch.nn.Module:
+    """Every parameter random, residual scales included (a trained network's are not 0)."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) * 0.3)
+    return net
+
+
+@pytest.mark.parametrize("make", [lambda sizes: TwoBranchNet(sizes=sizes),
+                                  lambda sizes: NAFUNet(6, 6, sizes)], ids=["two_branch", "unet"])
+def test_a_grown_network_computes_what_its_source_did_and_its_new_blocks_train(make):
+    src, dst = randomised(make(SMALL), 1), randomised(make(GROWN), 2)
+    names = load_state_grown(dst, src.state_dict(), "src.pth")
+    branches = 2 if isinstance(src, TwoBranchNet) else 1
+    added = branches * (1 + 2 + 2 + 1)  # enc level 2 +1, level 3 +2, middle +2, dec 0 +1
+    assert sum(n.endswith(".beta") for n in names) == added
+    assert sum(isinstance(m, NAFBlock) for m in dst.modules()) \
+        == sum(isinstance(m, NAFBlock) for m in src.modules()) + added
+    x = torch.rand(2, src.in_albedo + src.in_specular if branches == 2 else 6, 32, 48)
+    torch.testing.assert_close(dst(x), src(x), rtol=0, atol=1e-6)
+    dst(x).square().mean().backward()
+    new = dict(dst.named_parameters())
+    assert all(new[n].grad is not None for n in names)
+    assert any(new[n].grad.abs().sum() > 0 for n in names if n.endswith((".beta", ".gamma")))
+
+
+def test_growth_refuses_weights_that_are_not_a_smaller_version_of_the_network():
+    state = TwoBranchNet(sizes=GROWN).state_dict()
+    with pytest.raises(InputError, match=r"big.pth.*unexpected keys: decoders_albedo\.0\.1\."):
+        load_state_grown(TwoBranchNet(sizes=SMALL), state, "big.pth")
+    with pytest.raises(InputError, match=r"wide.pth.*wrong shape"):
+        load_state_grown(TwoBranchNet(sizes={**GROWN, "width": 16}), state, "wide.pth")
+    with pytest.raises(InputError, match=r"unet.pth.*shares no NAFBlock"):
+        load_state_grown(TwoBranchNet(sizes=GROWN), NAFUNet(6, 6, SMALL).state_dict(), "unet.pth")

@@ -86,6 +86,23 @@ def test_part_lr_gives_each_network_its_own_lr_and_floor(tmp_path):
             NfpModule(model, "joint", lr=1e-4, lr_min=1e-5, max_steps=1, part_lr={key: value})
 
 
+def test_init_grow_extends_a_trained_predictor_with_blocks_of_their_own_lr(tmp_path):
+    train(tmp_path / "pred", "predictor", 2)
+    bundle = tmp_path / "pred" / "bundle"
+    grown = "predictor.sizes={width:4,enc_blocks:[1,1,1,2],middle_blocks:2,dec_blocks:[1,1,1,1]}"
+    with pytest.raises(InputError, match=r"missing keys: net\.encoders_albedo\.3\.1\."):
+        train(tmp_path / "strict", "joint", 1, f"train.init.predictor={bundle}", grown)
+    facts = train(tmp_path / "joint", "joint", 2, f"train.init.predictor={bundle}", grown,
+                  "train.init.grow=true", "train.lr=1e-3", "train.lr_min=1e-3",
+                  "train.part_lr.grown=10", "trainer.log_every_n_steps=1")
+    assert facts["initialised_from"] == [f"predictor <- {bundle} (+4 NAFBlocks)"]
+    assert facts["schedule"]["lr_end"] == {"denoiser": pytest.approx(1e-3),
+                                           "predictor": pytest.approx(1e-3),
+                                           "grown": pytest.approx(1e-2)}
+    model = load_bundle(tmp_path / "joint" / "bundle")  # the grown architecture, from its config
+    assert len(model.predictor.net.middle_blks_albedo) == 2
+
+
 def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
     """Stop a 6-step run after 3 steps, resume it: same step count and the same weights as
     an uninterrupted run (same data order, optimiser and schedule state)."""
