@@ -77,19 +77,31 @@ def augment(m: SVBRDF, gen: torch.Generator) -> SVBRDF:
 
 
 # ---- material sources ----------------------------------------------------------------
-FOLDER_PARTS = ("all", "train", "test")
+# Each part as the pieces it holds: train = fit + val, so a run can validate on files of
+# the folder it does not fit (part: fit in sources, part: val in val_sources).
+FOLDER_PARTS = {"all": {"fit", "val", "test"}, "train": {"fit", "val"}, "test": {"test"},
+                "fit": {"fit"}, "val": {"val"}}
+
+
+def every_nth(files: list[Path], n: int) -> tuple[list[Path], list[Path]]:
+    """``(the rest, every n-th file)``: the last of each group of ``n`` is held out."""
+    held = [i % n == n - 1 for i in range(len(files))]
+    return ([f for f, h in zip(files, held, strict=True) if not h],
+            [f for f, h in zip(files, held, strict=True) if h])
 
 
 def split_files(files: list[Path], part: str, test_every: int) -> list[Path]:
-    """A fixed train/test split of sorted files: every ``test_every``-th file (the last of
-    each group) is held out for testing, so a model never trains on its test materials."""
-    check_choice("a folder source's part", part, FOLDER_PARTS)
+    """A fixed split of sorted files: every ``test_every``-th file is held out for testing
+    (``test``), so a model never trains on its test materials; the others are ``train``,
+    itself split the same way into ``fit`` and every ``test_every``-th, ``val``."""
+    check_choice("a folder source's part", part, tuple(FOLDER_PARTS))
     if part != "all" and int(test_every) < 2:
         raise ConfigError(f"test_every must be >= 2 to split a folder, got {test_every}")
     if part == "all":
         return list(files)
-    held = [i % int(test_every) == int(test_every) - 1 for i in range(len(files))]
-    return [f for f, h in zip(files, held, strict=True) if h == (part == "test")]
+    train, test = every_nth(list(files), int(test_every))
+    fit, val = every_nth(train, int(test_every))
+    return {"train": train, "test": test, "fit": fit, "val": val}[part]
 
 
 class FolderSource:
@@ -343,10 +355,9 @@ def check_val_apart(val: list[dict[str, Any]], test: list[dict[str, Any]]) -> No
         if a.get("kind") != b.get("kind"):
             return False
         if a.get("kind") == "folder":
-            parts = {a.get("part", "all"), b.get("part", "all")}
+            pieces = FOLDER_PARTS[a.get("part", "all")] & FOLDER_PARTS[b.get("part", "all")]
             return (Path(str(a.get("root"))).expanduser().resolve()
-                    == Path(str(b.get("root"))).expanduser().resolve()
-                    and (len(parts) == 1 or "all" in parts))
+                    == Path(str(b.get("root"))).expanduser().resolve() and bool(pieces))
         return all(a.get(k) == b.get(k) for k in ("name", "seed", "kinds"))
 
     shared = [v for v in val if any(overlap(v, t) for t in test)]

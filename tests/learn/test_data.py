@@ -124,8 +124,11 @@ def test_folder_split_is_disjoint_and_complete(tmp_path):
     assert [f.name for f in test] == ["m03.png", "m07.png"]
     assert sorted(train + test) == files and not set(train) & set(test)
     assert split_files(files, "all", 4) == files
+    fit, val = split_files(files, "fit", 4), split_files(files, "val", 4)
+    assert [f.name for f in val] == ["m04.png", "m09.png"]  # 4th, 8th of m00-02 04-06 08 09
+    assert sorted(fit + val) == train and not set(fit) & set(val)
     with pytest.raises(ConfigError, match="part must be one of"):
-        split_files(files, "val", 4)
+        split_files(files, "valid", 4)
     with pytest.raises(ConfigError, match="test_every must be >= 2"):
         split_files(files, "train", 1)
 
@@ -145,6 +148,11 @@ def test_validation_materials_are_never_test_materials(tmp_path):
     ok = compose_config([f"data.root={tmp_path}", "data=deschaintre_split",
                          f"data.val_sources=[{{kind: folder, root: {tmp_path}, part: train}}]"])
     check_val_apart(list(ok.data.val_sources), list(ok.data.eval_sources))  # disjoint parts
+    folder = {"kind": "folder", "root": str(tmp_path)}
+    check_val_apart([{**folder, "part": "val"}], [{**folder, "part": "fit"}])
+    for val_part, test_part in (("val", "train"), ("fit", "all"), ("train", "fit")):
+        with pytest.raises(ConfigError, match="val_sources repeats a test source"):
+            check_val_apart([{**folder, "part": val_part}], [{**folder, "part": test_part}])
 
 
 def test_training_crops_are_windows_of_whole_samples():
