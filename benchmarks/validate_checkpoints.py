@@ -1,7 +1,8 @@
 """Choose a model on validation: score bundles and training checkpoints on the validation set.
 
     python benchmarks/validate_checkpoints.py default RUN/checkpoints/step0001000.ckpt ... \
-        [--count 24] [--inputs ideal handheld] [--symmetries 2] [--json OUT.json]
+        [--count 24] [--inputs ideal handheld] [--symmetries 2] [--json OUT.json] \
+        [--set data=deschaintre_split --set data.root=DIR --set 'data.val_sources=[...]']
     python benchmarks/validate_checkpoints.py --export RUN/checkpoints/step0001000.ckpt \
         --out BUNDLE [--json OUT.json] [--note "why this one"]
 
@@ -11,7 +12,9 @@ where the run kept one; ``RUN/checkpoints/x.ckpt:live``: the live weights, which
 extension's average still holds much of its start in), in the model its run's resolved
 config builds (``RUN/config_resolved.yaml``: its relation and capture settings too).
 The materials are the first ``--count`` of the validation set, ``data.val_sources``
-(procedural seed 4243: never the test materials), whole 256-px samples through
+(procedural seed 4243: never the test materials; ``--set`` overrides change that, as for
+a run that validates on a folder's ``part: val`` files it does not fit), whole 256-px
+samples through
 ``task=eval``'s loop and metrics, ideal and/or hand-held captures. Prints N, D, R, S and
 re-rendering RMSE per candidate and input kind, the denoised captures' RMSE to the ideal
 ones (``denoise_rmse``, as ``task=eval``), and each candidate's ratio to the first one.
@@ -28,7 +31,7 @@ import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from nfp.app.loading import compose_config, load_model
 from nfp.app.runner import RESOLVED_CONFIG
@@ -79,11 +82,20 @@ def candidate(spec: str) -> MaterialModel:
     return load_model(spec) if ckpt is None else checkpoint_model(*ckpt)[0]
 
 
-def score(model: MaterialModel, count: int, inputs: str, symmetries: int) -> dict[str, float]:
+def validation_config(count: int, inputs: str, overrides: list[str] | None = None
+                      ) -> DictConfig:
+    """``task=eval``'s config for the first ``count`` validation materials (``overrides``
+    applied first: they may choose other validation sources, not the count or inputs)."""
+    return compose_config(["task=eval", *(overrides or []), f"data.val_size={count}",
+                           f"eval.inputs={inputs}", "eval.grid_rows=0"])
+
+
+def score(model: MaterialModel, count: int, inputs: str, symmetries: int,
+          overrides: list[str] | None = None) -> dict[str, float]:
     """Mean figures of ``model`` on the first ``count`` validation materials: the loop and
-    metrics of ``task=eval`` (:func:`nfp.evaluation.testset.evaluate`) on the val split."""
-    cfg = compose_config(["task=eval", f"data.val_size={count}", f"eval.inputs={inputs}",
-                          "eval.grid_rows=0"])
+    metrics of ``task=eval`` (:func:`nfp.evaluation.testset.evaluate`) on the val split
+    (of :func:`validation_config`)."""
+    cfg = validation_config(count, inputs, overrides)
     record, _ = evaluate(ModelMethod(model, symmetries), "candidate", cfg, split="val")
     return {k: record["mean"][k] for k in KEYS}
 
@@ -122,6 +134,8 @@ def main() -> None:
                     help="infer.symmetries (default: the default of every entry point)")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 on a shared machine: OpenMP threads spin)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for the validation set (repeatable)")
     ap.add_argument("--json", help="write the scores here (after every candidate)")
     ap.add_argument("--export", help="a .ckpt to write as a bundle (with --out)")
     ap.add_argument("--out", type=Path, help="the bundle folder --export writes")
@@ -140,7 +154,7 @@ def main() -> None:
     for spec in args.candidates:
         model = candidate(spec)
         for inputs in args.inputs:
-            results[inputs][spec] = score(model, args.count, inputs, args.symmetries)
+            results[inputs][spec] = score(model, args.count, inputs, args.symmetries, args.set)
             print(f"{inputs:8s} " + " ".join(f"{k}={results[inputs][spec][k]:.4f}"
                                              for k in KEYS) + f"  {spec}", flush=True)
         if args.json:

@@ -534,6 +534,22 @@ def validate_script():
     return module
 
 
+def test_validation_can_be_a_folder_part_the_run_does_not_fit(tmp_path):
+    from nfp.learn.data import dataset
+
+    for i in range(10):
+        (tmp_path / f"m{i:02d}.png").touch()  # names only: no file is decoded here
+    script = validate_script()
+    folder = f"{{kind: folder, root: {tmp_path}, test_every: 4, weight: 1.0"
+    cfg = script.validation_config(8, "handheld", [
+        "data=deschaintre_split", f"data.root={tmp_path}",
+        f"data.val_sources=[{folder}, part: val}}]"])
+    assert cfg.eval.inputs == "handheld" and cfg.data.val_size == 8
+    ds = dataset(cfg, "val", 32)
+    assert [ds.sources[0][0].describe(i) for i in range(2)] == ["m04.png", "m09.png"]
+    assert script.validation_config(3, "ideal").data.val_sources[0].kind == "material"
+
+
 def test_ema_weights_are_validated_and_exported(tmp_path):
     """With train.ema the bundle holds the average: between the initial and the final live
     weights, not equal to the live ones. The validation script scores and exports a
