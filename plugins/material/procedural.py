@@ -363,6 +363,59 @@ def _pitted(cv: _Canvas) -> _Surface:
     )
 
 
+def _dome(inside: Tensor, reach: float) -> Tensor:
+    """A rounded profile rising from 0 at a border to 1 a distance ``reach`` inside it
+    (a quarter ellipse: steep at the border, flat on top), ``(H, W)``."""
+    t = (inside / reach).clamp(0, 1)
+    return (1 - (1 - t) ** 2).sqrt()
+
+
+def _cobbles(cv: _Canvas) -> _Surface:
+    """Uneven cobbles and fieldstones: rounded stones of several sizes and heights in
+    mortar. Their domes are relief at the scale of several pixels, which the Deschaintre
+    files' stone and leather mixes have about three times more of than the other kinds."""
+    g = cv.gen
+    x, y = tx.domain_warp(cv.x, cv.y, g, tx.rand(g, 0.03, 0.08), 4)
+    cells = tx.voronoi(x, y, tx.randint(g, 4, 12), g, 0.9)
+    dome = _dome(cells.edge, tx.rand(g, 0.3, 0.6) * cells.size)
+    rise = tx.per_id(cells.ids, cells.count, g, 0.5, 1.0) * tx.rand(g, 0.1, 0.25) * cells.size
+    detail = tx.fbm(cv.x, cv.y, 24, g, 4)
+    which = tx.per_id(cells.ids, cells.count, g)
+    color = tx.mix(tx.palette_color(g, "stone"), tx.palette_color(g, "brick", 0.2), which)
+    face = _Surface(
+        height=rise * dome + 0.003 * detail,
+        albedo=color * ((0.75 + 0.25 * dome) * (1 + 0.2 * detail)),
+        roughness=tx.rand(g, 0.45, 0.75) + 0.1 * (1 - dome) + 0.05 * detail,
+        specular=0.8 + 0.2 * dome,
+    )
+    inside = cells.edge - tx.rand(g, 0.005, 0.02)
+    return _jointed(face, inside, cv, bevel=tx.rand(g, 0.005, 0.015), depth=0.0,
+                    joint_rough=tx.rand(g, 0.85, 0.93))
+
+
+def _cushions(cv: _Canvas) -> _Surface:
+    """Domed squares: quilted or padded leather, embossed tiles, bumpy metal plates. Each
+    square swells from its seam to a flat top."""
+    g = cv.gen
+    x, y = tx.rotate(cv.x, cv.y, tx.rand(g, 0.0, math.pi / 2) if tx.rand(g) < 0.5 else 0.0)
+    n = tx.randint(g, 3, 10)
+    lay = tx.tile_layout(x, y, n, n, g, joint=tx.rand(g, 0.004, 0.02),
+                         corner=tx.rand(g, 0.0, 0.4) / n)
+    dome = _dome(lay.inside, tx.rand(g, 0.5, 1.0) / n)  # 1 / n: the half-width
+    pores = tx.fbm(cv.x, cv.y, 128, g, 2)
+    wrinkle = tx.fbm(cv.x, cv.y, 8, g, 4)
+    palette = ("leather", "tile", "stone")[tx.randint(g, 0, 3)]
+    color = tx.palette_color(g, palette, 0.15).view(3, 1, 1)
+    tone = tx.per_id(lay.ids, lay.count, g, 0.9, 1.1)
+    return _Surface(
+        height=(tx.rand(g, 0.1, 0.3) / n * dome + 0.0003 * pores + 0.002 * wrinkle
+                + _tilt(lay.ids, lay.count, lay.u, lay.v, g, 0.06)),  # panels sit askew
+        albedo=color * (tone * (0.6 + 0.4 * dome) * (1 + 0.08 * wrinkle)),
+        roughness=tx.rand(g, 0.2, 0.6) + 0.15 * (1 - dome) + 0.04 * pores,
+        specular=0.7 + 0.3 * dome,
+    )
+
+
 def _plain(cv: _Canvas) -> _Surface:
     """Plain finishes: paint, plastic, paper, polished or brushed metal. Nearly uniform
     maps, from mirror-smooth to matte, with faint mottling and a gentle waviness, so the
@@ -409,12 +462,14 @@ _KINDS: dict[str, _Kind] = {
 }
 KINDS: tuple[str, ...] = tuple(_KINDS)
 # Kinds drawn only when named in ``kinds`` (adding them to the default draw would change
-# every seeded test set): the small bumps real samples have (fabric, pitted) and plain,
-# nearly uniform finishes.
+# every seeded test set): the small bumps real samples have (fabric, pitted), plain,
+# nearly uniform finishes, and relief at the scale of several pixels (cobbles, cushions).
 _EXTRA_KINDS: dict[str, _Kind] = {
     "fabric": _Kind(_fabric, 1.0, 0.0),
     "pitted": _Kind(_pitted, 1.0, 0.5),
     "plain": _Kind(_plain, 1.0, 1.0),
+    "cobbles": _Kind(_cobbles, 1.0, 0.0),
+    "cushions": _Kind(_cushions, 1.0, 0.5),
 }
 _KINDS.update(_EXTRA_KINDS)
 EXTRA_KINDS: tuple[str, ...] = tuple(_EXTRA_KINDS)

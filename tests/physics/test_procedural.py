@@ -5,9 +5,11 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
+from kornia.filters import gaussian_blur2d
 from omegaconf import OmegaConf
 
 from nfp.errors import ConfigError
@@ -205,3 +207,28 @@ def test_plain_kind_is_nearly_uniform_from_mirror_smooth_to_matte():
         metallic.append(m.describe(i)[1])
     assert min(roughness) < 0.15 and max(roughness) > 0.4
     assert any(metallic) and not all(metallic)
+
+
+def low_band_relief(m: Any, sigma: float) -> float:
+    """RMS of the normals' x, y after a Gaussian blur of ``sigma`` px, about their mean:
+    how much of the relief lies at scales of several pixels."""
+    n = gaussian_blur2d(m.n[:, :2], (int(6 * sigma) | 1,) * 2, (sigma, sigma),
+                        border_type="reflect")
+    return float((n - n.mean((2, 3), keepdim=True)).pow(2).mean().sqrt())
+
+
+def test_cobbles_and_cushions_have_the_broad_relief_the_other_kinds_lack():
+    """The Deschaintre files' stone and leather mixes have a low-band relief of about 0.11
+    (sigma 4 px at 256 px; the 32 training files); leather and stone here about 0.01-0.04.
+    The two opt-in kinds bring that scale, and stay valid materials."""
+    extra = sys.modules[Procedural.__module__].EXTRA_KINDS
+    relief = {}
+    for kind in ("cobbles", "cushions", "leather", "stone"):
+        src = build("material", {"name": "procedural", "seed": 3, "kinds": [kind],
+                                 "metallic_fraction": 0.3})
+        maps = [src(i, 128).validate(kind) for i in range(4)]
+        assert all(src.describe(i)[0] == kind for i in range(4))
+        relief[kind] = sum(low_band_relief(m, 2.0) for m in maps) / 4
+    assert {"cobbles", "cushions"} <= set(extra)
+    assert min(relief["cobbles"], relief["cushions"]) > 0.07 > 0.05 > max(
+        relief["leather"], relief["stone"]), relief
