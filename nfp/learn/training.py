@@ -256,7 +256,7 @@ class NfpModule(L.LightningModule):
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
             uses it in the joint stage only).
         part_lr: each network's lr and lr_min as a multiple of ``lr`` and ``lr_min``
-            (``{"predictor": 2.0}``; others 1); key ``grown``: the ``grown`` parameters'.
+            (``{"predictor": 2.0}``; others 1); key ``grown``: that of the ``grown`` ones.
         grown: names (``predictor.…``) of the parameters of NAFBlocks added to a shipped
             network (``train.init.grow``): their own optimiser group and lr.
         ema: decay of an exponential moving average of the trained weights (0: none);
