@@ -395,7 +395,12 @@ def dataset(cfg: DictConfig, split: str, resolution: int, length: int | None = N
                for s in OmegaConf.to_container(d[key], resolve=True)]
     seed = {"train": d.seed, "val": d.val_seed, "test": d.test_seed}[split]
     if length is None:
-        size = d.val_size if split == "val" else d.test_size
+        name = "val_size" if split == "val" else "test_size"
+        size = d.get(name)
+        if not size and not hasattr(sources[0][0], "__len__"):
+            raise ConfigError(f"data.{name} is null, which means 'every file', but the first "
+                              f"of data.{key} is an endless material source: set "
+                              f"data.{name}=N")
         length = int(size) if size else len(sources[0][0])
     sample_size = 0 if split == "test" else int(d.get("sample_size") or 0)
     train = split == "train"

@@ -133,6 +133,18 @@ def test_folder_split_is_disjoint_and_complete(tmp_path):
         split_files(files, "train", 1)
 
 
+def test_an_endless_source_needs_a_set_size(tmp_path):
+    """``test_size: null`` means every file of a folder; a procedural test source has no
+    end, so it is refused in one line instead of a TypeError."""
+    procedural_test = [f"data.root={tmp_path}", "data=deschaintre_split",
+                       "data.eval_sources=[{kind: material, name: procedural, seed: 9}]"]
+    cfg = compose_config(procedural_test)
+    assert cfg.data.test_size is None
+    with pytest.raises(ConfigError, match=r"data.test_size is null.*endless.*test_size=N"):
+        dataset(cfg, "test", 32)
+    assert len(dataset(compose_config([*procedural_test, "data.test_size=3"]), "test", 32)) == 3
+
+
 def test_validation_materials_are_never_test_materials(tmp_path):
     """Checkpoints are chosen on validation: the shipped configs keep it apart from the
     test set, and a config that validates on the test materials is refused."""
