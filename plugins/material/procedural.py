@@ -372,8 +372,9 @@ def _dome(inside: Tensor, reach: float) -> Tensor:
 
 def _cobbles(cv: _Canvas) -> _Surface:
     """Uneven cobbles and fieldstones: rounded stones of several sizes and heights in
-    mortar. Their domes are relief at the scale of several pixels, which the Deschaintre
-    files' stone and leather mixes have about three times more of than the other kinds."""
+    mortar. Their domes are relief at the scale of several pixels, of which the Deschaintre
+    files have about three times as much as the default kinds on average (MODEL_CARD.md,
+    session 17)."""
     g = cv.gen
     x, y = tx.domain_warp(cv.x, cv.y, g, tx.rand(g, 0.03, 0.08), 4)
     cells = tx.voronoi(x, y, tx.randint(g, 4, 12), g, 0.9)
