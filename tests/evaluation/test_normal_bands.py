@@ -2,20 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 import torch
 import torch.nn.functional as F
 
-
-def script():
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "normal_bands.py"
-    spec = importlib.util.spec_from_file_location("normal_bands", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tests.benchmark_scripts import load_script
 
 
 def normals(xy: torch.Tensor) -> torch.Tensor:
@@ -23,7 +14,7 @@ def normals(xy: torch.Tensor) -> torch.Tensor:
 
 
 def test_gains_read_a_flattened_estimate_as_too_flat_and_the_truth_as_right():
-    nb = script()
+    nb = load_script("normal_bands")
     g = torch.Generator().manual_seed(0)
     broad = F.interpolate(torch.randn(1, 2, 4, 4, generator=g), size=64, mode="bicubic")
     xy = 0.3 * broad + 0.05 * torch.randn(1, 2, 64, 64, generator=g)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import re
@@ -20,6 +19,7 @@ from nfp.errors import ConfigError, InputError
 from nfp.learn.model import build_model, load_bundle
 from nfp.learn.training import NfpModule, checkpoint_weights
 from nfp.physics.svbrdf import SVBRDF
+from tests.benchmark_scripts import load_script
 
 REPO = Path(__file__).resolve().parents[2]
 # Samples of 32 px (not the default 256 px) for 16-px crops: the materials are generated
@@ -526,12 +526,7 @@ def test_normal_angle_loss_is_one_minus_the_cosine():
 
 
 def validate_script():
-    """``benchmarks/validate_checkpoints.py`` as a module (benchmarks/ is not a package)."""
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "validate_checkpoints.py"
-    spec = importlib.util.spec_from_file_location("validate_checkpoints", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("validate_checkpoints")
 
 
 def test_validation_can_be_a_folder_part_the_run_does_not_fit(tmp_path):
