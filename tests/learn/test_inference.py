@@ -295,16 +295,14 @@ def test_the_default_denoiser_leaves_clean_captures_clean():
     validation materials, each denoised capture is within 10 % of its input (mean absolute
     difference over the mean)."""
     from nfp.app.loading import load_model
+    from nfp.evaluation.clean_inputs import DENOISER_CHANGE, denoiser_change
     from nfp.learn.data import dataset
 
-    model = load_model("default").eval()
+    model = load_model("default")
     ds = dataset(compose_config(["task=eval"]), "val", 128, 4)
     for i in range(len(ds)):
-        near, far = ds[i]["near"][None], ds[i]["far"][None]
-        with torch.no_grad():
-            outs = model.denoiser(near, far)
-        for got, want in zip(outs, (near, far), strict=True):
-            assert float((got - want).abs().mean() / want.mean()) < 0.1
+        assert max(denoiser_change(model, ds[i]["near"][None], ds[i]["far"][None])) \
+            < DENOISER_CHANGE
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a ring/disc "
@@ -314,17 +312,9 @@ def test_the_default_denoiser_leaves_clean_captures_clean():
                    "of a metal)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
-    from nfp.learn.data import quantize
-    from nfp.learn.inference import estimate
-    from nfp.physics.render import capture_pair
-    from nfp.physics.svbrdf import SVBRDF
+    from nfp.evaluation.clean_inputs import CONSTANTS, constancy
 
     model = load_model("default")
-    for d, r, s in ((0.3, 0.3, 0.04), (0.05, 0.25, 0.6)):
-        near, far = capture_pair(SVBRDF.constant(d=d, r=r, s=s, size=256), 2.414, 10.0, 16.0)
-        disc = (near.amax(1) > 0.99)[0]
-        assert disc.any()  # the near centre saturates
-        est = estimate(model, quantize(near, 2.2, 8), quantize(far, 2.2, 8), 2.414, 10.0).svbrdf
-        for t in (est.n, est.d, est.r, est.s):
-            dev = (t[0] - t[0].mean((1, 2), keepdim=True)).pow(2).mean(0).sqrt()
-            assert float(dev[disc].mean()) < 0.02 and float(dev[~disc].mean()) < 0.02
+    for d, r, s in CONSTANTS:
+        got = constancy(model, d, r, s)
+        assert got.passed, (got.material, got.inside, got.outside)
