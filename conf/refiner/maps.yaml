@@ -4,11 +4,12 @@ iterations: [100, 60, 30]  # Adam steps per pyramid level, coarse to fine (lengt
 lr: 0.01  # Adam step in the unconstrained space (normal slopes, logits)
 time_s: 20.0  # stop after this many seconds, or after the iterations, whichever first
 prior:  # weight of each map's squared network-space distance to the estimate (tuned on
-  # the validation files, benchmarks/RESULTS.md: weak d and r priors trade them for n, s)
-  normal: 1.0
+  # validation for the session-12 default, benchmarks/RESULTS.md, session 18: weaker n and s
+  # priors let the fit tilt a metal's normals to explain its highlight)
+  normal: 10.0
   diffuse: 10.0
   roughness: 10.0
-  specular: 1.0
+  specular: 10.0
 target: raw  # raw: fit the photos | denoised: fit the model's denoised images
 saturation: 0.95  # input pixels brighter than this (RGB max) are over-exposed: not fitted
 max_size: 512  # finest level; larger images get the correction upsampled
