@@ -307,8 +307,8 @@ class Refiner(ABC):
     """
 
     name = "?"
-    # Tuned on the validation files (benchmarks/RESULTS.md): weak d and r priors let the fit
-    # trade them for n and s, which two photos constrain better.
+    # Tuned on the validation files (benchmarks/RESULTS.md, session 6); refiner=maps has its
+    # own (session 18).
     default_prior: Mapping[str, float] = MappingProxyType(
         {"normal": 1.0, "diffuse": 10.0, "roughness": 10.0, "specular": 1.0})
 

@@ -12,6 +12,7 @@ stays and memory is set by ``max_size``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 
 import torch
 import torch.nn.functional as F
@@ -47,6 +48,11 @@ class MapsRefiner(Refiner):
     of levels); ``lr`` of Adam in the unconstrained space; the rest: :class:`Refiner`."""
 
     name = "maps"
+    # Tuned on validation for the session-12 default (benchmarks/RESULTS.md, session 18):
+    # with weaker normal and specular priors the fit tilts a metal's normals to explain its
+    # highlight.
+    default_prior = MappingProxyType(
+        {"normal": 10.0, "diffuse": 10.0, "roughness": 10.0, "specular": 10.0})
 
     def __init__(self, iterations: Sequence[int] = (100, 60, 30), lr: float = 0.01,
                  time_s: float = 20.0, prior: Mapping[str, float] | None = None,
