@@ -85,6 +85,9 @@ def denoiser_change(model: MaterialModel, near: Tensor, far: Tensor) -> tuple[fl
     """Relative change the denoiser makes to captures ``(1, 3, H, W)``, near and far: mean
     absolute difference over the capture's mean."""
     model.eval()
-    outs = model.denoiser(near, far)
-    return tuple(float((got - want).abs().mean() / want.mean())  # type: ignore[return-value]
-                 for got, want in zip(outs, (near, far), strict=True))
+    near_out, far_out = model.denoiser(near, far)
+
+    def change(got: Tensor, want: Tensor) -> float:
+        return float((got - want).abs().mean() / want.mean())
+
+    return change(near_out, near), change(far_out, far)
