@@ -18,13 +18,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 import torch
 from torch import Tensor
 
 from nfp.app.loading import compose_config, load_model
-from nfp.errors import NfpError
+from nfp.errors import exit_on_error
 from nfp.evaluation.clean_inputs import (
     CONSTANCY_RMSE,
     CONSTANTS,
@@ -91,8 +90,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except NfpError as exc:
-        print(f"clean_inputs: error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    exit_on_error("clean_inputs", main)

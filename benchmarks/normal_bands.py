@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 import torch
 from kornia.filters import gaussian_blur2d
 from torch import Tensor
 
 from nfp.app.loading import compose_config, load_model
-from nfp.errors import NfpError
+from nfp.errors import exit_on_error
 from nfp.io import atomic_write
 from nfp.learn.data import FOLDER_PARTS, dataset
 from nfp.learn.inference import estimate
@@ -102,8 +101,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except NfpError as exc:
-        print(f"normal_bands: error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    exit_on_error("normal_bands", main)

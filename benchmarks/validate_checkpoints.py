@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import torch
@@ -35,7 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from nfp.app.loading import compose_config, load_model
 from nfp.app.runner import RESOLVED_CONFIG
-from nfp.errors import InputError, NfpError
+from nfp.errors import InputError, exit_on_error
 from nfp.evaluation.protocol import ModelMethod
 from nfp.evaluation.testset import evaluate
 from nfp.learn.inference import DEFAULT_SYMMETRIES
@@ -168,8 +167,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except NfpError as exc:  # a bad candidate: one line naming it
-        print(f"validate_checkpoints: error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    exit_on_error("validate_checkpoints", main)

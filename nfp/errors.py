@@ -7,7 +7,8 @@ anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import sys
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 
@@ -42,3 +43,14 @@ def check_choice(key: str, value: object, options: Iterable[object]) -> None:
     options = list(options)
     if value not in options:
         raise ConfigError(f"{key} must be one of {', '.join(map(str, options))}, got '{value}'")
+
+
+def exit_on_error(program: str, main: Callable[[], object]) -> None:
+    """Run a script's ``main``: an :class:`NfpError` becomes one line ``PROGRAM: error:
+    MESSAGE`` on stderr and exit status 2, without a traceback (the ``benchmarks/``
+    scripts)."""
+    try:
+        main()
+    except NfpError as exc:
+        print(f"{program}: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

@@ -11,7 +11,7 @@ import pytest
 from nfp import registry
 from nfp.app import runner as app
 from nfp.app.loading import compose_config
-from nfp.errors import ConfigError
+from nfp.errors import ConfigError, InputError, exit_on_error
 from nfp.io import load_maps_folder, read_image, write_png
 from nfp.physics.render import capture
 from tests.app.cli import REPO, assert_clean_failure, nfp, nfp_subprocess
@@ -233,3 +233,19 @@ def test_a_refused_rerun_leaves_the_earlier_config(tmp_path):
     with pytest.raises(ConfigError, match="holds an earlier run"):
         app.run(compose_config(["task=plan", "camera.fov=60"]), tmp_path)
     assert (tmp_path / "config_resolved.yaml").read_bytes() == before
+
+
+def test_scripts_report_a_user_error_in_one_line_and_keep_bugs_tracebacks(capsys):
+    def bad_file() -> None:
+        raise InputError("x.png", "is not an image")
+
+    with pytest.raises(SystemExit) as stop:
+        exit_on_error("bench", bad_file)
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == "bench: error: x.png: is not an image\n"
+
+    def bug() -> None:
+        raise KeyError("k")
+
+    with pytest.raises(KeyError):
+        exit_on_error("bench", bug)
