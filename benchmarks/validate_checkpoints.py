@@ -5,6 +5,8 @@
         [--set data=deschaintre_split --set data.root=DIR --set 'data.val_sources=[...]']
     python benchmarks/validate_checkpoints.py --export RUN/checkpoints/step0001000.ckpt \
         --out BUNDLE [--json OUT.json] [--note "why this one"]
+    python benchmarks/validate_checkpoints.py --blend default RUN/checkpoints/last.ckpt:live \
+        --weight 0.5 --out BUNDLE [--note "why"]
 
 Candidates are bundle names or folders (``default``) and Lightning checkpoints of a
 training run (``.ckpt``), scored with the weights their bundle would hold (the EMA average
@@ -20,7 +22,9 @@ re-rendering RMSE per candidate and input kind, the denoised captures' RMSE to t
 ones (``denoise_rmse``, as ``task=eval``), and each candidate's ratio to the first one.
 
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
-and the ``--json`` scores of that checkpoint as its validation metrics).
+and the ``--json`` scores of that checkpoint as its validation metrics). ``--blend A B``
+writes the weight interpolation ``(1 - w) A + w B`` of two candidates as a bundle
+(:func:`nfp.learn.model.blend_models`), to be scored like any other.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from nfp.errors import InputError, exit_on_error
 from nfp.evaluation.protocol import ModelMethod
 from nfp.evaluation.testset import evaluate
 from nfp.learn.inference import DEFAULT_SYMMETRIES
-from nfp.learn.model import MaterialModel, build_model, save_bundle
+from nfp.learn.model import MaterialModel, blend_models, build_model, save_bundle
 from nfp.learn.training import checkpoint_weights
 
 KEYS = ("N", "D", "R", "S", "render_rmse", "denoise_rmse")
@@ -124,6 +128,15 @@ def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
     print(f"bundle: {out}")
 
 
+def blend(a: str, b: str, weight: float, out: Path, note: str | None) -> None:
+    """Write ``(1 - weight) a + weight b`` as a bundle (the training facts name both)."""
+    training: dict = {"stage": "blend", "blend": {"from": [a, b], "weight": weight}}
+    if note:
+        training["selected"] = note
+    save_bundle(blend_models(candidate(a), candidate(b), weight), out, {"training": training})
+    print(f"bundle: {out}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("candidates", nargs="*", help="bundle names or folders, .ckpt files")
@@ -137,13 +150,19 @@ def main() -> None:
                     help="a config override for the validation set (repeatable)")
     ap.add_argument("--json", help="write the scores here (after every candidate)")
     ap.add_argument("--export", help="a .ckpt to write as a bundle (with --out)")
-    ap.add_argument("--out", type=Path, help="the bundle folder --export writes")
+    ap.add_argument("--blend", nargs=2, metavar=("A", "B"),
+                    help="two candidates to write as the bundle (1 - w) A + w B (with --out)")
+    ap.add_argument("--weight", type=float, default=0.5, help="--blend's w (default 0.5)")
+    ap.add_argument("--out", type=Path, help="the bundle folder --export or --blend writes")
     ap.add_argument("--note", help="why this checkpoint (the bundle's training.selected)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if (args.export or args.blend) and args.out is None:
+        ap.error("--export and --blend need --out")
+    if args.blend:
+        blend(*args.blend, args.weight, args.out, args.note)
+        return
     if args.export:
-        if args.out is None:
-            ap.error("--export needs --out")
         scores = json.loads(Path(args.json).read_text()) if args.json else None
         export(args.export, args.out, scores, args.note)
         return

@@ -31,6 +31,7 @@ WEIGHTS_FILE = "weights.safetensors"
 CONFIG_FILE = "config.json"
 BUNDLE_FILES = (CONFIG_FILE, WEIGHTS_FILE)
 BUNDLE_KEYS = ("denoiser", "predictor", "relation", "capture", "model")
+BLENDED_KEYS = ("denoiser", "predictor", "capture", "model")  # what two blended models share
 # Wrappers and prefixes found in released / third-party checkpoints.
 STATE_WRAPPERS = ("params", "state_dict", "params_ema")
 STATE_PREFIXES = ("module.", "_orig_mod.")
@@ -143,6 +144,31 @@ def save_bundle(model: MaterialModel, folder: str | Path, extra: dict[str, Any] 
     with atomic_write(folder / CONFIG_FILE) as tmp:
         tmp.write_text(json.dumps({**model.config, **(extra or {})}, indent=2))
     return folder
+
+
+def blend_models(a: MaterialModel, b: MaterialModel, weight: float) -> MaterialModel:
+    """The weight interpolation ``(1 - weight) a + weight b`` of two models of one
+    architecture (WiSE-FT, Wortsman et al. 2022: a fine-tuned model ``b`` blended with its
+    start ``a`` often keeps the gains and loses the regressions). The relation extractor
+    (no weights) and the config are ``a``'s, and so are integer buffers (counters).
+
+    Raises:
+        ConfigError: ``weight`` outside [0, 1], or the two differ in their networks' configs
+            or the capture they were trained for: they cannot be blended.
+    """
+    if not 0.0 <= weight <= 1.0:
+        raise ConfigError(f"a blend weight is in [0, 1], got {weight}")
+    differ = [k for k in BLENDED_KEYS if a.config.get(k) != b.config.get(k)]
+    if differ:
+        raise ConfigError("cannot blend models whose configs differ in "
+                          + ", ".join(differ) + " (a blend needs one architecture)")
+    mine, theirs = a.state_dict(), b.state_dict()
+    if set(mine) != set(theirs) or any(mine[k].shape != theirs[k].shape for k in mine):
+        raise ConfigError("cannot blend models whose weights differ in names or shapes")
+    blended = build_model(a.config)
+    blended.load_state_dict({k: torch.lerp(v, theirs[k].to(v), weight)
+                             if v.is_floating_point() else v for k, v in mine.items()})
+    return blended
 
 
 def bundle_folder(path: str | Path) -> Path:

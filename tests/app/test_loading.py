@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -12,7 +13,7 @@ from nfp import registry
 from nfp.app import runner as app
 from nfp.app.loading import compose_config, load_checkpoint, load_model
 from nfp.errors import ConfigError, InputError
-from nfp.learn.model import MaterialModel, is_bundle, save_bundle
+from nfp.learn.model import MaterialModel, blend_models, is_bundle, save_bundle
 from nfp.learn.nets.nafnet import NAFUNet, TwoBranchNet
 from nfp.learn.nets.profile import count_parameters
 from nfp.plugins import discover
@@ -211,3 +212,36 @@ def test_damaged_weights_give_one_short_reason(tmp_path, content, needle):
         msg = str(err.value)
         assert msg.startswith(f"{bad}: ") and needle in msg
         assert "\n" not in msg and "weights_only" not in msg and not msg.endswith(": ")
+
+
+def test_a_blend_interpolates_the_weights_of_two_models_of_one_architecture(bundle):
+    small = bundle[0]
+    torch.manual_seed(2)
+    other = load_model("two_branch")
+    a, b = net_weights(small), net_weights(other)
+    assert not torch.equal(a, b)
+    for w in (0.0, 0.25, 1.0):
+        mixed = net_weights(blend_models(small, other, w))
+        torch.testing.assert_close(mixed, (1 - w) * a + w * b, atol=1e-7, rtol=0)
+    half = blend_models(small, other, 0.5)
+    assert half.config == small.config and half.relation.window == small.relation.window
+    with pytest.raises(ConfigError, match=r"blend weight is in \[0, 1\], got 1.5"):
+        blend_models(small, other, 1.5)
+    with pytest.raises(ConfigError, match="differ in denoiser, predictor, model"):
+        blend_models(small, load_model(RELEASE), 0.5)
+
+
+def test_the_validation_script_writes_a_blend_as_a_bundle(bundle, tmp_path):
+    from tests.benchmark_scripts import load_script
+
+    small, folder = bundle
+    torch.manual_seed(3)
+    other = save_bundle(load_model("two_branch"), tmp_path / "other")
+    load_script("validate_checkpoints").blend(str(folder), str(other), 0.3, tmp_path / "mix",
+                                              "a test")
+    mixed = load_model(tmp_path / "mix")
+    expected = 0.7 * net_weights(small) + 0.3 * net_weights(load_model(other))
+    torch.testing.assert_close(net_weights(mixed), expected, atol=1e-7, rtol=0)
+    facts = json.loads((tmp_path / "mix" / "config.json").read_text())["training"]
+    assert facts == {"stage": "blend", "blend": {"from": [str(folder), str(other)],
+                                                 "weight": 0.3}, "selected": "a test"}
