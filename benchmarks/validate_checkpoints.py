@@ -7,6 +7,8 @@
         --out BUNDLE [--json OUT.json] [--note "why this one"]
     python benchmarks/validate_checkpoints.py --blend default RUN/checkpoints/last.ckpt:live \
         --weight 0.5 --out BUNDLE [--note "why"]
+    python benchmarks/validate_checkpoints.py --judge BASELINE.json CANDIDATES.json \
+        [--baseline default] [--max-worse 0.03]
 
 Candidates are bundle names or folders (``default``) and Lightning checkpoints of a
 training run (``.ckpt``), scored with the weights their bundle would hold (the EMA average
@@ -19,7 +21,11 @@ a run that validates on a folder's ``part: val`` files it does not fit), whole 2
 samples through
 ``task=eval``'s loop and metrics, ideal and/or hand-held captures. Prints N, D, R, S and
 re-rendering RMSE per candidate and input kind, the denoised captures' RMSE to the ideal
-ones (``denoise_rmse``, as ``task=eval``), and each candidate's ratio to the first one.
+ones (``denoise_rmse``, as ``task=eval``), each candidate's ratio to the first one, and its
+verdict under the shipping rule (MODEL_CARD.md): better than the first on most of the
+figures, none more than ``--max-worse`` worse; the best that passes has the lowest mean
+ratio. ``--judge A.json B.json [--baseline NAME]`` gives the verdicts of earlier runs'
+scores (merged) without scoring again.
 
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
 and the ``--json`` scores of that checkpoint as its validation metrics). ``--blend A B``
@@ -31,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -46,7 +53,9 @@ from nfp.learn.model import MaterialModel, blend_models, build_model, save_bundl
 from nfp.learn.training import checkpoint_weights
 
 KEYS = ("N", "D", "R", "S", "render_rmse", "denoise_rmse")
+FIGURES = KEYS[:5]  # what the shipping rule weighs (the denoised images are a means)
 INPUTS = ("ideal", "handheld")
+MAX_WORSE = 0.03  # the shipping rule: no figure more than 3 % worse than the baseline's
 
 
 LIVE = ":live"  # a checkpoint's live weights rather than its average
@@ -128,6 +137,70 @@ def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
     print(f"bundle: {out}")
 
 
+@dataclass(frozen=True)
+class Verdict:
+    """A candidate against the baseline under the shipping rule (MODEL_CARD.md): better on
+    most of the figures (:data:`FIGURES` per input kind) and none ``max_worse`` worse."""
+
+    candidate: str
+    better: int
+    figures: int
+    worst: float  # the largest candidate / baseline ratio
+    mean: float  # the mean ratio (the gain among candidates that pass)
+    passed: bool
+
+
+def verdicts(results: dict[str, dict[str, dict[str, float]]], baseline: str,
+             max_worse: float = MAX_WORSE) -> list[Verdict]:
+    """Each candidate of ``results`` (input kind -> candidate -> figures) but ``baseline``,
+    judged against it on the input kinds where both were scored."""
+    out = []
+    for cand in dict.fromkeys(c for table in results.values() for c in table):
+        if cand == baseline:
+            continue
+        ratios = [table[cand][k] / table[baseline][k] for table in results.values()
+                  if cand in table and baseline in table for k in FIGURES]
+        better = sum(r < 1 for r in ratios)
+        out.append(Verdict(cand, better, len(ratios), max(ratios), sum(ratios) / len(ratios),
+                           2 * better > len(ratios) and max(ratios) <= 1 + max_worse))
+    return out
+
+
+def merged_scores(files: list[Path]) -> dict[str, dict[str, dict[str, float]]]:
+    """The scores of several ``--json`` files, one table per input kind (later files win).
+
+    Raises:
+        InputError: naming a file that is not such a JSON.
+    """
+    merged: dict[str, dict[str, dict[str, float]]] = {}
+    for path in files:
+        try:
+            data = json.loads(Path(path).read_text())
+            if not isinstance(data, dict) or not all(
+                    isinstance(t, dict) and all(set(FIGURES) <= set(r) for r in t.values())
+                    for t in data.values()):
+                raise ValueError("not input kind -> candidate -> figures")
+        except (OSError, ValueError) as exc:
+            raise InputError(path, f"is not a validate_checkpoints.py --json file ({exc})"
+                             ) from None
+        for inputs, table in data.items():
+            merged.setdefault(inputs, {}).update(table)
+    return merged
+
+
+def print_verdicts(results: dict[str, dict[str, dict[str, float]]], baseline: str,
+                   max_worse: float) -> None:
+    print(f"\nshipping rule against {baseline}: better on most of {', '.join(FIGURES)} "
+          f"({' and '.join(results)}), none more than {max_worse:.0%} worse")
+    judged = verdicts(results, baseline, max_worse)
+    for v in judged:
+        print(f"  {'PASS' if v.passed else 'fail'}  better {v.better}/{v.figures}  worst "
+              f"{v.worst - 1:+.1%}  mean {v.mean - 1:+.2%}  {v.candidate}")
+    passing = [v for v in judged if v.passed]
+    best = min(passing, key=lambda v: v.mean).candidate if passing else "none passes"
+    print(f"  best: {best}")
+
+
 def blend(a: str, b: str, weight: float, out: Path, note: str | None) -> None:
     """Write ``(1 - weight) a + weight b`` as a bundle (the training facts name both)."""
     training: dict = {"stage": "blend", "blend": {"from": [a, b], "weight": weight}}
@@ -149,6 +222,11 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override for the validation set (repeatable)")
     ap.add_argument("--json", help="write the scores here (after every candidate)")
+    ap.add_argument("--judge", nargs="+", type=Path, metavar="JSON",
+                    help="--json files of earlier runs: print the verdicts of their scores")
+    ap.add_argument("--baseline", help="--judge's baseline (default: its first candidate)")
+    ap.add_argument("--max-worse", type=float, default=MAX_WORSE,
+                    help="the shipping rule's tolerance per figure (default 0.03)")
     ap.add_argument("--export", help="a .ckpt to write as a bundle (with --out)")
     ap.add_argument("--blend", nargs=2, metavar=("A", "B"),
                     help="two candidates to write as the bundle (1 - w) A + w B (with --out)")
@@ -165,6 +243,11 @@ def main() -> None:
     if args.export:
         scores = json.loads(Path(args.json).read_text()) if args.json else None
         export(args.export, args.out, scores, args.note)
+        return
+    if args.judge:
+        merged = merged_scores(args.judge)
+        print_verdicts(merged, args.baseline or next(iter(next(iter(merged.values())))),
+                       args.max_worse)
         return
     if not args.candidates:
         ap.error("name at least one candidate")
@@ -183,6 +266,8 @@ def main() -> None:
         for spec, row in table.items():
             rel = " ".join(f"{row[k] / table[first][k]:.3f}" for k in KEYS)
             print(f"{inputs:8s} {rel}  {spec}")
+    if len(args.candidates) > 1:
+        print_verdicts(results, first, args.max_worse)
 
 
 if __name__ == "__main__":
