@@ -7,7 +7,11 @@ auto-exposed, noisy, JPEG) through the real-capture path: decode, register, cut 
 material square, resample, estimate. The gap is the RMSE between (a) and (b); both are
 also scored against the true maps.
 
-    python benchmarks/capture_gap.py --data ../shared/data/deschaintre2018 --count 10
+    python benchmarks/capture_gap.py --data ../shared/data/deschaintre2018 --count 10 \
+        [--refiner maps]
+
+``--refiner NAME`` refines both estimates as ``refiner=NAME`` does (``conf/refiner/NAME.yaml``),
+each with its own capture facts (the phone pair's measured exposure ratio).
 """
 
 from __future__ import annotations
@@ -22,17 +26,19 @@ from pathlib import Path
 import torch
 
 from nfp import registry
-from nfp.app.loading import load_model
+from nfp.app.loading import configured, load_model
 from nfp.capture.pairs import align
 from nfp.capture.quality import QualityConfig
 from nfp.evaluation.protocol import markdown_table, summarise
 from nfp.io import atomic_write, load_deschaintre
 from nfp.io.photos import exposure_ratio, load_photo
+from nfp.learn import refinement
 from nfp.learn.data import quantize, split_files
 from nfp.learn.inference import estimate
 from nfp.learn.model import DEFAULT_MODEL
 from nfp.physics.metrics import map_rmse
 from nfp.physics.render import capture_pair
+from nfp.physics.svbrdf import SVBRDF
 from nfp.plugins import discover
 from nfp.testing.simulate import handheld_photos
 
@@ -49,10 +55,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--near", type=float, default=2.414)
     ap.add_argument("--far", type=float, default=10.0)
     ap.add_argument("--registration", default="sift")
+    ap.add_argument("--refiner", default="none", help="refine both estimates (refiner=NAME)")
     ap.add_argument("--out", default="capture_gap.json")
     args = ap.parse_args(argv)
     discover()
     model = load_model(args.checkpoint)
+    refiner = refinement.build(configured(args.refiner))
+
+    def maps(near: torch.Tensor, far: torch.Tensor, ratio: float = 1.0) -> SVBRDF:
+        """The (refined) estimate of a linear pair ``(1, 3, H, W)``."""
+        est = estimate(model, near, far, args.near, args.far, ratio)
+        facts = refinement.CaptureFacts(args.near, args.far, ratio)
+        return refinement.refined_estimate(refiner, model, near, far, facts, est)[0].svbrdf
+
     registrar = registry.build("registration", {"name": args.registration})
     files = split_files(sorted(Path(args.data).glob("*.png")), args.part, 4)[: args.count]
     if not files:
@@ -63,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         for i, f in enumerate(files):
             truth = load_deschaintre(f).center_crop(256)
             near, far = (quantize(t, 2.2, 8) for t in capture_pair(truth, args.near, args.far))
-            ideal = estimate(model, near, far, args.near, args.far).svbrdf
+            ideal = maps(near, far)
             folder = Path(tmp) / str(i)
             folder.mkdir()
             photos = handheld_photos(truth, args.near, args.far, seed=i).save(folder)
@@ -75,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                 failed[f.name] = str(e)
                 continue
             ratio, _ = exposure_ratio(pn, pf)
-            phone = estimate(model, pair.near, pair.far, args.near, args.far, ratio).svbrdf
+            phone = maps(pair.near, pair.far, ratio)
             row = {"material": f.name, "seconds": time.perf_counter() - t0}
             row |= {f"gap_{k}": v for k, v in map_rmse(phone, ideal).items()}
             row |= {f"ideal_{k}": v for k, v in map_rmse(ideal, truth).items()}
@@ -93,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     with atomic_write(Path(args.out)) as tmp_out:
         tmp_out.write_text(json.dumps({"mean": mean, "rows": rows, "failed": failed,
                                        "checkpoint": args.checkpoint,
+                                       "refiner": args.refiner,
                                        "torch": torch.__version__}, indent=2))
     return 0
 
