@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +28,7 @@ from nfp import registry
 from nfp.app.loading import configured, load_model
 from nfp.capture.pairs import align
 from nfp.capture.quality import QualityConfig
+from nfp.errors import InputError, exit_on_error
 from nfp.evaluation.protocol import markdown_table, summarise
 from nfp.io import atomic_write, load_deschaintre
 from nfp.io.photos import exposure_ratio, load_photo
@@ -45,7 +45,7 @@ from nfp.testing.simulate import handheld_photos
 MAPS = ("N", "D", "R", "S")
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", default="../shared/data/deschaintre2018")
     ap.add_argument("--checkpoint", default=str(DEFAULT_MODEL))
@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="capture_gap.json")
     args = ap.parse_args(argv)
     discover()
+    registry.get("refiner", args.refiner)  # an unknown name: one line listing the known ones
     model = load_model(args.checkpoint)
     refiner = refinement.build(configured(args.refiner))
 
@@ -71,8 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     registrar = registry.build("registration", {"name": args.registration})
     files = split_files(sorted(Path(args.data).glob("*.png")), args.part, 4)[: args.count]
     if not files:
-        print(f"no .png materials in {args.data}", file=sys.stderr)
-        return 2
+        raise InputError(args.data, f"has no .png materials (part {args.part})")
     rows, failed = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         for i, f in enumerate(files):
@@ -110,8 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                                        "checkpoint": args.checkpoint,
                                        "refiner": args.refiner,
                                        "torch": torch.__version__}, indent=2))
-    return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    exit_on_error("capture_gap", main)

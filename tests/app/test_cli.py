@@ -4,6 +4,7 @@ process boundary matters (tests/app/cli.py)."""
 from __future__ import annotations
 
 import os
+import re
 
 import numpy as np
 import pytest
@@ -249,3 +250,15 @@ def test_scripts_report_a_user_error_in_one_line_and_keep_bugs_tracebacks(capsys
 
     with pytest.raises(KeyError):
         exit_on_error("bench", bug)
+
+
+def test_capture_gap_refuses_an_unknown_refiner_and_an_empty_folder(tmp_path):
+    from nfp.registry import UnknownPluginError
+    from tests.benchmark_scripts import load_script
+
+    gap = load_script("capture_gap")
+    with pytest.raises(UnknownPluginError, match=r"known refiner plugins: .*maps"):
+        gap.main(["--data", str(tmp_path), "--refiner", "nosuch"])
+    with pytest.raises(InputError, match=re.escape(f"{tmp_path}: has no .png materials")):
+        gap.main(["--data", str(tmp_path), "--out", str(tmp_path / "gap.json")])
+    assert not (tmp_path / "gap.json").exists()
