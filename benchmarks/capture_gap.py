@@ -10,6 +10,8 @@ also scored against the true maps.
     python benchmarks/capture_gap.py --data ../shared/data/deschaintre2018 --count 10 \
         [--refiner maps]
 
+``--photo-size N`` renders the photos from the material resampled to N px (the same
+sample, more pixels across it, as a phone photo has); the estimate is still made at 256 px.
 ``--refiner NAME`` refines both estimates as ``refiner=NAME`` does (``conf/refiner/NAME.yaml``),
 each with its own capture facts (the phone pair's measured exposure ratio).
 """
@@ -25,7 +27,7 @@ from pathlib import Path
 import torch
 
 from nfp import registry
-from nfp.app.loading import configured, load_model
+from nfp.app.loading import configured, group_config, load_model
 from nfp.capture.pairs import align
 from nfp.capture.quality import QualityConfig
 from nfp.errors import InputError, exit_on_error
@@ -56,10 +58,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--far", type=float, default=10.0)
     ap.add_argument("--registration", default="sift")
     ap.add_argument("--refiner", default="none", help="refine both estimates (refiner=NAME)")
+    ap.add_argument("--photo-size", type=int, default=256,
+                    help="pixels across the material in the photos (a phone has thousands)")
     ap.add_argument("--out", default="capture_gap.json")
     args = ap.parse_args(argv)
     discover()
-    registry.get("refiner", args.refiner)  # an unknown name: one line listing the known ones
+    for kind in ("refiner", "registration"):  # an unknown name: one line listing the known
+        registry.get(kind, getattr(args, kind))
     model = load_model(args.checkpoint)
     refiner = refinement.build(configured(args.refiner))
 
@@ -69,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
         facts = refinement.CaptureFacts(args.near, args.far, ratio)
         return refinement.refined_estimate(refiner, model, near, far, facts, est)[0].svbrdf
 
-    registrar = registry.build("registration", {"name": args.registration})
+    registrar = registry.build("registration", group_config("registration", args.registration))
     files = split_files(sorted(Path(args.data).glob("*.png")), args.part, 4)[: args.count]
     if not files:
         raise InputError(args.data, f"has no .png materials (part {args.part})")
@@ -81,7 +86,8 @@ def main(argv: list[str] | None = None) -> None:
             ideal = maps(near, far)
             folder = Path(tmp) / str(i)
             folder.mkdir()
-            photos = handheld_photos(truth, args.near, args.far, seed=i).save(folder)
+            shot = truth if args.photo_size == 256 else truth.resize(args.photo_size)
+            photos = handheld_photos(shot, args.near, args.far, seed=i).save(folder)
             t0 = time.perf_counter()
             try:
                 pn, pf = (load_photo(p) for p in photos)
@@ -109,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
         tmp_out.write_text(json.dumps({"mean": mean, "rows": rows, "failed": failed,
                                        "checkpoint": args.checkpoint,
                                        "refiner": args.refiner,
+                                       "photo_size": args.photo_size,
                                        "torch": torch.__version__}, indent=2))
 
 

@@ -166,10 +166,15 @@ def load_denoiser(model: MaterialModel, path: Path) -> None:
     load_state_strict(net, read_state_dict(path), path)
 
 
+def group_config(group: str, name: str) -> dict[str, Any]:
+    """The config node ``GROUP=NAME`` composes (``conf/GROUP/NAME.yaml`` with its defaults),
+    as plain containers: what a script builds a plugin from outside a Hydra run."""
+    return OmegaConf.to_container(compose_config([f"{group}={name}"])[group], resolve=True)
+
+
 def configured(name: str, **params: Any) -> dict[str, Any]:
     """The config of ``refiner=name`` (``conf/refiner/NAME.yaml``) with ``params`` over it."""
-    node = OmegaConf.to_container(compose_config([f"refiner={name}"]).refiner, resolve=True)
-    return {**node, **params}
+    return {**group_config("refiner", name), **params}
 
 
 def refine(model: MaterialModel, near: Tensor, far: Tensor, est: Estimate | None = None,

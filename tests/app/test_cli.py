@@ -252,13 +252,15 @@ def test_scripts_report_a_user_error_in_one_line_and_keep_bugs_tracebacks(capsys
         exit_on_error("bench", bug)
 
 
-def test_capture_gap_refuses_an_unknown_refiner_and_an_empty_folder(tmp_path):
+def test_capture_gap_refuses_unknown_plugins_and_an_empty_folder(tmp_path):
     from nfp.registry import UnknownPluginError
     from tests.benchmark_scripts import load_script
 
     gap = load_script("capture_gap")
     with pytest.raises(UnknownPluginError, match=r"known refiner plugins: .*maps"):
         gap.main(["--data", str(tmp_path), "--refiner", "nosuch"])
+    with pytest.raises(UnknownPluginError, match=r"known registration plugins: auto, "):
+        gap.main(["--data", str(tmp_path), "--registration", "nosuch"])
     with pytest.raises(InputError, match=re.escape(f"{tmp_path}: has no .png materials")):
         gap.main(["--data", str(tmp_path), "--out", str(tmp_path / "gap.json")])
     assert not (tmp_path / "gap.json").exists()
