@@ -62,6 +62,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="pixels across the material in the photos (a phone has thousands)")
     ap.add_argument("--out", default="capture_gap.json")
     args = ap.parse_args(argv)
+    if args.photo_size < 64:
+        ap.error(f"--photo-size must be at least 64 px, got {args.photo_size}")
     discover()
     for kind in ("refiner", "registration"):  # an unknown name: one line listing the known
         registry.get(kind, getattr(args, kind))
