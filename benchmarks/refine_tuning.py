@@ -10,7 +10,9 @@ measures on the test set instead (the metrics and seeds of ``task=eval``). Valid
 materials are ``data.val_sources`` (procedural seed 4243: never the test materials).
 Prints the unrefined estimate's mean per-map and re-rendering RMSE, each refiner's
 relative to them, its data term after/before and its seconds per material, and
-(``--json``) writes the per-material rows.
+(``--json``) writes the per-material rows. ``--judge A.json B.json ...`` (one file per
+validation set: procedural and files, ideal and hand-held) gives each refiner's verdict
+under the shipping rule against no refinement (:mod:`nfp.evaluation.selection`).
 """
 
 from __future__ import annotations
@@ -18,12 +20,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import torch
 
 from nfp import registry
 from nfp.app.loading import compose_config, configured, load_model
+from nfp.errors import InputError, exit_on_error
 from nfp.evaluation.protocol import as_material
+from nfp.evaluation.selection import MAX_WORSE, report
 from nfp.learn import refinement
 from nfp.learn.data import dataset
 from nfp.learn.inference import estimate
@@ -46,12 +51,21 @@ def main() -> None:
     ap.add_argument("--override", action="append", default=[],
                     help="a config override (repeatable), e.g. data.val_sources=[...]")
     ap.add_argument("--summarise", help="only print the summary of a --json file")
+    ap.add_argument("--judge", nargs="+", type=Path, metavar="JSON",
+                    help="--json files (one per validation set): the shipping rule's verdict "
+                         "of each refiner against none over all of them")
+    ap.add_argument("--max-worse", type=float, default=MAX_WORSE,
+                    help="--judge's tolerance per figure (default 0.03)")
     args = ap.parse_args()
     if args.summarise:
         with open(args.summarise) as f:
             saved = json.load(f)
         print(f"{len(saved.pop('materials'))} materials")
         summarise(saved)
+        return
+    if args.judge:
+        print(report({p.stem: means(read_scores(p)) for p in args.judge}, "none",
+                     args.max_worse))
         return
     torch.set_num_threads(args.threads)
     cfg = compose_config(["task=eval", *args.override])
@@ -93,6 +107,29 @@ def main() -> None:
     summarise(scores)
 
 
+def read_scores(path: Path) -> dict[str, list[dict[str, float]]]:
+    """The per-material scores of a ``--json`` file, by refiner label (``none`` first).
+
+    Raises:
+        InputError: naming the file, when it is not such a file.
+    """
+    try:
+        saved = json.loads(Path(path).read_text())
+        if not isinstance(saved, dict) or not isinstance(saved.pop("materials", None), list):
+            raise ValueError("no 'materials' list")
+        if "none" not in saved or not all(isinstance(r, list) and r for r in saved.values()):
+            raise ValueError("no 'none' rows")
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"is not a refine_tuning.py --json file ({exc})") from None
+    return saved
+
+
+def means(scores: dict[str, list[dict[str, float]]]) -> dict[str, dict[str, float]]:
+    """Each refiner's mean of each figure over the materials."""
+    return {label: {k: sum(r[k] for r in rows) / len(rows) for k in KEYS}
+            for label, rows in scores.items()}
+
+
 def summarise(scores: dict[str, list[dict[str, float]]]) -> None:
     """Print the unrefined means and each refiner's relative to them."""
     base = {k: sum(r[k] for r in scores["none"]) / len(scores["none"]) for k in KEYS}
@@ -107,4 +144,4 @@ def summarise(scores: dict[str, list[dict[str, float]]]) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    exit_on_error("refine_tuning", main)

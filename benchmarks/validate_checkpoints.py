@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -47,15 +46,14 @@ from nfp.app.loading import compose_config, load_model
 from nfp.app.runner import RESOLVED_CONFIG
 from nfp.errors import InputError, exit_on_error
 from nfp.evaluation.protocol import ModelMethod
+from nfp.evaluation.selection import FIGURES, MAX_WORSE, report
 from nfp.evaluation.testset import evaluate
 from nfp.learn.inference import DEFAULT_SYMMETRIES
 from nfp.learn.model import MaterialModel, blend_models, build_model, save_bundle
 from nfp.learn.training import checkpoint_weights
 
 KEYS = ("N", "D", "R", "S", "render_rmse", "denoise_rmse")
-FIGURES = KEYS[:5]  # what the shipping rule weighs (the denoised images are a means)
 INPUTS = ("ideal", "handheld")
-MAX_WORSE = 0.03  # the shipping rule: no figure more than 3 % worse than the baseline's
 
 
 LIVE = ":live"  # a checkpoint's live weights rather than its average
@@ -137,35 +135,6 @@ def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
     print(f"bundle: {out}")
 
 
-@dataclass(frozen=True)
-class Verdict:
-    """A candidate against the baseline under the shipping rule (MODEL_CARD.md): better on
-    most of the figures (:data:`FIGURES` per input kind) and none ``max_worse`` worse."""
-
-    candidate: str
-    better: int
-    figures: int
-    worst: float  # the largest candidate / baseline ratio
-    mean: float  # the mean ratio (the gain among candidates that pass)
-    passed: bool
-
-
-def verdicts(results: dict[str, dict[str, dict[str, float]]], baseline: str,
-             max_worse: float = MAX_WORSE) -> list[Verdict]:
-    """Each candidate of ``results`` (input kind -> candidate -> figures) but ``baseline``,
-    judged against it on the input kinds where both were scored."""
-    out = []
-    for cand in dict.fromkeys(c for table in results.values() for c in table):
-        if cand == baseline:
-            continue
-        ratios = [table[cand][k] / table[baseline][k] for table in results.values()
-                  if cand in table and baseline in table for k in FIGURES]
-        better = sum(r < 1 for r in ratios)
-        out.append(Verdict(cand, better, len(ratios), max(ratios), sum(ratios) / len(ratios),
-                           2 * better > len(ratios) and max(ratios) <= 1 + max_worse))
-    return out
-
-
 def merged_scores(files: list[Path]) -> dict[str, dict[str, dict[str, float]]]:
     """The scores of several ``--json`` files, one table per input kind (later files win).
 
@@ -186,19 +155,6 @@ def merged_scores(files: list[Path]) -> dict[str, dict[str, dict[str, float]]]:
         for inputs, table in data.items():
             merged.setdefault(inputs, {}).update(table)
     return merged
-
-
-def print_verdicts(results: dict[str, dict[str, dict[str, float]]], baseline: str,
-                   max_worse: float) -> None:
-    print(f"\nshipping rule against {baseline}: better on most of {', '.join(FIGURES)} "
-          f"({' and '.join(results)}), none more than {max_worse:.0%} worse")
-    judged = verdicts(results, baseline, max_worse)
-    for v in judged:
-        print(f"  {'PASS' if v.passed else 'fail'}  better {v.better}/{v.figures}  worst "
-              f"{v.worst - 1:+.1%}  mean {v.mean - 1:+.2%}  {v.candidate}")
-    passing = [v for v in judged if v.passed]
-    best = min(passing, key=lambda v: v.mean).candidate if passing else "none passes"
-    print(f"  best: {best}")
 
 
 def blend(a: str, b: str, weight: float, out: Path, note: str | None) -> None:
@@ -246,8 +202,8 @@ def main() -> None:
         return
     if args.judge:
         merged = merged_scores(args.judge)
-        print_verdicts(merged, args.baseline or next(iter(next(iter(merged.values())))),
-                       args.max_worse)
+        print("\n" + report(merged, args.baseline or next(iter(next(iter(merged.values())))),
+                            args.max_worse))
         return
     if not args.candidates:
         ap.error("name at least one candidate")
@@ -267,7 +223,7 @@ def main() -> None:
             rel = " ".join(f"{row[k] / table[first][k]:.3f}" for k in KEYS)
             print(f"{inputs:8s} {rel}  {spec}")
     if len(args.candidates) > 1:
-        print_verdicts(results, first, args.max_worse)
+        print("\n" + report(results, first, args.max_worse))
 
 
 if __name__ == "__main__":

@@ -545,30 +545,13 @@ def test_validation_can_be_a_folder_part_the_run_does_not_fit(tmp_path):
     assert script.validation_config(3, "ideal").data.val_sources[0].kind == "material"
 
 
-def test_the_shipping_rule_needs_most_figures_better_and_none_much_worse(tmp_path):
+def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_path):
     script = validate_script()
-    base = dict.fromkeys(script.KEYS, 0.1)
-
-    def scaled(*factors: float) -> dict[str, float]:  # N D R S render, then denoise 10x worse
-        return {**{k: 0.1 * f for k, f in zip(script.FIGURES, factors, strict=True)},
-                "denoise_rmse": 1.0}
-
-    results = {"ideal": {"base": base, "good": scaled(.9, .9, .9, 1.02, .99),
-                         "one_bad": scaled(.9, .9, .9, .9, 1.05)},
-               "handheld": {"base": base, "good": scaled(.95, 1.01, .99, 1.0, 1.0),
-                            "one_bad": scaled(.9, .9, .9, .9, .9)}}
-    v = {x.candidate: x for x in script.verdicts(results, "base")}
-    assert set(v) == {"good", "one_bad"} and v["good"].figures == 10
-    assert v["good"].passed and v["good"].better == 6  # 4 ideal + 2 hand-held
-    assert v["good"].worst == pytest.approx(1.02)
-    assert not v["one_bad"].passed and v["one_bad"].better == 9  # one figure 5 % worse
-    assert script.verdicts(results, "base", max_worse=0.06)[1].passed
-    even = {"ideal": {"base": base, "half": scaled(.9, .9, 1.0, 1.0, 1.01)}}
-    assert not script.verdicts(even, "base")[0].passed  # 2 of 5 better: not most
-    (tmp_path / "a.json").write_text(json.dumps({"ideal": {"base": base}}))
-    (tmp_path / "b.json").write_text(json.dumps({"ideal": {"good": results["ideal"]["good"]}}))
+    row = dict.fromkeys(script.KEYS, 0.1)
+    (tmp_path / "a.json").write_text(json.dumps({"ideal": {"base": row}}))
+    (tmp_path / "b.json").write_text(json.dumps({"ideal": {"good": row}, "handheld": {}}))
     merged = script.merged_scores([tmp_path / "a.json", tmp_path / "b.json"])
-    assert list(merged["ideal"]) == ["base", "good"]
+    assert list(merged["ideal"]) == ["base", "good"] and merged["handheld"] == {}
     (tmp_path / "bad.json").write_text(json.dumps({"ideal": {"x": {"N": 1}}}))
     with pytest.raises(InputError, match=r"bad\.json: is not a validate_checkpoints"):
         script.merged_scores([tmp_path / "bad.json"])
