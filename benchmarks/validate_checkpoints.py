@@ -202,8 +202,13 @@ def main() -> None:
         return
     if args.judge:
         merged = merged_scores(args.judge)
-        print("\n" + report(merged, args.baseline or next(iter(next(iter(merged.values())))),
-                            args.max_worse))
+        scored = [c for table in merged.values() for c in table]
+        baseline = args.baseline or next(iter(scored), None)
+        if baseline not in scored:
+            what = f"the baseline {baseline!r}" if baseline else "any candidate"
+            raise InputError(args.judge[0], f"no scores of {what} in "
+                             f"{len(args.judge)} --judge file(s)")
+        print("\n" + report(merged, baseline, args.max_worse))
         return
     if not args.candidates:
         ap.error("name at least one candidate")

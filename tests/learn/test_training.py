@@ -545,7 +545,8 @@ def test_validation_can_be_a_folder_part_the_run_does_not_fit(tmp_path):
     assert script.validation_config(3, "ideal").data.val_sources[0].kind == "material"
 
 
-def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_path):
+def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_path,
+                                                                         monkeypatch):
     script = validate_script()
     row = dict.fromkeys(script.KEYS, 0.1)
     (tmp_path / "a.json").write_text(json.dumps({"ideal": {"base": row}}))
@@ -555,6 +556,10 @@ def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_pat
     (tmp_path / "bad.json").write_text(json.dumps({"ideal": {"x": {"N": 1}}}))
     with pytest.raises(InputError, match=r"bad\.json: is not a validate_checkpoints"):
         script.merged_scores([tmp_path / "bad.json"])
+    monkeypatch.setattr("sys.argv", ["validate_checkpoints", "--judge",
+                                     str(tmp_path / "a.json"), "--baseline", "nope"])
+    with pytest.raises(InputError, match=r"a\.json: no scores of the baseline 'nope'"):
+        script.main()
 
 
 def test_ema_weights_are_validated_and_exported(tmp_path):
