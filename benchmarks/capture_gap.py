@@ -45,6 +45,7 @@ from nfp.plugins import discover
 from nfp.testing.simulate import handheld_photos
 
 MAPS = ("N", "D", "R", "S")
+SIZE = 256  # px of the test crops and of the estimate
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--far", type=float, default=10.0)
     ap.add_argument("--registration", default="sift")
     ap.add_argument("--refiner", default="none", help="refine both estimates (refiner=NAME)")
-    ap.add_argument("--photo-size", type=int, default=256,
+    ap.add_argument("--photo-size", type=int, default=SIZE,
                     help="pixels across the material in the photos (a phone has thousands)")
     ap.add_argument("--out", default="capture_gap.json")
     args = ap.parse_args(argv)
@@ -83,17 +84,17 @@ def main(argv: list[str] | None = None) -> None:
     rows, failed = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         for i, f in enumerate(files):
-            truth = load_deschaintre(f).center_crop(256)
+            truth = load_deschaintre(f).center_crop(SIZE)
             near, far = (quantize(t, 2.2, 8) for t in capture_pair(truth, args.near, args.far))
             ideal = maps(near, far)
             folder = Path(tmp) / str(i)
             folder.mkdir()
-            shot = truth if args.photo_size == 256 else truth.resize(args.photo_size)
+            shot = truth if args.photo_size == SIZE else truth.resize(args.photo_size)
             photos = handheld_photos(shot, args.near, args.far, seed=i).save(folder)
             t0 = time.perf_counter()
             try:
                 pn, pf = (load_photo(p) for p in photos)
-                pair = align(pn, pf, registrar, 256, QualityConfig())
+                pair = align(pn, pf, registrar, SIZE, QualityConfig())
             except Exception as e:  # report, go on with the others
                 failed[f.name] = str(e)
                 continue

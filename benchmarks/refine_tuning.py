@@ -124,20 +124,24 @@ def read_scores(path: Path) -> dict[str, list[dict[str, float]]]:
     return saved
 
 
+def mean_of(rows: list[dict[str, float]], keys: tuple[str, ...] = KEYS) -> dict[str, float]:
+    """The mean of each of ``keys`` over the per-material ``rows``."""
+    return {k: sum(r[k] for r in rows) / len(rows) for k in keys}
+
+
 def means(scores: dict[str, list[dict[str, float]]]) -> dict[str, dict[str, float]]:
     """Each refiner's mean of each figure over the materials."""
-    return {label: {k: sum(r[k] for r in rows) / len(rows) for k in KEYS}
-            for label, rows in scores.items()}
+    return {label: mean_of(rows) for label, rows in scores.items()}
 
 
 def summarise(scores: dict[str, list[dict[str, float]]]) -> None:
     """Print the unrefined means and each refiner's relative to them."""
-    base = {k: sum(r[k] for r in scores["none"]) / len(scores["none"]) for k in KEYS}
+    base = mean_of(scores["none"])
     print("unrefined: " + " ".join(f"{k}={base[k]:.4f}" for k in KEYS))
     for label, rows in scores.items():
         if label == "none":
             continue
-        mean = {k: sum(r[k] for r in rows) / len(rows) for k in (*KEYS, "data", "s")}
+        mean = mean_of(rows, (*KEYS, "data", "s"))
         rel = " ".join(f"{k}={mean[k] / base[k]:.3f}x" for k in KEYS)
         print(f"{rel} data={mean['data']:.3f}x s={mean['s']:.1f} {label}")
         print("  absolute: " + " ".join(f"{k}={mean[k]:.4f}" for k in KEYS))

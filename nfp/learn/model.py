@@ -162,9 +162,7 @@ def blend_models(a: MaterialModel, b: MaterialModel, weight: float) -> MaterialM
     if differ:
         raise ConfigError("cannot blend models whose configs differ in "
                           + ", ".join(differ) + " (a blend needs one architecture)")
-    mine, theirs = a.state_dict(), b.state_dict()
-    if set(mine) != set(theirs) or any(mine[k].shape != theirs[k].shape for k in mine):
-        raise ConfigError("cannot blend models whose weights differ in names or shapes")
+    mine, theirs = a.state_dict(), b.state_dict()  # one config: the same names and shapes
     blended = build_model(a.config)
     blended.load_state_dict({k: torch.lerp(v, theirs[k].to(v), weight)
                              if v.is_floating_point() else v for k, v in mine.items()})

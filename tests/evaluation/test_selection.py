@@ -51,7 +51,7 @@ def test_the_report_names_the_best_that_passes():
         "best: none passes")
 
 
-def test_refine_tuning_judges_its_json_files_and_names_a_bad_one(tmp_path):
+def test_refine_tuning_reads_and_averages_its_json_files_and_names_a_bad_one(tmp_path):
     script = load_script("refine_tuning")
     rows = {"materials": ["a", "b"], "none": [BASE, BASE],
             '{"name": "maps"}': [scaled(.8, .9, .9, .9, .9), scaled(1.0, .9, .9, .9, .9)]}
