@@ -144,6 +144,9 @@ class TrainConfig:
     # too, or at the last step if that comes first (nfp.learn.training.BudgetCosine)
     max_minutes: float | None = None
     threads: int | None = None  # torch threads of the training process (null: torch's default)
+    # glibc: serve every allocation from the heap and keep freed memory for reuse (the
+    # recipe's step 1.27x faster on a CPU; nfp.learn.allocator). No effect elsewhere.
+    keep_freed_memory: bool = True
     init: TrainInit = field(default_factory=TrainInit)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import platform
 
 import pytest
 
@@ -51,6 +52,7 @@ def test_bench_writes_every_section_with_positive_figures(tmp_path, capsys, monk
     assert positive(saved["sections"]["optim"]["ratio"])
     assert {r["data"] for r in saved["sections"]["training"]["rows"]} == {"generated", "bank"}
     assert all(positive(v) for v in saved["sections"]["training"]["bank_speedup"].values())
+    assert saved["sections"]["training"]["keep_freed_memory"] is (platform.libc_ver()[0] == "glibc")
     assert positive(saved["sections"]["matmul"]["matmul_gflops"])
     plugins = {r["plugin"]: r["status"] for r in saved["sections"]["registration"]["rows"]}
     assert plugins["no_such_plugin"].startswith("skipped")

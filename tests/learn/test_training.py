@@ -185,6 +185,7 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
     assert "train.resume=true" in err
+    assert "weights_only" not in err  # Lightning's note on saving is answered (a full state)
     step = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=True)["global_step"]
     assert 5 <= step < 60 and not (tmp_path / "train_summary.json").exists()
     def rows() -> list[tuple[str, str, str]]:  # (step, train/loss, val/loss)

@@ -43,6 +43,7 @@ from nfp.evaluation.benchmarking import (
 from nfp.evaluation.protocol import Scene, as_material
 from nfp.io.outputs import StagedOutputs
 from nfp.learn import refinement
+from nfp.learn.allocator import keep_freed_memory
 from nfp.learn.data import dataset
 from nfp.learn.inference import DEFAULT_SYMMETRIES, estimate, tile_starts
 from nfp.learn.model import CONFIG_FILE, DEFAULT_MODEL, MaterialModel, resolve_device
@@ -276,6 +277,8 @@ def training_section(b: Bench) -> Section:
     material bank), and crops per second end to end (data + step, one process)."""
     t_opts = b.opts.training
     batch_size, size = int(t_opts.batch), int(t_opts.resolution)
+    # as task=train runs (the setting stays for the sections after this one)
+    kept = bool(b.cfg.train.get("keep_freed_memory")) and keep_freed_memory()
     sample_size = int(t_opts.get("sample_size") or size)
     cfg = OmegaConf.merge(b.cfg, {"data": {"sample_size": sample_size}})
     sources = {"generated": dataset(cfg, "train", size, 10**6)}
@@ -330,8 +333,9 @@ def training_section(b: Bench) -> Section:
         [f"step = training_step + backward + Adam step + scheduler step on one prepared "
          f"batch (random initial weights, {b.threads} torch threads); data = building one "
          f"batch of crops from materials generated per sample ('generated') or cut from a "
-         f"{t_opts.get('bank')}-material bank ('bank'); crops/s = batch / (data + step)."],
-        summary)
+         f"{t_opts.get('bank')}-material bank ('bank'); crops/s = batch / (data + step); "
+         f"malloc keeps freed memory: {'yes' if kept else 'no'} (train.keep_freed_memory)."],
+        summary | {"keep_freed_memory": kept})
 
 
 def optim_section(b: Bench) -> Section:

@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from nfp import registry
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import atomic_write
+from nfp.learn.allocator import keep_freed_memory
 from nfp.learn.data import NfpDataModule
 from nfp.learn.model import (
     WEIGHTS_FILE,
@@ -144,7 +145,9 @@ class StopOnSignal(Callback):
         signalled = strategy.reduce_boolean_decision(bool(self.signum), all=False)
         if signalled:
             self.signum = self.signum or signal.SIGTERM
-            trainer.save_checkpoint(self.ckpt)
+            # the full state (optimiser, loops) to resume from; said, so that Lightning does
+            # not log its "weights_only was not set" line (loading is weights_only)
+            trainer.save_checkpoint(self.ckpt, weights_only=False)
             for logger in trainer.loggers:  # the rows logged so far reach metrics.csv
                 logger.save()
             self.restore()
@@ -152,7 +155,7 @@ class StopOnSignal(Callback):
         over = self.budget_s is not None and time.monotonic() - self._start > self.budget_s
         if strategy.reduce_boolean_decision(over, all=False):
             log.info("train.max_minutes reached at step %d: stopping", trainer.global_step)
-            trainer.save_checkpoint(self.ckpt)
+            trainer.save_checkpoint(self.ckpt, weights_only=False)
             trainer.should_stop = True
 
     def seconds_left(self) -> float | None:
@@ -290,6 +293,15 @@ def check_run_dir(out_dir: Path, resume: bool) -> None:
                           "to continue it, or train into a new hydra.run.dir")
 
 
+def configure_process(train: DictConfig) -> None:
+    """The training process's torch threads (``train.threads``) and malloc settings
+    (``train.keep_freed_memory``, :func:`nfp.learn.allocator.keep_freed_memory`)."""
+    if train.get("threads"):
+        torch.set_num_threads(int(train.threads))
+    if train.get("keep_freed_memory") and keep_freed_memory():
+        log.info("malloc keeps freed memory for reuse (train.keep_freed_memory)")
+
+
 @register("task", "train")
 def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """Train ``cfg.stage``; write checkpoints/, logs/, val/ grids and bundle/."""
@@ -303,8 +315,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     if clean_weight > 0 and not cfg.data.get("clean_fraction"):
         raise ConfigError("train.clean_weight needs data.clean_fraction > 0: no sample is "
                           "drawn clean, so the loss would never act")
-    if cfg.train.get("threads"):
-        torch.set_num_threads(int(cfg.train.threads))
+    configure_process(cfg.train)
     max_steps = int(cfg.train.max_steps)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     model = build_model(cfg)
