@@ -287,8 +287,8 @@ def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captu
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default's denoiser changes "
-                   "clean captures (session-19 default, measured, worst of the 4: near "
-                   "19 %, far 15 %; the session-12 one 39 / 90 %; MODEL_CARD.md)")
+                   "clean captures (session-20 default, measured, worst of the 4: near "
+                   "18 %, far 14 %; the session-12 one 39 / 90 %; MODEL_CARD.md)")
 def test_the_default_denoiser_leaves_clean_captures_clean():
     """Issue 12: a denoiser that leaves clean captures clean. On ideal captures of unseen
     validation materials, each denoised capture is within 10 % of its input (mean absolute
@@ -305,9 +305,9 @@ def test_the_default_denoiser_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
-                   "under a saturated highlight (session-19 default, measured: diffuse "
-                   "0.040 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
-                   "0.015 outside; specular 0.091 inside the disc of a metal, 0.035 "
+                   "under a saturated highlight (session-20 default, measured: diffuse "
+                   "0.057 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
+                   "0.016 outside; specular 0.088 inside the disc of a metal, 0.032 "
                    "outside)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model

@@ -327,17 +327,18 @@ def test_another_ranks_signal_or_budget_stops_this_rank_too(tmp_path):
     def reduce_boolean_decision(decision: bool, all: bool = True) -> bool:
         return decision or others.pop(0)
 
-    saved: list[Path] = []
+    saved: list[tuple[Path, bool]] = []  # (path, weights_only): a full state to resume from
     trainer = types.SimpleNamespace(
         strategy=types.SimpleNamespace(reduce_boolean_decision=reduce_boolean_decision),
-        save_checkpoint=saved.append, loggers=[], global_step=5, should_stop=False)
+        save_checkpoint=lambda path, weights_only: saved.append((path, weights_only)),
+        loggers=[], global_step=5, should_stop=False)
     stop = StopOnSignal(tmp_path / "last.ckpt")  # no budget, no signal on this rank
     others[:] = [False, False]
     stop.on_train_batch_end(trainer)
     assert not trainer.should_stop and not saved
     others[:] = [False, True]  # another rank is past the budget
     stop.on_train_batch_end(trainer)
-    assert trainer.should_stop and saved == [tmp_path / "last.ckpt"]
+    assert trainer.should_stop and saved == [(tmp_path / "last.ckpt", False)]
     others[:] = [True]  # another rank got SIGTERM
     with pytest.raises(TrainingInterrupted, match="SIGTERM"):
         stop.on_train_batch_end(trainer)
