@@ -6,17 +6,15 @@ hands them back to the kernel on ``free``, so the next step's tensor of that siz
 page-faulted and zero-filled again. The CPU recipe's largest activations (batch 4 x 32
 channels x 256 x 256 float32, 33.5 MB) are above that limit: a 1x1 convolution of that
 size took 27 ms instead of 7.5 ms, and the whole joint step 4.7 s instead of 3.7 s
-(``benchmarks/README.md``, "Freed memory kept"). Serving every allocation from the heap and
-keeping freed memory there for reuse removes those faults; the cost is that the process
-keeps its peak heap until it exits, which a training run reaches in its first step anyway.
+(``benchmarks/README.md``, "Session 20: freed memory kept"). Serving every allocation
+from the heap and keeping freed memory there for reuse removes those faults; the cost is
+that the process keeps its peak heap until it exits, which a training run reaches in its
+first step anyway.
 """
 
 from __future__ import annotations
 
 import ctypes
-import logging
-
-log = logging.getLogger("nfp.train")
 
 # mallopt parameters (glibc's malloc.h)
 _M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
