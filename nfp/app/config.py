@@ -145,7 +145,7 @@ class TrainConfig:
     max_minutes: float | None = None
     threads: int | None = None  # torch threads of the training process (null: torch's default)
     # glibc: serve every allocation from the heap and keep freed memory for reuse (the
-    # 256-px recipe's step 1.3-2.3x faster on a loaded CPU; nfp.learn.allocator). No
+    # 256-px recipe's step 1.2x faster with two trainings side by side; nfp.learn.allocator). No
     # effect with other C libraries.
     keep_freed_memory: bool = True
     init: TrainInit = field(default_factory=TrainInit)

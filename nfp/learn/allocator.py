@@ -5,7 +5,7 @@ threshold (adaptive, at most 32 MB on 64-bit systems) with fresh pages from ``mm
 hands them back to the kernel on ``free``, so the next step's tensor of that size is
 page-faulted and zero-filled again. The CPU recipe's largest activations (batch 4 x 32
 channels x 256 x 256 float32, 33.5 MB) are above that limit: a 1x1 convolution of that
-size took 27 ms instead of 7.5 ms, and the whole joint step 4.7 s instead of 3.7 s
+size took 27 ms instead of 7.5 ms, and two side-by-side joint steps 4.7 s instead of 4.0 s
 (``benchmarks/README.md``, "Session 20: freed memory kept"). Serving every allocation
 from the heap and keeping freed memory there for reuse removes those faults; the cost is
 that the process keeps its peak heap until it exits, which a training run reaches in its
