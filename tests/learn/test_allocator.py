@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 import sys
@@ -42,8 +43,10 @@ print(first, applied, mmapped_by_64mb())
 
 @pytest.mark.skipif(not GLIBC, reason="the settings are glibc's; other C libraries are left alone")
 def test_large_allocations_come_from_the_heap_once_freed_memory_is_kept():
+    # glibc's defaults, whatever MALLOC_* tunables the calling shell sets
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES"))}
     out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True,
-                         check=True).stdout.split()
+                         check=True, env=env).stdout.split()
     first, applied, after = int(out[0]), out[1], int(out[2])
     assert first >= 64 << 20  # glibc's default: a fresh mmap, unmapped again on free
     assert applied == "True"

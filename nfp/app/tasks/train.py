@@ -145,8 +145,8 @@ class StopOnSignal(Callback):
         signalled = strategy.reduce_boolean_decision(bool(self.signum), all=False)
         if signalled:
             self.signum = self.signum or signal.SIGTERM
-            # the full state (optimiser, loops) to resume from; said, so that Lightning does
-            # not log its "weights_only was not set" line (loading is weights_only)
+            # the full state (optimiser, loops) to resume from, said explicitly: Lightning
+            # logs "weights_only was not set" otherwise (loading stays weights_only)
             trainer.save_checkpoint(self.ckpt, weights_only=False)
             for logger in trainer.loggers:  # the rows logged so far reach metrics.csv
                 logger.save()
