@@ -166,6 +166,12 @@ def blend(a: str, b: str, weight: float, out: Path, note: str | None) -> None:
     print(f"bundle: {out}")
 
 
+def ratio(value: float, base: float) -> str:
+    """``value / base`` to 3 decimals; ``n/a`` where the base is 0 (a model without a
+    denoiser changes no capture: its denoise RMSE on ideal inputs is 0)."""
+    return f"{value / base:.3f}" if base else "n/a"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("candidates", nargs="*", help="bundle names or folders, .ckpt files")
@@ -225,7 +231,7 @@ def main() -> None:
     print(f"\nrelative to {first} ({' '.join(KEYS)}):")
     for inputs, table in results.items():
         for spec, row in table.items():
-            rel = " ".join(f"{row[k] / table[first][k]:.3f}" for k in KEYS)
+            rel = " ".join(ratio(row[k], table[first][k]) for k in KEYS)
             print(f"{inputs:8s} {rel}  {spec}")
     if len(args.candidates) > 1:
         print("\n" + report(results, first, args.max_worse))

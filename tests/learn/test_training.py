@@ -564,6 +564,14 @@ def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_pat
         script.main()
 
 
+def test_the_relative_table_takes_a_baseline_without_a_denoiser():
+    """A model with denoiser=none changes no ideal capture (denoise RMSE 0): its ratios
+    print as n/a instead of dividing by zero."""
+    script = validate_script()
+    assert script.ratio(0.0, 0.0) == "n/a" and script.ratio(0.05, 0.0) == "n/a"
+    assert script.ratio(0.03, 0.04) == "0.750"
+
+
 def test_ema_weights_are_validated_and_exported(tmp_path):
     """With train.ema the bundle holds the average: between the initial and the final live
     weights, not equal to the live ones. The validation script scores and exports a
