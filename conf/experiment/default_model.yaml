@@ -5,8 +5,9 @@
 # baseline, on the held-out files and on the procedural test set, with ideal and with
 # hand-held inputs.
 # Re-run exactly: python -m nfp +experiment=default_model hydra.run.dir=DIR
-# DIR/shared/joint/bundle is nfp/models/default; DIR/shared/predictor/bundle (stage 1) is
-# nfp/models/predictor_only.
+# DIR/shared/joint/bundle is the first default (session 4), which +experiment=extend_default
+# runs extended into nfp/models/default (since session 21 without its denoiser); DIR/shared/
+# predictor/bundle (stage 1) is nfp/models/predictor_only.
 defaults:
   - override /task: experiment
   - override /data: deschaintre_split

@@ -1,15 +1,17 @@
 # @package _global_
 # Continual training of the shipped default model (MODEL_CARD.md, "Training history"): one
-# more joint stage that starts from nfp/models/default (both networks), on a material bank,
-# with the CPU recipe of issue 12: EMA weights, the normals' angular loss, clean captures
-# mixed into the hand-held ones with the denoiser's L1 to its inputs on them (so it learns
-# to leave clean photos clean; MODEL_CARD.md, session 12), a 64 -> 128 px crop curriculum,
-# a time budget. Ship the bundle only if it validates better:
+# more joint stage that starts from nfp/models/default, on a material bank, with the CPU
+# recipe of issue 12: EMA weights, the normals' angular loss, clean captures mixed into the
+# hand-held ones, a 64 -> 128 px crop curriculum, a time budget. Since session 21 the
+# default runs no denoiser (its predictor alone validated better on ideal and hand-held
+# captures; MODEL_CARD.md, "Session 21"), so only the predictor is trained. Ship the bundle
+# only if it validates better:
 #   python -m nfp task=train +experiment=extend_default hydra.run.dir=DIR
 #   python -m nfp task=eval checkpoint=DIR/bundle data=deschaintre_split \
 #       data.root=../shared/data/deschaintre2018 [eval.inputs=handheld]
 defaults:
   - override /data: deschaintre_split
+  - override /denoiser: none
 stage: joint
 data:
   root: ../shared/data/deschaintre2018
@@ -24,12 +26,11 @@ data:
   clean_fraction: 0.5
   curriculum: [[0.75, 128]]
 train:
-  init: {denoiser: default, predictor: default}
+  init: {predictor: default}
   steps: {joint: 6000}  # an upper bound: the lr cosine ends with max_minutes if that comes first
   lr: 1.0e-4
   ema: 0.998
   normal_weight: 0.5
-  clean_weight: 0.5  # relative L1 (session 12's run B: the far shot moved 2x faster than A's)
   max_minutes: 85
   threads: 2
   val_every: 500

@@ -1,6 +1,6 @@
 # @package _global_
 # The default model's GPU recipe (issue 12): one joint-stage extension of the shipped
-# default (both networks) inside a single 9-minute call on one H100/H200: 256-px crops
+# default (its predictor) inside a single 9-minute call on one H100/H200: 256-px crops
 # (whole samples), a large batch, bf16 autocast, a bank of procedural materials built on
 # the GPU machine's 16 cores, EMA weights, a hard time budget. The bundle lands in
 # DIR/bundle ($OUT/run/bundle with the device tool); ship it only if it validates better:

@@ -97,7 +97,9 @@ def test_every_other_spec_kind_loads(bundle, released):
             assert torch.equal(a, b), spec
     shipped = load_model("predictor_only")
     assert shipped.config["denoiser"]["name"] == "none"
-    assert load_model(None).config["denoiser"]["name"] == "nafnet"  # the default model
+    default = load_model("default")
+    assert torch.equal(net_weights(load_model(None)), net_weights(default))  # no spec: default
+    assert not torch.equal(net_weights(default), net_weights(shipped))
     ref = load_model(RELEASE)  # a predictor name: its preset, random weights
     assert ref.predictor.variant == "syn" and ref.config["model"]["width"] == 32
     assert count_parameters(ref.predictor) == pytest.approx(64.1e6, rel=0.005)

@@ -286,13 +286,13 @@ def test_estimate_refuses_impossible_distances(h_near, h_far, small_model, captu
         estimate(small_model, *captures, h_near, h_far)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default's denoiser changes "
-                   "clean captures (session-20 default, measured, worst of the 4: near "
-                   "18 %, far 14 %; the session-12 one 39 / 90 %; MODEL_CARD.md)")
-def test_the_default_denoiser_leaves_clean_captures_clean():
-    """Issue 12: a denoiser that leaves clean captures clean. On ideal captures of unseen
-    validation materials, each denoised capture is within 10 % of its input (mean absolute
-    difference over the mean)."""
+def test_the_default_leaves_clean_captures_clean():
+    """Issue 12: the default leaves clean captures clean. On ideal captures of unseen
+    validation materials, each capture the predictor is given is within 10 % of the input
+    (mean absolute difference over the mean). Since session 21 the default runs no
+    denoiser: its joint-trained one changed such captures by up to 18 %, and the predictor
+    alone validated better (MODEL_CARD.md, "Session 21"); a later default with a denoiser
+    must keep this."""
     from nfp.app.loading import load_model
     from nfp.evaluation.clean_inputs import DENOISER_CHANGE, denoiser_change
     from nfp.learn.data import dataset
@@ -305,9 +305,9 @@ def test_the_default_denoiser_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
-                   "under a saturated highlight (session-20 default, measured: diffuse "
-                   "0.057 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
-                   "0.016 outside; specular 0.088 inside the disc of a metal, 0.032 "
+                   "under a saturated highlight (session-21 default, measured: diffuse "
+                   "0.072 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
+                   "0.015 outside; specular 0.089 inside the disc of a metal, 0.033 "
                    "outside)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model

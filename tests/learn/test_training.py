@@ -628,5 +628,5 @@ def test_gpu_recipe_runs_at_toy_scale_on_cpu(tmp_path, monkeypatch, shared_dir):
         f"data.root={shared_dir / 'data' / 'deschaintre2018'}"])
     facts = app.run(cfg, tmp_path / "run")
     assert facts["steps"] == 2
-    assert facts["initialised_from"] == ["denoiser <- default", "predictor <- default"]
+    assert facts["initialised_from"] == ["predictor <- default"]  # the default has no denoiser
     assert load_bundle(tmp_path / "run" / "bundle").capture["near"] == pytest.approx(2.414)
