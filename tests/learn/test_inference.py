@@ -306,8 +306,8 @@ def test_the_default_leaves_clean_captures_clean():
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
                    "under a saturated highlight (session-21 default, measured: diffuse "
-                   "0.072 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
-                   "0.015 outside; specular 0.089 inside the disc of a metal, 0.033 "
+                   "0.070 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
+                   "0.017 outside; specular 0.087 inside the disc of a metal, 0.036 "
                    "outside)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
