@@ -197,6 +197,7 @@ def test_sigterm_saves_a_resumable_checkpoint_and_fails(tmp_path):
     res = subprocess.run([*with_bar, "train.resume=true"], env=env, cwd=REPO,
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
+    assert "not resumable" not in res.stderr  # its data continues where it stopped
     # the resumed run's bar counts the run's steps: a total and an ETA from its start
     assert re.search(rf"Epoch 0:[^\r\n]* {step + 1}/60 \[", res.stdout), res.stdout[-2000:]
     assert json.loads((tmp_path / "train_summary.json").read_text())["steps"] == 60

@@ -7,6 +7,7 @@ import json
 import logging
 import signal
 import time
+import warnings
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
@@ -340,9 +341,13 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     trainer, ckpt = make_trainer(cfg, out_dir)
     last = out_dir / "checkpoints" / "last.ckpt"
     start = time.time()
-    # The resumed checkpoint is read weights_only, like every other file nfp loads.
-    trainer.fit(module, datamodule=data, ckpt_path=last if cfg.train.resume else None,
-                weights_only=True)
+    with warnings.catch_warnings():
+        # Lightning warns that a run resumed mid-epoch may see other data; ours continues
+        # where it stopped (the sampler starts at the resumed step's sample, OffsetSampler).
+        warnings.filterwarnings("ignore", message=".*your dataloader is not resumable")
+        # The resumed checkpoint is read weights_only, like every other file nfp loads.
+        trainer.fit(module, datamodule=data, ckpt_path=last if cfg.train.resume else None,
+                    weights_only=True)
     if trainer.global_step % max(1, int(cfg.train.val_every)) != 0:
         trainer.validate(module, datamodule=data, verbose=False)  # every run ends validated
     module.swap_ema()  # the bundle gets the averaged weights
