@@ -324,7 +324,12 @@ class MaterialDataset(Dataset):
 
 class OffsetSampler(Sampler[int]):
     """Indices ``start .. length-1`` in order: training data continues where a resumed
-    run stopped."""
+    run stopped.
+
+    Its length is the whole run's, ``length``: Lightning restores a resumed epoch's count
+    of done batches and ends the epoch when the count reaches the loader's length, so a
+    length without the done samples ended it early and replayed them in a second epoch.
+    """
 
     def __init__(self, length: int, start: int = 0) -> None:
         self.length, self.start = length, start
@@ -333,7 +338,7 @@ class OffsetSampler(Sampler[int]):
         return iter(range(self.start, self.length))
 
     def __len__(self) -> int:
-        return max(0, self.length - self.start)
+        return self.length
 
 
 def _worker_init(_: int) -> None:

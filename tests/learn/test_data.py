@@ -84,7 +84,8 @@ def test_workers_do_not_duplicate_samples():
 
 
 def test_offset_sampler_resumes_in_order():
-    assert list(OffsetSampler(10, 4)) == [4, 5, 6, 7, 8, 9] and len(OffsetSampler(10, 4)) == 6
+    # the run's whole length: a resumed epoch counts its done batches (test_training)
+    assert list(OffsetSampler(10, 4)) == [4, 5, 6, 7, 8, 9] and len(OffsetSampler(10, 4)) == 10
 
 
 def test_input_modes():

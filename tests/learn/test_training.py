@@ -104,16 +104,24 @@ def test_init_grow_extends_a_trained_predictor_with_blocks_of_their_own_lr(tmp_p
 
 
 def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
-    """Stop a 6-step run after 3 steps, resume it: same step count and the same weights as
-    an uninterrupted run (same data order, optimiser and schedule state)."""
-    full = train(tmp_path / "full", "predictor", 6, "train.ckpt_every=3")
-    train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "trainer.max_steps=3")
+    """Stop a 6-step run after 2 steps, resume it: same step count and the same weights as
+    an uninterrupted run (same data order, optimiser and schedule state), and no warning
+    from Lightning that the data may differ (it warns when the resumed step does not
+    divide the batches left: 2 of 4 here)."""
+    import warnings
+
+    full = train(tmp_path / "full", "predictor", 6, "train.ckpt_every=2")
+    train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=2", "trainer.max_steps=2")
     last = tmp_path / "cut" / "checkpoints" / "last.ckpt"
     ckpt = torch.load(last, weights_only=True)
-    assert ckpt["global_step"] == 3 and ckpt["fit_seconds"] > 0
+    assert ckpt["global_step"] == 2 and ckpt["fit_seconds"] > 0
     ckpt["fit_seconds"] = 1000.0  # as if the first fit had taken 1000 s
     torch.save(ckpt, last)
-    resumed = train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=3", "train.resume=true")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        resumed = train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=2",
+                        "train.resume=true")
+    assert not [w for w in caught if "not resumable" in str(w.message)]
     assert resumed["steps"] == full["steps"] == 6
     # fit_time_s counts every fit of the run; wall_time_s is this command's
     assert 1000.0 < resumed["fit_time_s"] <= 1000.0 + resumed["wall_time_s"]

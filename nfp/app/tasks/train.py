@@ -343,7 +343,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     start = time.time()
     with warnings.catch_warnings():
         # Lightning warns that a run resumed mid-epoch may see other data; ours continues
-        # where it stopped (the sampler starts at the resumed step's sample, OffsetSampler).
+        # where it stopped: the sampler starts at the resumed step's sample and counts the
+        # whole run's (OffsetSampler; test_interrupted_run_resumes_to_the_same_weights).
         warnings.filterwarnings("ignore", message=".*your dataloader is not resumable")
         # The resumed checkpoint is read weights_only, like every other file nfp loads.
         trainer.fit(module, datamodule=data, ckpt_path=last if cfg.train.resume else None,
