@@ -113,7 +113,9 @@ def test_network_refiner_lowers_the_data_term_and_leaves_the_model(model) -> Non
     near, far = captures(m)
     est = estimate(model, near, far, FACTS.h_near, FACTS.h_far)
     before = {k: v.clone() for k, v in model.state_dict().items()}
-    out = build({"name": "network", "iterations": 5, "lr": 3e-4, "time_s": 600})(
+    # conf/refiner/network.yaml's lr: at 3e-4, 5 Adam steps on every weight can overshoot
+    # (the session-25 default on this material: data term 0.093 -> 0.100)
+    out = build({"name": "network", "iterations": 5, "lr": 1e-4, "time_s": 600})(
         model, near, far, FACTS, est)
     assert out.report["data_after"] < out.report["data_before"]
     assert out.report["iterations"] == 5
