@@ -106,10 +106,11 @@ def test_init_grow_extends_a_trained_predictor_with_blocks_of_their_own_lr(tmp_p
 
 def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
     """Stop a 6-step run after 2 steps, resume it: same step count and the same weights as
-    an uninterrupted run (same data order, optimiser and schedule state), and no warning
-    from Lightning that the data may differ (it warns when the resumed step is not a
-    multiple of the loader's batches). Before the sampler counted the whole run, the
-    resumed epoch ended 2 steps early and its last 2 steps replayed samples."""
+    an uninterrupted run (same data order, optimiser and schedule state). Before the
+    sampler counted the whole run, the resumed epoch ended 2 steps early and its last 2
+    steps replayed samples. Lightning warns on any mid-epoch resume of a loader without
+    ``state_dict`` that the data may differ; the weights show it does not, and
+    ``task=train`` keeps that false alarm from the user (asserted here)."""
     full = train(tmp_path / "full", "predictor", 6, "train.ckpt_every=2")
     train(tmp_path / "cut", "predictor", 6, "train.ckpt_every=2", "trainer.max_steps=2")
     last = tmp_path / "cut" / "checkpoints" / "last.ckpt"
