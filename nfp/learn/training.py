@@ -104,11 +104,20 @@ def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
 SATURATED_MARGIN = 8  # px: the ring a network puts around a clipped disc lies this close
 
 
-def clipped_region(near: Tensor, level: float, margin: int = SATURATED_MARGIN) -> Tensor:
+SATURATED_REGIONS = ("near", "far_unclipped")
+
+
+def clipped_region(near: Tensor, level: float, margin: int = SATURATED_MARGIN,
+                   far: Tensor | None = None) -> Tensor:
     """1 on the pixels of a near capture ``(B, 3, H, W)`` whose RGB max reaches ``level``
-    and on those within ``margin`` px of one (the max over a square), ``(B, 1, H, W)``."""
+    and on those within ``margin`` px of one (the max over a square), ``(B, 1, H, W)``;
+    with ``far`` ``(B, 3, H, W)``, only where the far capture stays below ``level`` (the
+    pixels whose lost near information the far photo still holds)."""
     clipped = (near.amax(1, keepdim=True) >= level).to(near.dtype)
-    return F.max_pool2d(clipped, 2 * margin + 1, stride=1, padding=margin)
+    region = F.max_pool2d(clipped, 2 * margin + 1, stride=1, padding=margin)
+    if far is None:
+        return region
+    return region * (far.amax(1, keepdim=True) < level).to(near.dtype)
 
 
 def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor],
@@ -251,6 +260,9 @@ class NfpModule(L.LightningModule):
             input near capture's clipped highlight (:func:`clipped_region` at the relation's
             ``clip_level``; 1: as elsewhere). Not M_R: that also flags the gained far image,
             most of a glossy sample.
+        saturated_region: ``near``: all of that highlight; ``far_unclipped``: only where
+            the input far capture is not clipped too (where neither photo holds the maps,
+            the weight would sharpen a guess).
         normal_weight: predictor and joint stages: weight of :func:`normal_angle_loss`.
         map_weights: per-map weights of the maps' L1 (``{"specular": 2.0}``; others 1).
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
@@ -267,7 +279,8 @@ class NfpModule(L.LightningModule):
     def __init__(self, model: MaterialModel, stage: str, lr: float, lr_min: float,
                  max_steps: int, render_weight: float = 1.0, render_views: int = 3,
                  denoise_weight: float = 0.0, clean_weight: float = 0.0,
-                 saturated_weight: float = 1.0, normal_weight: float = 0.0,
+                 saturated_weight: float = 1.0, saturated_region: str = "near",
+                 normal_weight: float = 0.0,
                  map_weights: dict[str, float] | None = None,
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
                  grid_dir: str | None = None, seed: int = 0,
@@ -276,6 +289,7 @@ class NfpModule(L.LightningModule):
                  grown: list[str] | None = None) -> None:
         super().__init__()
         check_choice("stage", stage, STAGES)
+        check_choice("train.saturated_region", saturated_region, SATURATED_REGIONS)
         if not 0.0 <= ema < 1.0:
             raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
         for name, value in (("denoise_weight", denoise_weight), ("clean_weight", clean_weight),
@@ -408,8 +422,11 @@ class NfpModule(L.LightningModule):
             out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
         weights = self._channel_weights
         if self.hparams.saturated_weight != 1:
-            raw_near = batch["near" if stage == "predictor" else "noisy_near"]
-            region = clipped_region(raw_near, self.model.relation.clip_level)
+            clean = stage == "predictor"
+            raw_near = batch["near" if clean else "noisy_near"]
+            raw_far = (batch["far" if clean else "noisy_far"]
+                       if self.hparams.saturated_region == "far_unclipped" else None)
+            region = clipped_region(raw_near, self.model.relation.clip_level, far=raw_far)
             weights = weights * (1 + (self.hparams.saturated_weight - 1) * region)
         loss = ((out.svbrdf - batch["maps"]).abs() * weights).mean()
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}

@@ -494,6 +494,33 @@ def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():
     torch.testing.assert_close(dark_losses[4.0], dark_losses[1.0])  # nothing clips
 
 
+def test_saturated_region_far_unclipped_leaves_out_what_both_photos_lose():
+    """saturated_region=far_unclipped weights only the near highlight's pixels whose far
+    capture is not clipped: a metal's far disc takes the middle out of the region."""
+    from nfp.learn.data import quantize
+    from nfp.learn.training import NfpModule, clipped_region
+    from nfp.physics.render import capture_pair
+
+    cfg = compose_config(["stage=predictor", *TINY])
+    model = build_model(cfg)
+    level = model.relation.clip_level
+    m = SVBRDF.constant(d=0.05, r=0.25, s=0.6, size=32)
+    near, far = (quantize(t, 2.2, 8) for t in capture_pair(m, 2.414, 10.0, 16.0))
+    batch = {"near": near, "far": far, "maps": m.to_network()}
+    whole = clipped_region(near, level)
+    region = clipped_region(near, level, far=far)
+    both = (far.amax(1, keepdim=True) >= level) & (whole > 0)
+    assert float(both.float().mean()) > 0 and 0 < float(region.sum()) < float(whole.sum())
+    assert not bool(region[both].any())  # where both clip, nothing is weighted
+    losses, extras = forward_at(model, "predictor", batch, "saturated_weight", (1.0, 4.0),
+                                saturated_region="far_unclipped")
+    err = (extras[4.0]["svbrdf"] - batch["maps"]).abs()
+    torch.testing.assert_close(losses[4.0] - losses[1.0], 3 * (err * region).mean())
+    with pytest.raises(ConfigError, match="saturated_region"):
+        NfpModule(model, "predictor", lr=1e-4, lr_min=1e-5, max_steps=1,
+                  saturated_region="far")
+
+
 def test_map_weights_scale_each_maps_l1():
     """A specular weight of 3 adds 2x the specular channels' share of the L1; unit
     weights are the plain L1; unknown maps and negative weights are refused."""

@@ -330,6 +330,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         denoise_weight=float(cfg.train.denoise_weight),
         clean_weight=clean_weight,
         saturated_weight=float(cfg.train.get("saturated_weight", 1.0)),
+        saturated_region=str(cfg.train.get("saturated_region", "near")),
         normal_weight=float(cfg.train.get("normal_weight") or 0),
         map_weights=dict(cfg.train.get("map_weights") or {}),
         stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
