@@ -102,9 +102,7 @@ def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
 
 
 SATURATED_MARGIN = 8  # px: the ring a network puts around a clipped disc lies this close
-
-
-SATURATED_REGIONS = ("near", "far_unclipped")
+SATURATED_REGIONS = ("near", "far_unclipped")  # train.saturated_region
 
 
 def clipped_region(near: Tensor, level: float, margin: int = SATURATED_MARGIN,

@@ -469,18 +469,25 @@ def test_clean_weight_asks_the_denoiser_to_leave_the_clean_samples_alone(tmp_pat
         train(tmp_path, "joint", 1, "train.clean_weight=1", "data.clean_fraction=0")
 
 
+def constant_batch(d: float, r: float, s: float) -> tuple:
+    """A tiny predictor-stage model and the 8-bit ideal captures of a 32-px constant
+    material at the default capture: ``(model, batch)``."""
+    from nfp.learn.data import quantize
+    from nfp.physics.render import capture_pair
+
+    model = build_model(compose_config(["stage=predictor", *TINY]))
+    m = SVBRDF.constant(d=d, r=r, s=s, size=32)
+    near, far = (quantize(t, 2.2, 8) for t in capture_pair(m, 2.414, 10.0, 16.0))
+    return model, {"near": near, "far": far, "maps": m.to_network()}
+
+
 def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():
     """saturated_weight w adds (w - 1) x the L1 over the clipped near highlight of a glossy
     constant material and its margin, and nothing where no pixel is clipped."""
-    from nfp.learn.data import quantize
     from nfp.learn.training import SATURATED_MARGIN, clipped_region
-    from nfp.physics.render import capture_pair
 
-    cfg = compose_config(["stage=predictor", *TINY])
-    model = build_model(cfg)
-    m = SVBRDF.constant(d=0.3, r=0.15, s=0.5, size=32)
-    near, far = (quantize(t, 2.2, 8) for t in capture_pair(m, 2.414, 10.0, 16.0))
-    batch = {"near": near, "far": far, "maps": m.to_network()}
+    model, batch = constant_batch(0.3, 0.15, 0.5)
+    near = batch["near"]
     losses, extras = forward_at(model, "predictor", batch, "saturated_weight", (1.0, 4.0))
     mask = clipped_region(near, model.relation.clip_level)
     disc = near.amax(1, keepdim=True) >= model.relation.clip_level
@@ -497,16 +504,10 @@ def test_saturated_weight_scales_the_l1_under_the_clipped_highlight():
 def test_saturated_region_far_unclipped_leaves_out_what_both_photos_lose():
     """saturated_region=far_unclipped weights only the near highlight's pixels whose far
     capture is not clipped: a metal's far disc takes the middle out of the region."""
-    from nfp.learn.data import quantize
     from nfp.learn.training import NfpModule, clipped_region
-    from nfp.physics.render import capture_pair
 
-    cfg = compose_config(["stage=predictor", *TINY])
-    model = build_model(cfg)
-    level = model.relation.clip_level
-    m = SVBRDF.constant(d=0.05, r=0.25, s=0.6, size=32)
-    near, far = (quantize(t, 2.2, 8) for t in capture_pair(m, 2.414, 10.0, 16.0))
-    batch = {"near": near, "far": far, "maps": m.to_network()}
+    model, batch = constant_batch(0.05, 0.25, 0.6)
+    near, far, level = batch["near"], batch["far"], model.relation.clip_level
     whole = clipped_region(near, level)
     region = clipped_region(near, level, far=far)
     both = (far.amax(1, keepdim=True) >= level) & (whole > 0)
