@@ -9,6 +9,7 @@
         --weight 0.5 --out BUNDLE [--note "why"]
     python benchmarks/validate_checkpoints.py --judge BASELINE.json CANDIDATES.json \
         [--baseline default] [--max-worse 0.03]
+    python benchmarks/validate_checkpoints.py default RUN/checkpoints/last.ckpt --constancy
 
 Candidates are bundle names or folders (``default``) and Lightning checkpoints of a
 training run (``.ckpt``), scored with the weights their bundle would hold (the EMA average
@@ -27,6 +28,12 @@ figures, none more than ``--max-worse`` worse; the best that passes has the lowe
 ratio. ``--judge A.json B.json [--baseline NAME]`` gives the verdicts of earlier runs'
 scores (merged) without scoring again.
 
+``--constancy`` also measures each candidate on issue 12's constancy criterion
+(:func:`nfp.evaluation.clean_inputs.constancy`: constant materials whose near centre clips
+must come back constant): its worst map deviation, where, and whether it passes. It is
+printed, kept in ``--json`` (key ``constancy``) and printed again by ``--judge``; the
+shipping rule does not weigh it.
+
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
 and the ``--json`` scores of that checkpoint as its validation metrics). ``--blend A B``
 writes the weight interpolation ``(1 - w) A + w B`` of two candidates as a bundle
@@ -38,6 +45,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -45,6 +53,7 @@ from omegaconf import DictConfig, OmegaConf
 from nfp.app.loading import compose_config, load_model
 from nfp.app.runner import RESOLVED_CONFIG
 from nfp.errors import InputError, exit_on_error
+from nfp.evaluation.clean_inputs import CONSTANCY_RMSE, CONSTANTS, constancy
 from nfp.evaluation.protocol import ModelMethod
 from nfp.evaluation.selection import FIGURES, MAX_WORSE, report
 from nfp.evaluation.testset import evaluate
@@ -54,6 +63,7 @@ from nfp.learn.training import checkpoint_weights
 
 KEYS = ("N", "D", "R", "S", "render_rmse", "denoise_rmse")
 INPUTS = ("ideal", "handheld")
+CONSTANCY = "constancy"  # the --json key of --constancy's measurements
 
 
 LIVE = ":live"  # a checkpoint's live weights rather than its average
@@ -110,6 +120,29 @@ def score(model: MaterialModel, count: int, inputs: str, symmetries: int,
     return {k: record["mean"][k] for k in KEYS}
 
 
+def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
+    """Issue 12's constancy of ``model``: the largest of its maps' mean deviations (inside
+    and outside the clipped disc of every constant material), where it is, and whether
+    every deviation is below :data:`CONSTANCY_RMSE`."""
+    cells = {}
+    for d, r, s in CONSTANTS:
+        got = constancy(model, d, r, s, symmetries=symmetries)
+        for where, table in (("inside", got.inside), ("outside", got.outside)):
+            cells.update({f"d={d} r={r} s={s}: {name} {where}": value
+                          for name, value in table.items()})
+    where = max(cells, key=cells.__getitem__)
+    return {"worst": cells[where], "where": where, "passed": cells[where] < CONSTANCY_RMSE}
+
+
+def constancy_report(table: dict[str, dict[str, Any]]) -> str:
+    """``--constancy``'s measurements as lines of text, one per candidate."""
+    lines = [f"constancy (issue 12): every map within {CONSTANCY_RMSE} RMSE of its mean, "
+             "inside and outside the clipped disc"]
+    lines += [f"  {'PASS' if c['passed'] else 'fail'}  worst {c['worst']:.4f} ({c['where']})"
+              f"  {spec}" for spec, c in table.items()]
+    return "\n".join(lines)
+
+
 def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
     spec = checkpoint_spec(ckpt)
     if spec is None:
@@ -128,33 +161,43 @@ def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
         training["wall_time_s"] = facts["wall_time_s"]
     if scores is not None:  # this script's validation, per input kind
         training["val_metrics"] = {inputs: table[ckpt] for inputs, table in scores.items()
-                                   if ckpt in table}
+                                   if inputs != CONSTANCY and ckpt in table}
     if note:
         training["selected"] = note
     save_bundle(model, out, {"training": training})
     print(f"bundle: {out}")
 
 
-def merged_scores(files: list[Path]) -> dict[str, dict[str, dict[str, float]]]:
-    """The scores of several ``--json`` files, one table per input kind (later files win).
+def merged_scores(files: list[Path]) -> tuple[dict[str, dict[str, dict[str, float]]],
+                                              dict[str, dict[str, Any]]]:
+    """The scores of several ``--json`` files, one table per input kind, and their
+    ``--constancy`` measurements per candidate (later files win).
 
     Raises:
         InputError: naming a file that is not such a JSON.
     """
     merged: dict[str, dict[str, dict[str, float]]] = {}
+    constant: dict[str, dict[str, Any]] = {}
     for path in files:
         try:
             data = json.loads(Path(path).read_text())
-            if not isinstance(data, dict) or not all(
-                    isinstance(t, dict) and all(set(FIGURES) <= set(r) for r in t.values())
-                    for t in data.values()):
+            if not isinstance(data, dict):
+                raise ValueError("not a JSON object")
+            found = data.pop(CONSTANCY, {})
+            if not isinstance(found, dict) or not all(
+                    isinstance(c, dict) and {"worst", "where", "passed"} <= set(c)
+                    for c in found.values()):
+                raise ValueError(f"{CONSTANCY!r} is not candidate -> worst, where, passed")
+            if not all(isinstance(t, dict) and all(set(FIGURES) <= set(r) for r in t.values())
+                       for t in data.values()):
                 raise ValueError("not input kind -> candidate -> figures")
         except (OSError, ValueError) as exc:
             raise InputError(path, f"is not a validate_checkpoints.py --json file ({exc})"
                              ) from None
         for inputs, table in data.items():
             merged.setdefault(inputs, {}).update(table)
-    return merged
+        constant.update(found)
+    return merged, constant
 
 
 def blend(a: str, b: str, weight: float, out: Path, note: str | None) -> None:
@@ -184,6 +227,8 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override for the validation set (repeatable)")
     ap.add_argument("--json", help="write the scores here (after every candidate)")
+    ap.add_argument("--constancy", action="store_true",
+                    help="also measure issue 12's constancy criterion per candidate")
     ap.add_argument("--judge", nargs="+", type=Path, metavar="JSON",
                     help="--json files of earlier runs: print the verdicts of their scores")
     ap.add_argument("--baseline", help="--judge's baseline (default: its first candidate)")
@@ -207,7 +252,7 @@ def main() -> None:
         export(args.export, args.out, scores, args.note)
         return
     if args.judge:
-        merged = merged_scores(args.judge)
+        merged, constant = merged_scores(args.judge)
         scored = [c for table in merged.values() for c in table]
         baseline = args.baseline or next(iter(scored), None)
         if baseline not in scored:
@@ -215,18 +260,25 @@ def main() -> None:
             raise InputError(args.judge[0], f"no scores of {what} in "
                              f"{len(args.judge)} --judge file(s)")
         print("\n" + report(merged, baseline, args.max_worse))
+        if constant:
+            print("\n" + constancy_report(constant))
         return
     if not args.candidates:
         ap.error("name at least one candidate")
     results: dict[str, dict[str, dict[str, float]]] = {k: {} for k in args.inputs}
+    constant: dict[str, dict[str, Any]] = {}
     for spec in args.candidates:
         model = candidate(spec)
         for inputs in args.inputs:
             results[inputs][spec] = score(model, args.count, inputs, args.symmetries, args.set)
             print(f"{inputs:8s} " + " ".join(f"{k}={results[inputs][spec][k]:.4f}"
                                              for k in KEYS) + f"  {spec}", flush=True)
+        if args.constancy:
+            constant[spec] = constancy_of(model, args.symmetries)
+            print(constancy_report({spec: constant[spec]}).splitlines()[1], flush=True)
         if args.json:
-            Path(args.json).write_text(json.dumps(results, indent=1))
+            Path(args.json).write_text(json.dumps(
+                {**results, CONSTANCY: constant} if constant else results, indent=1))
     first = args.candidates[0]
     print(f"\nrelative to {first} ({' '.join(KEYS)}):")
     for inputs, table in results.items():
@@ -235,6 +287,8 @@ def main() -> None:
             print(f"{inputs:8s} {rel}  {spec}")
     if len(args.candidates) > 1:
         print("\n" + report(results, first, args.max_worse))
+    if constant:
+        print("\n" + constancy_report(constant))
 
 
 if __name__ == "__main__":

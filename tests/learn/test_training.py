@@ -591,8 +591,9 @@ def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_pat
     row = dict.fromkeys(script.KEYS, 0.1)
     (tmp_path / "a.json").write_text(json.dumps({"ideal": {"base": row}}))
     (tmp_path / "b.json").write_text(json.dumps({"ideal": {"good": row}, "handheld": {}}))
-    merged = script.merged_scores([tmp_path / "a.json", tmp_path / "b.json"])
+    merged, constant = script.merged_scores([tmp_path / "a.json", tmp_path / "b.json"])
     assert list(merged["ideal"]) == ["base", "good"] and merged["handheld"] == {}
+    assert constant == {}
     (tmp_path / "bad.json").write_text(json.dumps({"ideal": {"x": {"N": 1}}}))
     with pytest.raises(InputError, match=r"bad\.json: is not a validate_checkpoints"):
         script.merged_scores([tmp_path / "bad.json"])
@@ -600,6 +601,44 @@ def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_pat
                                      str(tmp_path / "a.json"), "--baseline", "nope"])
     with pytest.raises(InputError, match=r"a\.json: no scores of the baseline 'nope'"):
         script.main()
+
+
+def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monkeypatch,
+                                                                 capsys):
+    """--constancy: the worst of every constant material's inside/outside deviations, and
+    where; kept in --json beside the scores (not as an input kind) and printed by --judge."""
+    from nfp.evaluation.clean_inputs import CONSTANTS, Constancy
+
+    script = validate_script()
+    maps = ("normal", "diffuse", "roughness", "specular")
+
+    def fake(model, d, r, s, symmetries):
+        assert symmetries == 2
+        inside = dict.fromkeys(maps, 0.001)
+        if (d, r, s) == CONSTANTS[-1]:
+            inside["specular"] = 0.03  # the one cell over the criterion
+        return Constancy((d, r, s), 1, inside, dict.fromkeys(maps, 0.002), None, None, None)
+
+    monkeypatch.setattr(script, "constancy", fake)
+    got = script.constancy_of(None, 2)
+    d, r, s = CONSTANTS[-1]
+    assert got == {"worst": 0.03, "where": f"d={d} r={r} s={s}: specular inside",
+                   "passed": False}
+    row = dict.fromkeys(script.KEYS, 0.1)
+    ok = {"worst": 0.01, "where": "x", "passed": True}
+    (tmp_path / "a.json").write_text(json.dumps({"ideal": {"base": row, "c": row},
+                                                 script.CONSTANCY: {"c": got, "base": ok}}))
+    merged, constant = script.merged_scores([tmp_path / "a.json"])
+    assert list(merged) == ["ideal"] and constant == {"c": got, "base": ok}
+    monkeypatch.setattr("sys.argv", ["validate_checkpoints", "--judge",
+                                     str(tmp_path / "a.json")])
+    script.main()
+    out = capsys.readouterr().out
+    assert f"fail  worst 0.0300 (d={d} r={r} s={s}: specular inside)  c" in out
+    assert "PASS  worst 0.0100 (x)  base" in out
+    (tmp_path / "bad.json").write_text(json.dumps({"ideal": {}, script.CONSTANCY: {"c": 1}}))
+    with pytest.raises(InputError, match=r"bad\.json: .*'constancy' is not candidate"):
+        script.merged_scores([tmp_path / "bad.json"])
 
 
 def test_the_relative_table_takes_a_baseline_without_a_denoiser():
