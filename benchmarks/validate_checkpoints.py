@@ -123,23 +123,36 @@ def score(model: MaterialModel, count: int, inputs: str, symmetries: int,
 def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
     """Issue 12's constancy of ``model``: the largest of its maps' mean deviations (inside
     and outside the clipped disc of every constant material), where it is, and whether
-    every deviation is below :data:`CONSTANCY_RMSE`."""
-    cells = {}
+    every deviation is below :data:`CONSTANCY_RMSE`. A material whose near capture does not
+    clip at the model's capture distances has no disc to measure: it is left out and named
+    (``worst`` and ``passed`` are ``None`` when no material clips)."""
+    cells, unclipped = {}, []
     for d, r, s in CONSTANTS:
-        got = constancy(model, d, r, s, symmetries=symmetries)
+        name = f"d={d} r={r} s={s}"
+        try:
+            got = constancy(model, d, r, s, symmetries=symmetries)
+        except ValueError:  # its near capture does not saturate: no disc
+            unclipped.append(name)
+            continue
         for where, table in (("inside", got.inside), ("outside", got.outside)):
-            cells.update({f"d={d} r={r} s={s}: {name} {where}": value
-                          for name, value in table.items()})
-    where = max(cells, key=cells.__getitem__)
-    return {"worst": cells[where], "where": where, "passed": cells[where] < CONSTANCY_RMSE}
+            cells.update({f"{name}: {m} {where}": value for m, value in table.items()})
+    out: dict[str, Any] = {"worst": None, "where": "no constant material clips", "passed": None}
+    if cells:
+        where = max(cells, key=cells.__getitem__)
+        out = {"worst": cells[where], "where": where, "passed": cells[where] < CONSTANCY_RMSE}
+    return {**out, "unclipped": unclipped} if unclipped else out
 
 
 def constancy_report(table: dict[str, dict[str, Any]]) -> str:
     """``--constancy``'s measurements as lines of text, one per candidate."""
     lines = [f"constancy (issue 12): every map within {CONSTANCY_RMSE} RMSE of its mean, "
              "inside and outside the clipped disc"]
-    lines += [f"  {'PASS' if c['passed'] else 'fail'}  worst {c['worst']:.4f} ({c['where']})"
-              f"  {spec}" for spec, c in table.items()]
+    for spec, c in table.items():
+        verdict = {True: "PASS", False: "fail", None: "n/a "}[c["passed"]]
+        worst = "-" if c["worst"] is None else f"{c['worst']:.4f}"
+        skipped = f"; not clipped, left out: {', '.join(c['unclipped'])}" if c.get(
+            "unclipped") else ""
+        lines.append(f"  {verdict}  worst {worst} ({c['where']}{skipped})  {spec}")
     return "\n".join(lines)
 
 

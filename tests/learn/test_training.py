@@ -636,6 +636,23 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
     out = capsys.readouterr().out
     assert f"fail  worst 0.0300 (d={d} r={r} s={s}: specular inside)  c" in out
     assert "PASS  worst 0.0100 (x)  base" in out
+    # A material whose near capture does not clip has no disc: left out and named.
+    def unclipped(model, d, r, s, symmetries):
+        if (d, r, s) == CONSTANTS[0]:
+            raise ValueError("does not saturate")
+        return fake(model, d, r, s, symmetries)
+
+    monkeypatch.setattr(script, "constancy", unclipped)
+    d0, r0, s0 = CONSTANTS[0]
+    assert script.constancy_of(None, 2)["unclipped"] == [f"d={d0} r={r0} s={s0}"]
+    def never(model, d, r, s, symmetries):
+        raise ValueError("does not saturate")
+
+    monkeypatch.setattr(script, "constancy", never)
+    none = script.constancy_of(None, 2)
+    assert none["worst"] is None and none["passed"] is None
+    assert "n/a   worst - (no constant material clips; not clipped, left out: " in (
+        script.constancy_report({"m": none}))
     (tmp_path / "bad.json").write_text(json.dumps({"ideal": {}, script.CONSTANCY: {"c": 1}}))
     with pytest.raises(InputError, match=r"bad\.json: .*'constancy' is not candidate"):
         script.merged_scores([tmp_path / "bad.json"])
