@@ -636,6 +636,7 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
     out = capsys.readouterr().out
     assert f"fail  worst 0.0300 (d={d} r={r} s={s}: specular inside)  c" in out
     assert "PASS  worst 0.0100 (x)  base" in out
+
     # A material whose near capture does not clip has no disc: left out and named.
     def unclipped(model, d, r, s, symmetries):
         if (d, r, s) == CONSTANTS[0]:
@@ -644,7 +645,8 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
 
     monkeypatch.setattr(script, "constancy", unclipped)
     d0, r0, s0 = CONSTANTS[0]
-    assert script.constancy_of(None, 2)["unclipped"] == [f"d={d0} r={r0} s={s0}"]
+    assert script.constancy_of(None, 2) == {**got, "unclipped": [f"d={d0} r={r0} s={s0}"]}
+
     def never(model, d, r, s, symmetries):
         raise ValueError("does not saturate")
 
