@@ -30,7 +30,7 @@ scores (merged) without scoring again.
 
 ``--constancy`` also measures each candidate on issue 12's constancy criterion
 (:func:`nfp.evaluation.clean_inputs.constancy`: constant materials whose near centre clips
-must come back constant): its worst map deviation, where, and whether it passes. It is
+must come back constant): its worst map deviation and where; it is printed with its verdict. It is
 printed, kept in ``--json`` (key ``constancy``) and printed again by ``--judge``; the
 shipping rule does not weigh it.
 
@@ -122,10 +122,10 @@ def score(model: MaterialModel, count: int, inputs: str, symmetries: int,
 
 def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
     """Issue 12's constancy of ``model``: the largest of its maps' mean deviations (inside
-    and outside the clipped disc of every constant material), where it is, and whether
-    every deviation is below :data:`CONSTANCY_RMSE`. A material whose near capture does not
-    clip at the model's capture distances has no disc to measure: it is left out and named
-    (``worst`` and ``passed`` are ``None`` when no material clips)."""
+    and outside the clipped disc of every constant material) and where it is; it passes
+    below :data:`CONSTANCY_RMSE` (:func:`constancy_report`). A material whose near capture
+    does not clip at the model's capture distances has no disc to measure: it is left out
+    and named (``worst`` is ``None`` when no material clips)."""
     cells, unclipped = {}, []
     for d, r, s in CONSTANTS:
         name = f"d={d} r={r} s={s}"
@@ -136,10 +136,10 @@ def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
             continue
         for where, table in (("inside", got.inside), ("outside", got.outside)):
             cells.update({f"{name}: {m} {where}": value for m, value in table.items()})
-    out: dict[str, Any] = {"worst": None, "where": "no constant material clips", "passed": None}
+    out: dict[str, Any] = {"worst": None, "where": "no constant material clips"}
     if cells:
         where = max(cells, key=cells.__getitem__)
-        out = {"worst": cells[where], "where": where, "passed": cells[where] < CONSTANCY_RMSE}
+        out = {"worst": cells[where], "where": where}
     return {**out, "unclipped": unclipped} if unclipped else out
 
 
@@ -148,8 +148,11 @@ def constancy_report(table: dict[str, dict[str, Any]]) -> str:
     lines = [f"constancy (issue 12): every map within {CONSTANCY_RMSE} RMSE of its mean, "
              "inside and outside the clipped disc"]
     for spec, c in table.items():
-        verdict = {True: "PASS", False: "fail", None: "n/a "}[c["passed"]]
-        worst = "-" if c["worst"] is None else f"{c['worst']:.4f}"
+        if c["worst"] is None:
+            verdict, worst = "n/a ", "-"
+        else:
+            verdict = "PASS" if c["worst"] < CONSTANCY_RMSE else "fail"
+            worst = f"{c['worst']:.4f}"
         skipped = f"; not clipped, left out: {', '.join(c['unclipped'])}" if c.get(
             "unclipped") else ""
         lines.append(f"  {verdict}  worst {worst} ({c['where']}{skipped})  {spec}")
@@ -198,9 +201,9 @@ def merged_scores(files: list[Path]) -> tuple[dict[str, dict[str, dict[str, floa
                 raise ValueError("not a JSON object")
             found = data.pop(CONSTANCY, {})
             if not isinstance(found, dict) or not all(
-                    isinstance(c, dict) and {"worst", "where", "passed"} <= set(c)
+                    isinstance(c, dict) and {"worst", "where"} <= set(c)
                     for c in found.values()):
-                raise ValueError(f"{CONSTANCY!r} is not candidate -> worst, where, passed")
+                raise ValueError(f"{CONSTANCY!r} is not candidate -> worst, where")
             if not all(isinstance(t, dict) and all(set(FIGURES) <= set(r) for r in t.values())
                        for t in data.values()):
                 raise ValueError("not input kind -> candidate -> figures")

@@ -19,7 +19,7 @@ from nfp.app.loading import compose_config
 from nfp.errors import ConfigError, InputError
 from nfp.learn.model import build_model, load_bundle
 from nfp.learn.training import NfpModule, checkpoint_weights
-from nfp.physics.svbrdf import SVBRDF
+from nfp.physics.svbrdf import MAP_NAMES, SVBRDF
 from tests.benchmark_scripts import load_script
 
 REPO = Path(__file__).resolve().parents[2]
@@ -530,7 +530,6 @@ def test_map_weights_scale_each_maps_l1():
 
     from nfp.learn.data import dataset
     from nfp.learn.training import MAP_SLICES, NfpModule, channel_weights
-    from nfp.physics.svbrdf import MAP_NAMES
 
     cfg = compose_config(["stage=predictor", *TINY])
     assert dict(cfg.train.map_weights) == dict.fromkeys(MAP_NAMES, 1.0)  # each map, weight 1
@@ -610,22 +609,20 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
     from nfp.evaluation.clean_inputs import CONSTANTS, Constancy
 
     script = validate_script()
-    maps = ("normal", "diffuse", "roughness", "specular")
 
     def fake(model, d, r, s, symmetries):
         assert symmetries == 2
-        inside = dict.fromkeys(maps, 0.001)
+        inside = dict.fromkeys(MAP_NAMES, 0.001)
         if (d, r, s) == CONSTANTS[-1]:
             inside["specular"] = 0.03  # the one cell over the criterion
-        return Constancy((d, r, s), 1, inside, dict.fromkeys(maps, 0.002), None, None, None)
+        return Constancy((d, r, s), 1, inside, dict.fromkeys(MAP_NAMES, 0.002), None, None, None)
 
     monkeypatch.setattr(script, "constancy", fake)
     got = script.constancy_of(None, 2)
     d, r, s = CONSTANTS[-1]
-    assert got == {"worst": 0.03, "where": f"d={d} r={r} s={s}: specular inside",
-                   "passed": False}
+    assert got == {"worst": 0.03, "where": f"d={d} r={r} s={s}: specular inside"}
     row = dict.fromkeys(script.KEYS, 0.1)
-    ok = {"worst": 0.01, "where": "x", "passed": True}
+    ok = {"worst": 0.01, "where": "x"}
     (tmp_path / "a.json").write_text(json.dumps({"ideal": {"base": row, "c": row},
                                                  script.CONSTANCY: {"c": got, "base": ok}}))
     merged, constant = script.merged_scores([tmp_path / "a.json"])
@@ -652,7 +649,7 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
 
     monkeypatch.setattr(script, "constancy", never)
     none = script.constancy_of(None, 2)
-    assert none["worst"] is None and none["passed"] is None
+    assert none["worst"] is None
     assert "n/a   worst - (no constant material clips; not clipped, left out: " in (
         script.constancy_report({"m": none}))
     (tmp_path / "bad.json").write_text(json.dumps({"ideal": {}, script.CONSTANCY: {"c": 1}}))
