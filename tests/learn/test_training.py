@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import re
@@ -17,7 +18,7 @@ import torch
 from nfp.app import runner as app
 from nfp.app.loading import compose_config
 from nfp.errors import ConfigError, InputError
-from nfp.learn.model import build_model, load_bundle
+from nfp.learn.model import DEFAULT_MODEL, WEIGHTS_FILE, build_model, load_bundle
 from nfp.learn.training import NfpModule, checkpoint_weights
 from nfp.physics.svbrdf import MAP_NAMES, SVBRDF
 from tests.benchmark_scripts import load_script
@@ -53,6 +54,11 @@ def test_two_step_smoke_run_per_stage(stage, tmp_path):
     assert key in facts["val_metrics"]
 
 
+def sha256(path: Path) -> str:
+    """The first 12 hex digits of a file's SHA-256, as ``initialised_from`` names it."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+
+
 def test_joint_stage_starts_from_stage_one_weights(tmp_path):
     train(tmp_path / "den", "denoiser", 2)
     train(tmp_path / "pred", "predictor", 2)
@@ -62,7 +68,11 @@ def test_joint_stage_starts_from_stage_one_weights(tmp_path):
                   f"train.init.denoiser={tmp_path / 'den' / 'bundle'}",
                   f"train.init.predictor={tmp_path / 'pred' / 'checkpoints' / 'last.ckpt'}",
                   "train.lr=1e-12", "train.lr_min=1e-12")
-    assert len(facts["initialised_from"]) == 2
+    assert facts["initialised_from"] == [
+        f"denoiser <- {tmp_path / 'den' / 'bundle'} "
+        f"(sha256 {sha256(tmp_path / 'den' / 'bundle' / WEIGHTS_FILE)})",
+        f"predictor <- {tmp_path / 'pred' / 'checkpoints' / 'last.ckpt'} "
+        f"(sha256 {sha256(tmp_path / 'pred' / 'checkpoints' / 'last.ckpt')})"]
     joint = load_bundle(tmp_path / "joint" / "bundle")
     for a, b in zip(den.values(), joint.denoiser.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
@@ -96,7 +106,8 @@ def test_init_grow_extends_a_trained_predictor_with_blocks_of_their_own_lr(tmp_p
     facts = train(tmp_path / "joint", "joint", 2, f"train.init.predictor={bundle}", grown,
                   "train.init.grow=true", "train.lr=1e-3", "train.lr_min=1e-3",
                   "train.part_lr.grown=10", "trainer.log_every_n_steps=1")
-    assert facts["initialised_from"] == [f"predictor <- {bundle} (+4 NAFBlocks)"]
+    assert facts["initialised_from"] == [
+        f"predictor <- {bundle} (sha256 {sha256(bundle / WEIGHTS_FILE)}, +4 NAFBlocks)"]
     assert facts["schedule"]["lr_end"] == {"denoiser": pytest.approx(1e-3),
                                            "predictor": pytest.approx(1e-3),
                                            "grown": pytest.approx(1e-2)}
@@ -721,5 +732,7 @@ def test_gpu_recipe_runs_at_toy_scale_on_cpu(tmp_path, monkeypatch, shared_dir):
         f"data.root={shared_dir / 'data' / 'deschaintre2018'}"])
     facts = app.run(cfg, tmp_path / "run")
     assert facts["steps"] == 2
-    assert facts["initialised_from"] == ["predictor <- default"]  # the default has no denoiser
+    # the default has no denoiser; the digest says which default it was
+    assert facts["initialised_from"] == [
+        f"predictor <- default (sha256 {sha256(DEFAULT_MODEL / WEIGHTS_FILE)})"]
     assert load_bundle(tmp_path / "run" / "bundle").capture["near"] == pytest.approx(2.414)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import logging
 import signal
@@ -48,12 +49,27 @@ log = logging.getLogger("nfp.train")
 STAGE_LR = {"denoiser": 5e-4, "predictor": 5e-4, "joint": 1e-4}
 
 
+def weights_file(path: str | Path) -> Path:
+    """The file ``train.init`` reads for ``path``: a bundle's (a folder, or a shipped model's
+    name such as ``default``) weights, or a Lightning ``.ckpt`` itself."""
+    path = checkpoint_path(str(path))
+    return bundle_folder(path) / WEIGHTS_FILE if is_bundle(path) else path
+
+
+def digest(path: Path) -> str:
+    """The first 12 hex digits of the SHA-256 of a file: which weights a name such as
+    ``default`` stood for when a run started from it (the shipped model changes)."""
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:12]
+
+
 def component_state(path: str | Path, component: str) -> dict[str, torch.Tensor]:
     """The ``denoiser`` or ``predictor`` weights of a bundle folder, a shipped model's name
     (``default``: continue training the shipped model) or a Lightning ``.ckpt``."""
-    path = checkpoint_path(str(path))
-    if is_bundle(path):
-        path = bundle_folder(path) / WEIGHTS_FILE
+    path = weights_file(path)
     state = read_state_dict(path)
     for prefix in (f"model.{component}.", f"{component}."):
         picked = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
@@ -65,8 +81,9 @@ def component_state(path: str | Path, component: str) -> dict[str, torch.Tensor]
 def initialise(model: MaterialModel, init: DictConfig) -> tuple[list[str], list[str]]:
     """Load stage-1 weights named in ``train.init`` (explicitly, component by component).
 
-    Returns what was loaded (lines for the log and the bundle) and, with ``train.init.grow``,
-    the names of the parameters of the NAFBlocks the weights lacked (``predictor.…``).
+    Returns what was loaded (lines for the log and the bundle: ``predictor <- default
+    (sha256 0123456789ab)``, the digest of the file read) and, with ``train.init.grow``, the
+    names of the parameters of the NAFBlocks the weights lacked (``predictor.…``).
     """
     loaded, grown = [], []
     for component in ("denoiser", "predictor"):
@@ -75,14 +92,15 @@ def initialise(model: MaterialModel, init: DictConfig) -> tuple[list[str], list[
             continue
         target = getattr(model, component)
         state = component_state(path, component)
+        source = f"{component} <- {path} (sha256 {digest(weights_file(path))}"
         if init.get("grow"):
             added = load_state_grown(target, state, path)
             grown += [f"{component}.{name}" for name in added]
             blocks = sum(name.endswith(".beta") for name in added)  # one beta per NAFBlock
-            loaded.append(f"{component} <- {path}" + (f" (+{blocks} NAFBlocks)" if added else ""))
+            loaded.append(source + (f", +{blocks} NAFBlocks)" if added else ")"))
         else:
             load_state_strict(target, state, path)
-            loaded.append(f"{component} <- {path}")
+            loaded.append(source + ")")
     return loaded, grown
 
 
