@@ -30,8 +30,8 @@ scores (merged) without scoring again.
 
 ``--constancy`` also measures each candidate on issue 12's constancy criterion
 (:func:`nfp.evaluation.clean_inputs.constancy`: constant materials whose near centre clips
-must come back constant): its worst map deviation and where; it is printed with its verdict. It is
-printed, kept in ``--json`` (key ``constancy``) and printed again by ``--judge``; the
+must come back constant): its worst map deviation and where. It is printed with its
+verdict, kept in ``--json`` (key ``constancy``) and printed again by ``--judge``; the
 shipping rule does not weigh it.
 
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,

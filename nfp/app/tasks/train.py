@@ -66,10 +66,9 @@ def digest(path: Path) -> str:
     return h.hexdigest()[:12]
 
 
-def component_state(path: str | Path, component: str) -> dict[str, torch.Tensor]:
-    """The ``denoiser`` or ``predictor`` weights of a bundle folder, a shipped model's name
-    (``default``: continue training the shipped model) or a Lightning ``.ckpt``."""
-    path = weights_file(path)
+def component_state(path: Path, component: str) -> dict[str, torch.Tensor]:
+    """The ``denoiser`` or ``predictor`` weights in a bundle's weights file or a Lightning
+    ``.ckpt`` (``path`` from :func:`weights_file`)."""
     state = read_state_dict(path)
     for prefix in (f"model.{component}.", f"{component}."):
         picked = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
@@ -91,8 +90,9 @@ def initialise(model: MaterialModel, init: DictConfig) -> tuple[list[str], list[
         if not path:
             continue
         target = getattr(model, component)
-        state = component_state(path, component)
-        source = f"{component} <- {path} (sha256 {digest(weights_file(path))}"
+        file = weights_file(path)  # a name such as default, resolved once
+        state = component_state(file, component)
+        source = f"{component} <- {path} (sha256 {digest(file)}"
         if init.get("grow"):
             added = load_state_grown(target, state, path)
             grown += [f"{component}.{name}" for name in added]
