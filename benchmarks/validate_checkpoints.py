@@ -30,9 +30,9 @@ scores (merged) without scoring again.
 
 ``--constancy`` also measures each candidate on issue 12's constancy criterion
 (:func:`nfp.evaluation.clean_inputs.constancy`: constant materials whose near centre clips
-must come back constant): its worst map deviation and where. It is printed with its
-verdict, kept in ``--json`` (key ``constancy``) and printed again by ``--judge``; the
-shipping rule does not weigh it.
+must come back constant): its worst map deviation and where, printed with its verdict and
+again by ``--judge``, and kept in ``--json`` (key ``constancy``) with every map's deviation
+inside and outside each disc (``cells``); the shipping rule does not weigh it.
 
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
 and the ``--json`` scores of that checkpoint as its validation metrics). ``--blend A B``
@@ -125,7 +125,8 @@ def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
     and outside the clipped disc of every constant material) and where it is; it passes
     below :data:`CONSTANCY_RMSE` (:func:`constancy_report`). A material whose near capture
     does not clip at the model's capture distances has no disc to measure: it is left out
-    and named (``worst`` is ``None`` when no material clips)."""
+    and named (``worst`` is ``None`` when no material clips). ``cells``: every deviation,
+    keyed ``"d=.. r=.. s=..: MAP inside|outside"``."""
     cells, unclipped = {}, []
     for d, r, s in CONSTANTS:
         name = f"d={d} r={r} s={s}"
@@ -140,6 +141,7 @@ def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
     if cells:
         where = max(cells, key=cells.__getitem__)
         out = {"worst": cells[where], "where": where}
+    out["cells"] = cells
     return {**out, "unclipped": unclipped} if unclipped else out
 
 

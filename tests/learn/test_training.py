@@ -616,7 +616,8 @@ def test_validation_scores_of_several_runs_merge_and_bad_files_are_named(tmp_pat
 def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monkeypatch,
                                                                  capsys):
     """--constancy: the worst of every constant material's inside/outside deviations, and
-    where; kept in --json beside the scores (not as an input kind) and printed by --judge."""
+    where, with every deviation; kept in --json beside the scores (not as an input kind)
+    and printed by --judge."""
     from nfp.evaluation.clean_inputs import CONSTANTS, Constancy
 
     script = validate_script()
@@ -628,10 +629,17 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
             inside["specular"] = 0.03  # the one cell over the criterion
         return Constancy((d, r, s), 1, inside, dict.fromkeys(MAP_NAMES, 0.002), None, None, None)
 
+    def cells(materials):
+        return {f"d={a} r={b} s={c}: {m} {w}":
+                0.03 if ((a, b, c), m, w) == (CONSTANTS[-1], "specular", "inside")
+                else 0.001 if w == "inside" else 0.002
+                for a, b, c in materials for w in ("inside", "outside") for m in MAP_NAMES}
+
     monkeypatch.setattr(script, "constancy", fake)
     got = script.constancy_of(None, 2)
     d, r, s = CONSTANTS[-1]
-    assert got == {"worst": 0.03, "where": f"d={d} r={r} s={s}: specular inside"}
+    assert got == {"worst": 0.03, "where": f"d={d} r={r} s={s}: specular inside",
+                   "cells": cells(CONSTANTS)}
     row = dict.fromkeys(script.KEYS, 0.1)
     ok = {"worst": 0.01, "where": "x"}
     (tmp_path / "a.json").write_text(json.dumps({"ideal": {"base": row, "c": row},
@@ -653,7 +661,8 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
 
     monkeypatch.setattr(script, "constancy", unclipped)
     d0, r0, s0 = CONSTANTS[0]
-    assert script.constancy_of(None, 2) == {**got, "unclipped": [f"d={d0} r={r0} s={s0}"]}
+    assert script.constancy_of(None, 2) == {**got, "cells": cells(CONSTANTS[1:]),
+                                            "unclipped": [f"d={d0} r={r0} s={s0}"]}
 
     def never(model, d, r, s, symmetries):
         raise ValueError("does not saturate")
