@@ -11,7 +11,8 @@ It prints both tables, and writes ``--json`` and a picture ``--png``: per consta
 material its estimated normal, diffuse, roughness and specular maps, then the near
 capture, the denoised near, the far capture and the denoised far (both far images x3).
 
-    python benchmarks/clean_inputs.py [--checkpoint default] [--json OUT.json] [--png OUT.png]
+    python benchmarks/clean_inputs.py [--checkpoint default] [--symmetries K] [--json OUT.json]
+        [--png OUT.png]
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from nfp.evaluation.clean_inputs import (
 from nfp.io import atomic_write
 from nfp.io.images import write_png
 from nfp.learn.data import dataset
+from nfp.learn.inference import DEFAULT_SYMMETRIES
 
 MAPS = ("normal", "diffuse", "roughness", "specular")
 
@@ -53,16 +55,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", default="default", help="a bundle name or folder")
     ap.add_argument("--count", type=int, default=4, help="validation materials (denoiser)")
+    ap.add_argument("--symmetries", type=int, default=DEFAULT_SYMMETRIES,
+                    help="symmetries the constancy estimates average (default: every entry "
+                         f"point's, {DEFAULT_SYMMETRIES})")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", help="write the measurements here")
     ap.add_argument("--png", help="write the picture here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     model = load_model(args.checkpoint)
-    print(f"constancy ({args.checkpoint}): mean RMS deviation from the map's mean, "
-          f"inside / outside the clipped disc (criterion < {CONSTANCY_RMSE})\n")
+    print(f"constancy ({args.checkpoint}, {args.symmetries} symmetries): mean RMS deviation "
+          f"from the map's mean, inside / outside the clipped disc "
+          f"(criterion < {CONSTANCY_RMSE})\n")
     print("| d, r, s | disc px | " + " | ".join(MAPS) + " | passed |\n" + "|---" * 7 + "|")
-    rows = [constancy(model, *c) for c in CONSTANTS]
+    rows = [constancy(model, *c, symmetries=args.symmetries) for c in CONSTANTS]
     for c in rows:
         cells = " | ".join(f"{c.inside[k]:.4f} / {c.outside[k]:.4f}" for k in MAPS)
         print(f"| {', '.join(map(str, c.material))} | {c.disc_px} | {cells} | {c.passed} |")
@@ -79,6 +85,7 @@ def main() -> None:
         with atomic_write(args.json) as tmp:
             tmp.write_text(json.dumps({
                 "checkpoint": args.checkpoint,
+                "symmetries": args.symmetries,
                 "constancy": [{"material": c.material, "disc_px": c.disc_px,
                                "inside": c.inside, "outside": c.outside, "passed": c.passed}
                               for c in rows],

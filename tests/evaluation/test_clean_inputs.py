@@ -79,3 +79,25 @@ def test_the_benchmark_picture_holds_eight_panels_per_material(model):
     row = load_script("clean_inputs").picture_row(constancy(model, *CONSTANTS[1], size=32))
     assert row.shape == (3, 32, 8 * 32)
     assert float(row.min()) >= 0 and float(row.max()) <= 1
+
+
+def test_the_benchmark_averages_the_symmetries_it_is_given(model, monkeypatch, tmp_path):
+    import json
+    import sys
+
+    from tests.benchmark_scripts import load_script
+
+    script, seen = load_script("clean_inputs"), []
+
+    def small_constancy(m: MaterialModel, d: float, r: float, s: float, symmetries: int):
+        seen.append(symmetries)
+        return constancy(m, d, r, s, size=32, symmetries=symmetries)
+
+    monkeypatch.setattr(script, "load_model", lambda name: model)
+    monkeypatch.setattr(script, "constancy", small_constancy)
+    out = tmp_path / "c.json"
+    monkeypatch.setattr(sys, "argv", ["clean_inputs.py", "--symmetries", "4", "--count", "1",
+                                      "--json", str(out)])
+    script.main()
+    assert seen == [4] * len(CONSTANTS)
+    assert json.loads(out.read_text())["symmetries"] == 4
