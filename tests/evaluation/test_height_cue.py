@@ -1,0 +1,45 @@
+"""``benchmarks/height_cue.py``: the relation's K_L against the drawn shot heights."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from tests.benchmark_scripts import load_script
+
+
+@pytest.fixture(scope="module")
+def script():
+    return load_script("height_cue")
+
+
+def test_ideal_positions_give_the_nominal_heights_and_ratio(script):
+    rows = script.height_rows(["noise.position_scale=0", "noise.snr_scale=0",
+                               "relation.window=1"], "val", 3)
+    assert len(rows) == 3
+    for r in rows:
+        assert (r["z_N"], r["z_F"]) == pytest.approx((2.414, 10.0), abs=1e-3)
+        assert r["true_ratio"] == pytest.approx((10.0 / 2.414) ** 2, rel=1e-3)
+        if r["measured"]:  # both shots see the centre pixel from the same direction
+            assert r["K_L"] == pytest.approx(r["true_ratio"], rel=0.03)
+
+
+def test_a_measured_k_l_follows_the_drawn_heights(script):
+    rows = script.height_rows(["noise.xy_std=0", "noise.snr_scale=0", "relation.window=1"],
+                              "val", 6)
+    assert any(abs(r["z_N"] - 2.414) > 0.1 for r in rows)  # the heights were drawn
+    measured = [r for r in rows if r["measured"]]
+    assert measured
+    for r in measured:
+        assert r["K_L"] == pytest.approx(r["true_ratio"], rel=0.03)
+
+
+def test_the_benchmark_writes_its_rows(script, monkeypatch, tmp_path):
+    out = tmp_path / "h.json"
+    monkeypatch.setattr(sys, "argv", ["height_cue.py", "--split", "val", "--count", "2",
+                                      "--set", "noise.xy_std=0", "--json", str(out)])
+    script.main()
+    record = json.loads(out.read_text())
+    assert record["overrides"] == ["noise.xy_std=0"] and len(record["rows"]) == 2
