@@ -56,8 +56,9 @@ def height_rows(overrides: list[str], split: str, count: int | None) -> list[dic
         sample = ds[i]
         cap = recording.last
         z_n, z_f = float(cap.near_position[0, 2]), float(cap.far_position[0, 2])
+        # crop: a validation sample may be a window of a larger one, whose centre K_L reads
         k_l = float(relation.measure_kl(sample["noisy_near"][None], sample["noisy_far"][None],
-                                        h_n, h_f)[0])
+                                        h_n, h_f, crop=sample["crop"][None])[0])
         rows.append({"index": i, "material": ds.describe(i), "z_N": z_n, "z_F": z_f,
                      "K_L": k_l, "measured": abs(k_l - nominal) > 1e-6 * nominal,
                      "true_ratio": (z_f / z_n) ** 2})
