@@ -18,7 +18,7 @@ def script():
 def test_ideal_positions_give_the_nominal_heights_and_ratio(script):
     rows = script.height_rows(["noise.position_scale=0", "noise.snr_scale=0",
                                "relation.window=1"], "val", 3)
-    assert len(rows) == 3
+    assert len(rows) == 3 and any(r["measured"] for r in rows)
     for r in rows:
         assert (r["z_N"], r["z_F"]) == pytest.approx((2.414, 10.0), abs=1e-3)
         assert r["true_ratio"] == pytest.approx((10.0 / 2.414) ** 2, rel=1e-3)
