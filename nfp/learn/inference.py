@@ -137,7 +137,7 @@ def crop_relation(rel: RelationResult, rows: slice, cols: slice) -> RelationResu
     """The relation result of one tile (per-image K_L stays as it is)."""
     return RelationResult(rel.relation[..., rows, cols], rel.relation_log[..., rows, cols],
                           rel.mask[..., rows, cols], rel.k_l, rel.k_theta[..., rows, cols],
-                          rel.gain[..., rows, cols])
+                          rel.gain[..., rows, cols], rel.h_near)
 
 
 def centre_kl(model: MaterialModel, near: Tensor, far: Tensor, far_gain: float, h_near: float,

@@ -26,6 +26,11 @@ KL_MODES = ("nominal", "centre", "auto")
 # threshold: with the session-12 default's, M_R covers 63 % of a matte constant sample
 # (d 0.3, r 0.3, s 0.04), against 14 % of the raw captures.
 MASK_SOURCES = ("denoised", "raw")
+# Which near height the geometry (K_theta, cos_N |cos_N - cos_F|) uses: the configured h_N,
+# or the one the measured K_L implies with h_F as configured. A hand-held near shot's height
+# is off by N(0, 1) at h_N = 2.414 (CONVENTIONS section 5) while K_L = (z_F / z_N)^2 is
+# measured within a few per cent on unclipped centres (``benchmarks/height_cue.py``).
+HEIGHT_MODES = ("nominal", "kl")
 # Below this a (mean) far-image value is treated as black when forming K_L.
 DARK_FLOOR = 1e-5
 
@@ -50,9 +55,10 @@ class RelationResult:
         mask: over-exposure mask M_R, 1 where a pixel is over-exposed, ``(B, 1, H, W)``.
         k_l: intensity scale K_L per image, ``(B,)``.
         k_theta: flat-normal cosine ratio cos_N / cos_F, ``(1, 1, H, W)``
-            (``(B, 1, H, W)`` for crops).
+            (``(B, 1, H, W)`` for crops or per-image heights).
         gain: the per-pixel gain applied to the far image before the difference,
             ``(B, 1, H, W)``.
+        h_near: the near height h_N the geometry used, per image ``(B,)``.
     """
 
     relation: Tensor
@@ -61,12 +67,13 @@ class RelationResult:
     k_l: Tensor
     k_theta: Tensor
     gain: Tensor
+    h_near: Tensor
 
 
 def flat_cosines(
     height: int,
     width: int,
-    h_near: float,
+    h_near: float | Tensor,
     h_far: float,
     grid: str = "convention",
     dtype: torch.dtype = torch.float32,
@@ -82,6 +89,8 @@ def flat_cosines(
         crop: ``(B, 4)`` windows ``(top, left, full_h, full_w)`` of a larger sample the
             images are crops of (see :func:`nfp.physics.render.grid_coords`); ``None``: B = 1,
             the whole sample.
+        h_near: one height, or one per image ``(B,)`` (cos_N and the difference then have
+            B images).
 
     The difference uses the conjugate form rho^2 (1/h_N^2 - 1/h_F^2) / (L_N L_F (L_N + L_F))
     with L = sqrt(1 + rho^2 / h^2), which stays accurate near the centre where the two
@@ -96,6 +105,8 @@ def flat_cosines(
     work = torch.float64 if dtype == torch.float64 else torch.float32
     ys, xs = ys.to(device=device, dtype=work), xs.to(device=device, dtype=work)
     rho2 = ys[:, :, None] ** 2 + xs[:, None, :] ** 2
+    if isinstance(h_near, Tensor):
+        h_near = h_near.to(device=device, dtype=work).view(-1, 1, 1)
     len_n = torch.sqrt(1 + rho2 / h_near**2)
     len_f = torch.sqrt(1 + rho2 / h_far**2)
     diff = rho2 * (1 / h_near**2 - 1 / h_far**2) / (len_n * len_f * (len_n + len_f))
@@ -180,6 +191,10 @@ class RelationExtractor:
             to trust the centre ratio.
         mask_from: ``denoised`` (M_R of the pair given) or ``raw`` (M_R of the undenoised
             captures passed as ``raw``, see :meth:`__call__`).
+        heights: ``nominal`` (the geometry of the h_N given) or ``kl`` (of the h_N the
+            measured K_L implies, :meth:`near_height`; h_N itself where K_L falls back to
+            ``nominal``).
+        height_range: the bounds of a ``kl`` height, as multiples of the h_N given.
     """
 
     theta_power: int = 1
@@ -196,18 +211,25 @@ class RelationExtractor:
         clip_level: float = 0.99,
         min_unsaturated: float = 0.5,
         mask_from: str = "denoised",
+        heights: str = "nominal",
+        height_range: tuple[float, float] = (0.5, 2.0),
     ) -> None:
         kl = self.default_kl if kl is None else kl
         window = self.default_window if window is None else window
         check_choice("relation.kl", kl, KL_MODES)
         check_choice("relation.mask_from", mask_from, MASK_SOURCES)
+        check_choice("relation.heights", heights, HEIGHT_MODES)
+        lo, hi = (float(v) for v in height_range)
+        if not 0 < lo <= 1 <= hi:
+            raise ConfigError(f"relation.height_range must be [lo, hi] with 0 < lo <= 1 <= hi, "
+                              f"got {list(height_range)}")
         if window < 1:
             raise ConfigError(f"relation.window must be >= 1, got {window}")
         if eps <= 0:
             raise ConfigError(f"relation.eps must be > 0, got {eps}")
         self.kl, self.window, self.threshold, self.eps = kl, window, threshold, eps
         self.clip_level, self.min_unsaturated = clip_level, min_unsaturated
-        self.mask_from = mask_from
+        self.mask_from, self.heights, self.height_range = mask_from, heights, (lo, hi)
 
     def measure_kl(self, near: Tensor, far: Tensor, h_near: float, h_far: float,
                    exposure_ratio: float = 1.0, crop: Tensor | None = None) -> Tensor:
@@ -221,6 +243,22 @@ class RelationExtractor:
         nominal = (h_far / h_near) ** 2 * exposure_ratio
         return estimate_kl(near, far, self.kl, nominal, self.window, self.clip_level,
                            self.min_unsaturated, crop)
+
+    def near_height(self, k_l: Tensor, h_near: float, h_far: float,
+                    exposure_ratio: float = 1.0) -> Tensor:
+        """h_N ``(B,)`` of the geometry: ``h_far sqrt(exposure_ratio / K_L)`` for ``kl``
+        (K_L = exposure_ratio (z_F / z_N)^2 at the centre of a flat sample), bounded by
+        ``height_range``; ``h_near`` itself for ``nominal``.
+
+        Raises:
+            ConfigError: the upper bound reaches ``h_far`` (the two shots would swap).
+        """
+        if self.heights == "nominal":
+            return torch.full_like(k_l, float(h_near))
+        lo, hi = (f * h_near for f in self.height_range)
+        if hi >= h_far:
+            raise ConfigError(f"relation.height_range reaches h_F: {hi:g} >= {h_far:g}")
+        return (h_far * torch.sqrt(exposure_ratio / k_l.clamp_min(DARK_FLOOR))).clamp(lo, hi)
 
     def __call__(
         self, near: Tensor, far: Tensor, h_near: float, h_far: float,
@@ -244,13 +282,15 @@ class RelationExtractor:
         """
         _check_pair(near, far)
         _, _, h, w = near.shape
-        cos_n, cos_f, cos_gap = flat_cosines(h, w, h_near, h_far, self.grid, near.dtype,
-                                              near.device, crop)
         if k_l is None:
             k_l = self.measure_kl(near, far, h_near, h_far, exposure_ratio, crop)
         elif k_l.shape != (near.shape[0],):
             raise InputError(None, f"k_l must be ({near.shape[0]},), got {tuple(k_l.shape)}")
         k_l = k_l.to(near)
+        h_n = self.near_height(k_l, h_near, h_far, exposure_ratio)
+        # Nominal heights keep the one (1, 1, H, W) geometry the whole batch shares.
+        cos_n, cos_f, cos_gap = flat_cosines(h, w, h_n if self.heights == "kl" else h_near,
+                                              h_far, self.grid, near.dtype, near.device, crop)
         k_theta = cos_n / cos_f
         gain = k_l.view(-1, 1, 1, 1) * k_theta**self.theta_power
         relation, relation_log = self.relation_map(near, far, gain, cos_n, cos_f, cos_gap)
@@ -263,7 +303,7 @@ class RelationExtractor:
                     raise InputError(None, f"raw captures must be (B, 3 or 1, H, W) like "
                                      f"{tuple(near.shape)}, got {tuple(t.shape)}")
         mask = self.over_exposure(m_near, self.mask_gain(k_l, gain) * m_far)
-        return RelationResult(relation, relation_log, mask, k_l, k_theta, gain)
+        return RelationResult(relation, relation_log, mask, k_l, k_theta, gain, h_n)
 
     def relation_map(
         self, near: Tensor, far: Tensor, gain: Tensor, cos_n: Tensor, cos_f: Tensor,

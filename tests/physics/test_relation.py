@@ -301,3 +301,52 @@ def test_kl_window_averages_capture_noise_out():
             k_l = extractor("exact", kl="auto", window=window).measure_kl(near, noisy_far, H_N, H_F)
             errors[window].append(abs(float(k_l[0]) / nominal - 1))
     assert max(errors[16]) < 0.05 < max(errors[1])
+
+
+def flat_capture(h: float, d: float = 0.5, r: float = 1.0) -> torch.Tensor:
+    """Clipped linear capture ``(1, 3, N, N)`` of a flat uniform material lit from height h."""
+    return torch.from_numpy(render_flat((d,) * 3, r, (0.04,) * 3, N, h)).float()[None].clamp(0, 1)
+
+
+def test_cosines_take_one_near_height_per_image():
+    heights = torch.tensor([1.5, H_N, 4.0])
+    batched = flat_cosines(32, 32, heights, H_F, dtype=torch.float64)
+    for i, h in enumerate(heights.tolist()):
+        for got, want in zip(batched, flat_cosines(32, 32, h, H_F, dtype=torch.float64),
+                             strict=True):
+            torch.testing.assert_close(got.expand(3, -1, -1, -1)[i], want[0])
+
+
+def test_kl_heights_follow_a_moved_near_shot():
+    # A hand-held near shot 1 unit above h_N (CONVENTIONS section 5: z ~ N(0, 1)). K_L is
+    # (h_F / z)^2 at the centre; the geometry of that height cancels the diffuse term of
+    # the exact map again, the nominal geometry leaves a residual that follows the albedo.
+    z = H_N + 1.0
+    near, far = flat_capture(z), flat_capture(H_F)
+    ring = torch.from_numpy(np.abs(radius() - 0.6) < 0.01)
+    moved = extractor("exact", kl="centre", window=1, heights="kl")(near, far, H_N, H_F)
+    nominal = extractor("exact", kl="centre", window=1)(near, far, H_N, H_F)
+    assert moved.h_near.item() == pytest.approx(z, rel=2e-3)
+    assert nominal.h_near.item() == pytest.approx(H_N)
+    assert moved.relation[0, 0][ring].mean() < 0.05 * nominal.relation[0, 0][ring].mean()
+
+
+def test_kl_heights_are_nominal_where_kl_is_and_bounded():
+    ex = extractor("exact", heights="kl", height_range=[0.5, 2.0])
+    nominal = torch.tensor([(H_F / H_N) ** 2])
+    assert ex.near_height(nominal, H_N, H_F).item() == pytest.approx(H_N, rel=1e-6)
+    far_away = ex.near_height(torch.tensor([1.0, 1e4]), H_N, H_F)  # z = h_F, z = h_F / 100
+    torch.testing.assert_close(far_away, torch.tensor([2 * H_N, 0.5 * H_N]))
+    # Nominal heights ignore K_L.
+    same = extractor("exact").near_height(torch.tensor([1.0]), H_N, H_F)
+    assert same.item() == pytest.approx(H_N)
+
+
+def test_kl_height_options_are_checked():
+    with pytest.raises(ConfigError, match=r"relation\.heights"):
+        extractor("exact", heights="oracle")
+    with pytest.raises(ConfigError, match="height_range"):
+        extractor("exact", height_range=[1.2, 2.0])
+    with pytest.raises(ConfigError, match="reaches h_F"):
+        extractor("exact", heights="kl", height_range=[0.5, 5.0]).near_height(
+            torch.tensor([16.0]), H_N, H_F)

@@ -153,6 +153,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
                     "exposure_ratio_source": ratio_source, "resolution": resolution},
         "quality": {"summary": qc.summary(checks), "checks": [c.to_json() for c in checks]},
         "k_l_used": float(est.relation.k_l[0]),
+        "h_near_used": float(est.relation.h_near[0]),  # relation.heights=kl: the K_L height
         "refine": refined,
         "notes": notes,
         "model": {"checkpoint": str(checkpoint_path(cfg.checkpoint)),
