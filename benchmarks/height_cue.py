@@ -7,7 +7,9 @@ For each material of the test (or validation) set, with hand-held inputs, it pri
   (h_F/h_N)^2 where that window clips);
 - (z_F/z_N)^2, the centre pixel's ratio for offsets along z only (add
   ``--set noise.xy_std=0``); a window's ratio is lower under a sharp highlight, which
-  falls off faster around the centre in the near shot than in the far one.
+  falls off faster around the centre in the near shot than in the far one;
+- the near height the relation's geometry uses (``--set relation.heights=kl``: the one
+  K_L implies with h_F as configured; h_N otherwise) against z_N.
 
     python benchmarks/height_cue.py --set data=deschaintre_split \\
         --set data.root=../shared/data/deschaintre2018 --set noise.xy_std=0 \\
@@ -43,7 +45,8 @@ class Recording:
 
 
 def height_rows(overrides: list[str], split: str, count: int | None) -> list[dict[str, Any]]:
-    """One row per material: index, material, z_N, z_F, K_L, measured, true_ratio."""
+    """One row per material: index, material, z_N, z_F, K_L, measured, true_ratio, h_N
+    (the relation's near height)."""
     cfg = compose_config(["task=eval", *overrides])
     plugins.discover()
     relation = registry.build("relation", cfg.relation)
@@ -57,11 +60,13 @@ def height_rows(overrides: list[str], split: str, count: int | None) -> list[dic
         cap = recording.last
         z_n, z_f = float(cap.near_position[0, 2]), float(cap.far_position[0, 2])
         # crop: a validation sample may be a window of a larger one, whose centre K_L reads
-        k_l = float(relation.measure_kl(sample["noisy_near"][None], sample["noisy_far"][None],
-                                        h_n, h_f, crop=sample["crop"][None])[0])
+        k_l = relation.measure_kl(sample["noisy_near"][None], sample["noisy_far"][None],
+                                  h_n, h_f, crop=sample["crop"][None])
+        value = float(k_l[0])
         rows.append({"index": i, "material": ds.describe(i), "z_N": z_n, "z_F": z_f,
-                     "K_L": k_l, "measured": abs(k_l - nominal) > 1e-6 * nominal,
-                     "true_ratio": (z_f / z_n) ** 2})
+                     "K_L": value, "measured": abs(value - nominal) > 1e-6 * nominal,
+                     "true_ratio": (z_f / z_n) ** 2,
+                     "h_N": float(relation.near_height(k_l, h_n, h_f)[0])})
     return rows
 
 
@@ -75,15 +80,20 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     rows = height_rows(args.set, args.split, args.count)
-    print("| index | material | z_N | z_F | K_L | (z_F/z_N)^2 | K_L error |\n" + "|---" * 7 + "|")
+    print("| index | material | z_N | z_F | K_L | (z_F/z_N)^2 | K_L error | h_N | h_N error |\n"
+          + "|---" * 9 + "|")
     for r in rows:
         err = f"{r['K_L'] / r['true_ratio'] - 1:+.1%}" if r["measured"] else "nominal"
         print(f"| {r['index']} | {r['material']} | {r['z_N']:.3f} | {r['z_F']:.3f} | "
-              f"{r['K_L']:.2f} | {r['true_ratio']:.2f} | {err} |")
+              f"{r['K_L']:.2f} | {r['true_ratio']:.2f} | {err} | {r['h_N']:.3f} | "
+              f"{r['h_N'] / r['z_N'] - 1:+.1%} |")
     errors = sorted(abs(r["K_L"] / r["true_ratio"] - 1) for r in rows if r["measured"])
     median = f"{errors[len(errors) // 2]:.1%}" if errors else "n/a"
     print(f"\nK_L measured on {len(errors)} of {len(rows)} pairs (median error {median}); "
           "the others clip at the centre and get the nominal (h_F/h_N)^2")
+    h_errors = sorted(abs(r["h_N"] / r["z_N"] - 1) for r in rows)
+    print(f"near height used against z_N: median error {h_errors[len(h_errors) // 2]:.1%} "
+          f"over all {len(rows)} pairs")
     if args.json:
         with atomic_write(args.json) as tmp:
             tmp.write_text(json.dumps({"overrides": args.set, "split": args.split,

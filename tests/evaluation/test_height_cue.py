@@ -36,6 +36,14 @@ def test_a_measured_k_l_follows_the_drawn_heights(script):
         assert r["K_L"] == pytest.approx(r["true_ratio"], rel=0.03)
 
 
+def test_kl_heights_are_the_near_shots_where_k_l_is_measured(script):
+    rows = script.height_rows(["noise.xy_std=0", "noise.snr_scale=0", "relation.window=1",
+                               "relation.heights=kl"], "val", 6)
+    for r in rows:  # h_F is taken as configured: z_N scaled by 10 / z_F
+        want = r["z_N"] * 10.0 / r["z_F"] if r["measured"] else 2.414
+        assert r["h_N"] == pytest.approx(min(max(want, 0.5 * 2.414), 2 * 2.414), rel=0.02)
+
+
 def test_the_benchmark_writes_its_rows(script, monkeypatch, tmp_path):
     out = tmp_path / "h.json"
     monkeypatch.setattr(sys, "argv", ["height_cue.py", "--split", "val", "--count", "2",
