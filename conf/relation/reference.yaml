@@ -8,4 +8,4 @@ clip_level: 0.99  # value at which a pixel counts as saturated for K_L
 min_unsaturated: 0.5  # auto: unsaturated fraction of the window needed to trust it
 mask_from: denoised  # M_R of the denoised pair, or raw: of the undenoised captures
 heights: nominal  # nominal: the geometry of capture.near; kl: of the h_N the measured K_L implies
-height_range: [0.5, 2.0]  # bounds of a kl height, as multiples of capture.near
+height_range: [0.5, 2.0]  # plausible kl heights (x capture.near); outside: capture.near

@@ -194,7 +194,9 @@ class RelationExtractor:
         heights: ``nominal`` (the geometry of the h_N given) or ``kl`` (of the h_N the
             measured K_L implies, :meth:`near_height`; h_N itself where K_L falls back to
             ``nominal``).
-        height_range: the bounds of a ``kl`` height, as multiples of the h_N given.
+        height_range: the plausible ``kl`` heights, as multiples of the h_N given; a K_L
+            implying one outside is not a height cue (a highlight moved into the window by
+            the shots' x, y offsets) and gets the h_N given.
     """
 
     theta_power: int = 1
@@ -247,8 +249,8 @@ class RelationExtractor:
     def near_height(self, k_l: Tensor, h_near: float, h_far: float,
                     exposure_ratio: float = 1.0) -> Tensor:
         """h_N ``(B,)`` of the geometry: ``h_far sqrt(exposure_ratio / K_L)`` for ``kl``
-        (K_L = exposure_ratio (z_F / z_N)^2 at the centre of a flat sample), bounded by
-        ``height_range``; ``h_near`` itself for ``nominal``.
+        (K_L = exposure_ratio (z_F / z_N)^2 at the centre of a flat sample) where that is
+        inside ``height_range``, else ``h_near``; ``h_near`` itself for ``nominal``.
 
         Raises:
             ConfigError: the upper bound reaches ``h_far`` (the two shots would swap).
@@ -258,7 +260,8 @@ class RelationExtractor:
         lo, hi = (f * h_near for f in self.height_range)
         if hi >= h_far:
             raise ConfigError(f"relation.height_range reaches h_F: {hi:g} >= {h_far:g}")
-        return (h_far * torch.sqrt(exposure_ratio / k_l.clamp_min(DARK_FLOOR))).clamp(lo, hi)
+        implied = h_far * torch.sqrt(exposure_ratio / k_l.clamp_min(DARK_FLOOR))
+        return torch.where((implied >= lo) & (implied <= hi), implied, float(h_near))
 
     def __call__(
         self, near: Tensor, far: Tensor, h_near: float, h_far: float,

@@ -41,7 +41,9 @@ def test_kl_heights_are_the_near_shots_where_k_l_is_measured(script):
                                "relation.heights=kl"], "val", 6)
     for r in rows:  # h_F is taken as configured: z_N scaled by 10 / z_F
         want = r["z_N"] * 10.0 / r["z_F"] if r["measured"] else 2.414
-        assert r["h_N"] == pytest.approx(min(max(want, 0.5 * 2.414), 2 * 2.414), rel=0.02)
+        if not 0.5 * 2.414 <= want <= 2 * 2.414:  # implausible: the configured height
+            want = 2.414
+        assert r["h_N"] == pytest.approx(want, rel=0.02)
 
 
 def test_the_benchmark_writes_its_rows(script, monkeypatch, tmp_path):

@@ -331,12 +331,14 @@ def test_kl_heights_follow_a_moved_near_shot():
     assert moved.relation[0, 0][ring].mean() < 0.05 * nominal.relation[0, 0][ring].mean()
 
 
-def test_kl_heights_are_nominal_where_kl_is_and_bounded():
+def test_kl_heights_are_nominal_where_kl_is_or_implausible():
     ex = extractor("exact", heights="kl", height_range=[0.5, 2.0])
     nominal = torch.tensor([(H_F / H_N) ** 2])
     assert ex.near_height(nominal, H_N, H_F).item() == pytest.approx(H_N, rel=1e-6)
-    far_away = ex.near_height(torch.tensor([1.0, 1e4]), H_N, H_F)  # z = h_F, z = h_F / 100
-    torch.testing.assert_close(far_away, torch.tensor([2 * H_N, 0.5 * H_N]))
+    # z = 0.6 h_N and 1.9 h_N are plausible; h_F and h_F / 100 are not: they get h_N.
+    implied = torch.tensor([0.6 * H_N, 1.9 * H_N, H_F, H_F / 100])
+    got = ex.near_height((H_F / implied) ** 2, H_N, H_F)
+    torch.testing.assert_close(got, torch.tensor([0.6 * H_N, 1.9 * H_N, H_N, H_N]))
     # Nominal heights ignore K_L.
     same = extractor("exact").near_height(torch.tensor([1.0]), H_N, H_F)
     assert same.item() == pytest.approx(H_N)
