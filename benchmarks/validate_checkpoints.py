@@ -167,7 +167,11 @@ def export(ckpt: str, out: Path, scores: dict | None, note: str | None) -> None:
         raise InputError(ckpt, "is not a training checkpoint (RUN/checkpoints/x.ckpt[:live])")
     path, average = spec
     model, run = checkpoint_model(path, average)
-    facts = json.loads((run / "train_summary.json").read_text())
+    summary = run / "train_summary.json"
+    if not summary.is_file():  # it names the run's start weights and stage
+        raise InputError(summary, "is missing: the run has not ended (export once it has; "
+                         "a killed run: resume it to its end first)")
+    facts = json.loads(summary.read_text())
     saved = torch.load(path, map_location="cpu", weights_only=True)
     steps = int(saved["global_step"])
     training = {"stage": facts["stage"], "steps": steps,

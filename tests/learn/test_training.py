@@ -715,6 +715,11 @@ def test_ema_weights_are_validated_and_exported(tmp_path):
         script.candidate(str(tmp_path / "elsewhere.ckpt"))
     with pytest.raises(InputError, match=r"weights\.safetensors.*is not a training checkpoint"):
         checkpoint_weights(tmp_path / "ema" / "bundle" / "weights.safetensors", model)
+    # A run still training (no train_summary.json yet) is named, not a traceback.
+    (run / "train_summary.json").rename(run / "summary.bak")
+    with pytest.raises(InputError, match=r"train_summary\.json.*the run has not ended"):
+        script.export(str(run / "checkpoints" / "last.ckpt"), tmp_path / "out2", None, None)
+    assert not (tmp_path / "out2").exists()
 
 
 def test_clean_fraction_and_curriculum(tmp_path):
