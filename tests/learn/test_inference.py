@@ -305,9 +305,9 @@ def test_the_default_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
-                   "under a saturated highlight (session-29 default, measured: diffuse "
-                   "0.041 RMSE to its mean inside the disc of a d=0.3, r=0.3 material, "
-                   "0.011 outside; specular 0.022 inside the disc of a metal, 0.014 "
+                   "under a saturated highlight (session-31 default, measured: specular "
+                   "0.033 RMSE to its mean inside the disc of a metal, 0.016 outside; "
+                   "diffuse 0.023 inside the disc of a d=0.3, r=0.3 material, 0.010 "
                    "outside)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
