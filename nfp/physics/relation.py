@@ -28,8 +28,9 @@ KL_MODES = ("nominal", "centre", "auto")
 MASK_SOURCES = ("denoised", "raw")
 # Which near height the geometry (K_theta, cos_N |cos_N - cos_F|) uses: the configured h_N,
 # or the one the measured K_L implies with h_F as configured. A hand-held near shot's height
-# is off by N(0, 1) at h_N = 2.414 (CONVENTIONS section 5) while K_L = (z_F / z_N)^2 is
-# measured within a few per cent on unclipped centres (``benchmarks/height_cue.py``).
+# is off by N(0, 1) at h_N = 2.414 (CONVENTIONS section 5); K_L = (z_F / z_N)^2 is measured
+# within 6 % on unclipped centres with z offsets alone, while x, y offsets can move a
+# highlight into the K_L window (hence ``height_range``; ``benchmarks/height_cue.py``).
 HEIGHT_MODES = ("nominal", "kl")
 # Below this a (mean) far-image value is treated as black when forming K_L.
 DARK_FLOOR = 1e-5
