@@ -39,6 +39,8 @@ def test_a_measured_k_l_follows_the_drawn_heights(script):
 def test_kl_heights_are_the_near_shots_where_k_l_is_measured(script):
     rows = script.height_rows(["noise.xy_std=0", "noise.snr_scale=0", "relation.window=1",
                                "relation.heights=kl"], "val", 6)
+    # Some height must come from K_L, or the test below would only see the fallback.
+    assert any(r["measured"] and abs(r["h_N"] - 2.414) > 0.05 for r in rows)
     for r in rows:  # h_F is taken as configured: z_N scaled by 10 / z_F
         want = r["z_N"] * 10.0 / r["z_F"] if r["measured"] else 2.414
         if not 0.5 * 2.414 <= want <= 2 * 2.414:  # implausible: the configured height
