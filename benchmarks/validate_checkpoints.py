@@ -1,7 +1,7 @@
 """Choose a model on validation: score bundles and training checkpoints on the validation set.
 
     python benchmarks/validate_checkpoints.py default RUN/checkpoints/step0001000.ckpt ... \
-        [--count 24] [--inputs ideal handheld] [--symmetries 2] [--json OUT.json] \
+        [--count 24] [--inputs ideal handheld] [--symmetries 2] [--fill clipped] [--json OUT.json] \
         [--set data=deschaintre_split --set data.root=DIR --set 'data.val_sources=[...]']
     python benchmarks/validate_checkpoints.py --export RUN/checkpoints/step0001000.ckpt \
         --out BUNDLE [--json OUT.json] [--note "why this one"]
@@ -57,6 +57,7 @@ from nfp.evaluation.clean_inputs import CONSTANCY_RMSE, CONSTANTS, constancy
 from nfp.evaluation.protocol import ModelMethod
 from nfp.evaluation.selection import FIGURES, MAX_WORSE, report
 from nfp.evaluation.testset import evaluate
+from nfp.learn.fill import DEFAULT_FILL, FILLS
 from nfp.learn.inference import DEFAULT_SYMMETRIES
 from nfp.learn.model import MaterialModel, blend_models, build_model, save_bundle
 from nfp.learn.training import checkpoint_weights
@@ -111,16 +112,17 @@ def validation_config(count: int, inputs: str, overrides: list[str] | None = Non
 
 
 def score(model: MaterialModel, count: int, inputs: str, symmetries: int,
-          overrides: list[str] | None = None) -> dict[str, float]:
+          overrides: list[str] | None = None, fill: str = DEFAULT_FILL) -> dict[str, float]:
     """Mean figures of ``model`` on the first ``count`` validation materials: the loop and
     metrics of ``task=eval`` (:func:`nfp.evaluation.testset.evaluate`) on the val split
     (of :func:`validation_config`)."""
     cfg = validation_config(count, inputs, overrides)
-    record, _ = evaluate(ModelMethod(model, symmetries), "candidate", cfg, split="val")
+    record, _ = evaluate(ModelMethod(model, symmetries, fill), "candidate", cfg, split="val")
     return {k: record["mean"][k] for k in KEYS}
 
 
-def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
+def constancy_of(model: MaterialModel, symmetries: int, fill: str = DEFAULT_FILL
+                ) -> dict[str, Any]:
     """Issue 12's constancy of ``model``: the largest of its maps' mean deviations (inside
     and outside the clipped disc of every constant material) and where it is; it passes
     below :data:`CONSTANCY_RMSE` (:func:`constancy_report`). A material whose near capture
@@ -131,7 +133,7 @@ def constancy_of(model: MaterialModel, symmetries: int) -> dict[str, Any]:
     for d, r, s in CONSTANTS:
         name = f"d={d} r={r} s={s}"
         try:
-            got = constancy(model, d, r, s, symmetries=symmetries)
+            got = constancy(model, d, r, s, symmetries=symmetries, fill=fill)
         except ValueError:  # its near capture does not saturate: no disc
             unclipped.append(name)
             continue
@@ -244,6 +246,8 @@ def main() -> None:
     ap.add_argument("--inputs", nargs="+", choices=INPUTS, default=["ideal", "handheld"])
     ap.add_argument("--symmetries", type=int, default=DEFAULT_SYMMETRIES,
                     help="infer.symmetries (default: the default of every entry point)")
+    ap.add_argument("--fill", choices=FILLS, default=DEFAULT_FILL,
+                    help="infer.fill (default: the default of every entry point)")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 on a shared machine: OpenMP threads spin)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -292,11 +296,12 @@ def main() -> None:
     for spec in args.candidates:
         model = candidate(spec)
         for inputs in args.inputs:
-            results[inputs][spec] = score(model, args.count, inputs, args.symmetries, args.set)
+            results[inputs][spec] = score(model, args.count, inputs, args.symmetries, args.set,
+                                          args.fill)
             print(f"{inputs:8s} " + " ".join(f"{k}={results[inputs][spec][k]:.4f}"
                                              for k in KEYS) + f"  {spec}", flush=True)
         if args.constancy:
-            constant[spec] = constancy_of(model, args.symmetries)
+            constant[spec] = constancy_of(model, args.symmetries, args.fill)
             print(constancy_report({spec: constant[spec]}).splitlines()[1], flush=True)
         if args.json:
             Path(args.json).write_text(json.dumps(

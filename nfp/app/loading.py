@@ -18,9 +18,10 @@ from torch import Tensor
 from nfp import plugins, registry
 from nfp._resources import CONF_DIR
 from nfp.app.config import register_configs
-from nfp.errors import ConfigError, InputError
+from nfp.errors import ConfigError, InputError, check_choice
 from nfp.evaluation.protocol import Method, ModelMethod, RefinedMethod, warn_capture_mismatch
-from nfp.learn.inference import DEFAULT_SYMMETRIES, Estimate, estimate
+from nfp.learn.fill import DEFAULT_FILL, FILLS
+from nfp.learn.inference import DEFAULT_SYMMETRIES, SYMMETRIES, Estimate, estimate
 from nfp.learn.model import (
     BUNDLE_FILES,
     MaterialModel,
@@ -208,13 +209,17 @@ def build_method(cfg: DictConfig) -> tuple[Method, str]:
     if cfg.get("checkpoint"):
         model = load_checkpoint(cfg)
         warn_capture_mismatch(cfg, model.capture, str(cfg.checkpoint))
-        symmetries = int(cfg.infer.symmetries)
+        symmetries, fill = int(cfg.infer.symmetries), str(cfg.infer.fill)
+        # checked here, not per material: a bad value must stop the run, not fail each scene
+        check_choice("infer.symmetries", symmetries, tuple(SYMMETRIES))
+        check_choice("infer.fill", fill, FILLS)
         label = str(cfg.checkpoint) + (f" x{symmetries} symmetries"
-                                       if symmetries != DEFAULT_SYMMETRIES else "")
+                                       if symmetries != DEFAULT_SYMMETRIES else "") + (
+            f" fill={fill}" if fill != DEFAULT_FILL else "")
         if refiner.name == "none":
-            return ModelMethod(model, symmetries), label
+            return ModelMethod(model, symmetries, fill), label
         return (RefinedMethod(model, refiner, CaptureFacts.from_config(cfg),
-                              int(cfg.infer.tile), int(cfg.infer.overlap), symmetries),
+                              int(cfg.infer.tile), int(cfg.infer.overlap), symmetries, fill),
                 f"{label} + refiner={refiner.name}")
     raise ConfigError("task=eval needs checkpoint=BUNDLE or baseline=NAME "
                       f"(baselines: {', '.join(registry.registry('baseline').names())})")

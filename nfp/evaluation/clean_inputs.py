@@ -19,6 +19,7 @@ import torch
 from torch import Tensor
 
 from nfp.learn.data import quantize
+from nfp.learn.fill import DEFAULT_FILL
 from nfp.learn.inference import DEFAULT_SYMMETRIES, Estimate, estimate
 from nfp.learn.model import MaterialModel
 from nfp.physics.render import DEFAULT_LAMP_INTENSITY, capture_pair
@@ -57,7 +58,7 @@ def deviation(t: Tensor) -> Tensor:
 
 @torch.no_grad()
 def constancy(model: MaterialModel, d: float, r: float, s: float, size: int = 256,
-              symmetries: int = DEFAULT_SYMMETRIES) -> Constancy:
+              symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL) -> Constancy:
     """Estimate the constant material ``(d, r, s)`` from its 8-bit ideal captures at the
     model's capture distances.
 
@@ -71,7 +72,7 @@ def constancy(model: MaterialModel, d: float, r: float, s: float, size: int = 25
     if not disc.any():
         raise ValueError(f"the near capture of d={d}, r={r}, s={s} does not saturate")
     near, far = quantize(near, 2.2, 8), quantize(far, 2.2, 8)
-    est = estimate(model, near, far, h_n, h_f, symmetries=symmetries)
+    est = estimate(model, near, far, h_n, h_f, symmetries=symmetries, fill=fill)
     m = est.svbrdf
     devs = {"normal": deviation((m.n + 1) / 2), "diffuse": deviation(m.d),
             "roughness": deviation(m.r), "specular": deviation(m.s)}

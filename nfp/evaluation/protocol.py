@@ -19,6 +19,7 @@ from omegaconf import DictConfig
 from torch import Tensor
 
 from nfp.io.viz import Tile
+from nfp.learn.fill import DEFAULT_FILL
 from nfp.learn.inference import DEFAULT_SYMMETRIES, OVERLAP, TILE, estimate
 from nfp.learn.model import MaterialModel
 from nfp.learn.refinement import CaptureFacts, Refiner
@@ -63,13 +64,15 @@ Method = Callable[[Scene], SVBRDF]
 class ModelMethod:
     """A trained :class:`MaterialModel` as an evaluation method: :meth:`MaterialModel.predict`
     (the captures are taken as the model was trained; ``task=eval`` warns where they are
-    not), averaged over ``symmetries`` symmetries of the square."""
+    not), averaged over ``symmetries`` symmetries of the square, with ``fill``
+    (:mod:`nfp.learn.fill`)."""
 
-    def __init__(self, model: MaterialModel, symmetries: int = DEFAULT_SYMMETRIES) -> None:
-        self.model, self.symmetries = model.eval(), symmetries
+    def __init__(self, model: MaterialModel, symmetries: int = DEFAULT_SYMMETRIES,
+                 fill: str = DEFAULT_FILL) -> None:
+        self.model, self.symmetries, self.fill = model.eval(), symmetries, fill
 
     def __call__(self, scene: Scene) -> SVBRDF:
-        return self.model.predict(scene.near, scene.far, self.symmetries).to("cpu")
+        return self.model.predict(scene.near, scene.far, self.symmetries, self.fill).to("cpu")
 
     @torch.no_grad()
     def denoise(self, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
@@ -85,13 +88,13 @@ class RefinedMethod(ModelMethod):
 
     Args:
         facts: the capture facts of the test set (distances and lamp come from each scene).
-        tile, overlap, symmetries: tiling and symmetry ensemble of the estimate.
+        tile, overlap, symmetries, fill: tiling, symmetry ensemble and fill of the estimate.
     """
 
     def __init__(self, model: MaterialModel, refiner: Refiner, facts: CaptureFacts,
                  tile: int = TILE, overlap: int = OVERLAP,
-                 symmetries: int = DEFAULT_SYMMETRIES) -> None:
-        super().__init__(model, symmetries)
+                 symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL) -> None:
+        super().__init__(model, symmetries, fill)
         self.refiner, self.facts, self.tile, self.overlap = refiner, facts, tile, overlap
         self.last_report: dict[str, Any] = {}
 
@@ -101,7 +104,7 @@ class RefinedMethod(ModelMethod):
         facts = replace(self.facts, h_near=scene.h_near, h_far=scene.h_far,
                         lamp_intensity=scene.lamp_intensity)
         est = estimate(self.model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
-                       self.tile, self.overlap, self.symmetries)
+                       self.tile, self.overlap, self.symmetries, self.fill)
         out = self.refiner(self.model, near, far, facts, est)
         self.last_report = out.report
         return out.svbrdf.to("cpu")

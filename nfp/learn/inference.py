@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -24,6 +24,7 @@ from torch import Tensor
 
 from nfp.errors import ConfigError, InputError, check_choice
 from nfp.learn.data import flip_x, rot90
+from nfp.learn.fill import DEFAULT_FILL, FILLS, apply_fill
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.relation import RelationResult
 from nfp.physics.render import validate_capture
@@ -170,7 +171,7 @@ def untransform_maps(m: SVBRDF, mirror: bool, k: int) -> SVBRDF:
 @torch.no_grad()
 def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
              exposure_ratio: float = 1.0, tile: int = TILE, overlap: int = OVERLAP,
-             symmetries: int = DEFAULT_SYMMETRIES) -> Estimate:
+             symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL) -> Estimate:
     """Maps of registered captures ``(B, 3, H, W)`` (linear, clipped to [0, 1] here): the
     one forward path of inference (:meth:`MaterialModel.predict`, every task, the API).
 
@@ -185,6 +186,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
         symmetries: 1, 2, 4 or 8: average the maps over that many symmetries of the
             square (:data:`SYMMETRIES`), at that many times the cost. The denoised images
             and the relation map returned are the untransformed run's.
+        fill: ``clipped``: the maps where both captures are over-exposed are filled from
+            around them (:mod:`nfp.learn.fill`); ``none``: the network's as they are.
 
     The model is put in eval mode and channels-last memory format (in place); the
     captures are moved to its device.
@@ -192,10 +195,11 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     Raises:
         InputError: captures :func:`check_captures` refuses.
         ConfigError: distances :func:`nfp.physics.render.validate_capture` refuses, or
-            ``symmetries`` not one of 1, 2, 4, 8.
+            ``symmetries`` not one of 1, 2, 4, 8, or ``fill`` not one of :data:`FILLS`.
     """
     validate_capture(h_near, h_far, ("h_near", "h_far"))
     check_choice("infer.symmetries", symmetries, tuple(SYMMETRIES))
+    check_choice("infer.fill", fill, FILLS)
     device = next(model.parameters(), torch.empty(0)).device
     near, far = (t.to(device) for t in check_captures(near, far))
     model.eval()
@@ -204,7 +208,9 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     model.to(memory_format=torch.channels_last)
     (_, _), *others = SYMMETRIES[symmetries]  # the first is the identity
     if not others:
-        return _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
+        est = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
+        return replace(est, svbrdf=apply_fill(fill, est.svbrdf, near, far,
+                                              model.relation.threshold))
     # The other symmetries run first and keep only their maps, summed in place; the
     # identity runs last, so its denoised pair and relation map (returned) are not held
     # through the other runs: at 4096 px the ensemble's peak memory is one run's plus
@@ -220,7 +226,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     first = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
     n, d, r, s = (acc.add_(t).div_(symmetries)
                   for acc, t in zip(total, first.svbrdf.maps().values(), strict=True))
-    return Estimate(SVBRDF(normalize(n), d, r, s), first.near, first.far, first.relation)
+    maps = apply_fill(fill, SVBRDF(normalize(n), d, r, s), near, far, model.relation.threshold)
+    return Estimate(maps, first.near, first.far, first.relation)
 
 
 def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: float,

@@ -20,6 +20,7 @@ from nfp import plugins, registry
 from nfp._resources import MODELS_DIR
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write
+from nfp.learn.fill import DEFAULT_FILL
 from nfp.learn.inference import DEFAULT_SYMMETRIES, estimate
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.learn.nets.nafnet import NAFBlock
@@ -87,12 +88,13 @@ class MaterialModel(nn.Module):
         out = self.predictor(PredictorInputs(near, far, raw_near, raw_far, rel))
         return ModelOutput(out, near, far, rel)
 
-    def predict(self, near: Tensor, far: Tensor, symmetries: int = DEFAULT_SYMMETRIES
-                ) -> SVBRDF:
+    def predict(self, near: Tensor, far: Tensor, symmetries: int = DEFAULT_SYMMETRIES,
+                fill: str = DEFAULT_FILL) -> SVBRDF:
         """Maps of linear ``(B, 3, H, W)`` captures taken as the model was trained (its
         ``capture`` distances and exposure ratio): :func:`nfp.learn.inference.estimate`,
         tiled above its tile size, averaged over ``symmetries`` (1, 2, 4, 8) symmetries of
-        the square; the training mode is restored afterwards.
+        the square, with ``fill`` (:mod:`nfp.learn.fill`); the training mode is restored
+        afterwards.
 
         Raises:
             InputError: inputs :func:`nfp.learn.inference.check_captures` refuses.
@@ -102,7 +104,7 @@ class MaterialModel(nn.Module):
             c = self.capture
             return estimate(self, near, far, float(c["near"]), float(c["far"]),
                             float(c.get("exposure_ratio", 1.0)),
-                            symmetries=symmetries).svbrdf
+                            symmetries=symmetries, fill=fill).svbrdf
         finally:
             self.train(was_training)
 

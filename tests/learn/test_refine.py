@@ -260,5 +260,13 @@ def test_eval_labels_rows_by_refiner() -> None:
     method, label = build_method(compose_config(["task=eval", "checkpoint=default",
                                                  "refiner=maps", "infer.symmetries=4"]))
     assert method.symmetries == 4 and label == "default x4 symmetries + refiner=maps"
+    method, label = build_method(compose_config(["task=eval", "checkpoint=default",
+                                                 "infer.fill=none"]))
+    assert method.fill == "none" and label == "default fill=none"
+    # a bad inference option stops the run before any material (it failed each one)
+    for bad, key in (("infer.fill=inpaint", r"infer\.fill"),
+                     ("infer.symmetries=3", r"infer\.symmetries")):
+        with pytest.raises(ConfigError, match=key + " must be one of"):
+            build_method(compose_config(["task=eval", "checkpoint=default", bad]))
     with pytest.raises(ConfigError, match="refiner=maps refines"):
         build_method(compose_config(["task=eval", "baseline=mean", "refiner=maps"]))

@@ -45,7 +45,8 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     near, far = (quantize(t, cap.gamma, 8) for t in (shots.near, shots.far))
     model = load_checkpoint(cfg)
     est = estimate(model, near, far, cap.near, cap.far, cap.exposure_ratio,
-                   int(cfg.infer.tile), int(cfg.infer.overlap), int(cfg.infer.symmetries))
+                   int(cfg.infer.tile), int(cfg.infer.overlap), int(cfg.infer.symmetries),
+                   str(cfg.infer.fill))
     est, refined = refinement.refined_estimate(refinement.build(cfg.refiner), model, near, far,
                                                refinement.CaptureFacts.from_config(cfg), est)
     maps = est.svbrdf.to("cpu")

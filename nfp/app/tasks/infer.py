@@ -134,7 +134,8 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     device = next(model.parameters(), torch.empty(0)).device
     t = time.perf_counter()
     est = estimate(model, pair.near.to(device), pair.far.to(device), h_n, h_f, ratio,
-                   int(cfg.infer.tile), int(cfg.infer.overlap), int(cfg.infer.symmetries))
+                   int(cfg.infer.tile), int(cfg.infer.overlap), int(cfg.infer.symmetries),
+                   str(cfg.infer.fill))
     timings["estimate_s"] = time.perf_counter() - t
     t = time.perf_counter()
     # No valid mask: the material square lies wholly inside the registered far photo.
