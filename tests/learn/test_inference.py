@@ -305,10 +305,10 @@ def test_the_default_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
-                   "under a saturated highlight (session-31 default, measured: specular "
-                   "0.033 RMSE to its mean inside the disc of a metal, 0.016 outside; "
-                   "diffuse 0.023 inside the disc of a d=0.3, r=0.3 material, 0.010 "
-                   "outside)")
+                   "under a saturated highlight (session-31 default with infer.fill=clipped, "
+                   "measured: diffuse 0.023 RMSE to its mean inside the disc of a d=0.3, "
+                   "r=0.3 material, 0.010 outside; the metal passes, specular 0.009 inside, "
+                   "0.016 outside)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
     from nfp.evaluation.clean_inputs import CONSTANTS, constancy
