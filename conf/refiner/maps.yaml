@@ -5,10 +5,11 @@ lr: 0.01  # Adam step in the unconstrained space (normal slopes, logits)
 time_s: 20.0  # stop after this many seconds, or after the iterations, whichever first
 prior:  # weight of each map's squared network-space distance to the estimate (tuned on
   # validation for the session-12 default, benchmarks/RESULTS.md, session 18: weaker n and s
-  # priors let the fit tilt a metal's normals to explain its highlight)
+  # priors let the fit tilt a metal's normals to explain its highlight; roughness 10 -> 1
+  # for the session-31 default in session 32: better on all 20 validation figures)
   normal: 10.0
   diffuse: 10.0
-  roughness: 10.0
+  roughness: 1.0
   specular: 10.0
 target: raw  # raw: fit the photos | denoised: fit the model's denoised images
 saturation: 0.95  # input pixels brighter than this (RGB max) are over-exposed: not fitted
