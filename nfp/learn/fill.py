@@ -63,20 +63,27 @@ def pull_push(x: Tensor, known: Tensor) -> Tensor:
     return torch.where(none_known.view(-1, 1, 1, 1), x, filled)
 
 
+def fill_region(near: Tensor, far: Tensor, threshold: float, warn: bool = False) -> Tensor:
+    """The pixels :func:`fill_clipped` fills in captures ``(B, 3, H, W)``: ``(B, 1, H, W)``
+    bool, :func:`both_clipped` except in images where it covers more than
+    :data:`MAX_FRACTION` of the sample (``warn``: log those)."""
+    hole = both_clipped(near.clamp(0, 1), far.clamp(0, 1), threshold)
+    fraction = hole.flatten(1).float().mean(1)
+    if warn:
+        for i in torch.nonzero(fraction > MAX_FRACTION).flatten().tolist():
+            log.warning("image %d: %.0f %% of the sample is clipped in both captures: not "
+                        "filled (over-exposed photos)", i, 100 * float(fraction[i]))
+    return hole & (fraction <= MAX_FRACTION).view(-1, 1, 1, 1)
+
+
 def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float) -> SVBRDF:
-    """``m`` with its maps inside :func:`both_clipped` of the captures ``(B, 3, H, W)``
-    filled from around it (:func:`pull_push`); images clipped over more than
-    :data:`MAX_FRACTION` of the sample, and those with no such region, keep their maps.
+    """``m`` with its maps inside :func:`fill_region` of the captures ``(B, 3, H, W)``
+    filled from around it (:func:`pull_push`).
 
     Only the region's bounding box, with a margin of half its size on each side, is
     worked on: a flash highlight is a small part of a large photo.
     """
-    hole = both_clipped(near.clamp(0, 1), far.clamp(0, 1), threshold)
-    fraction = hole.flatten(1).float().mean(1)
-    for i in torch.nonzero(fraction > MAX_FRACTION).flatten().tolist():
-        log.warning("image %d: %.0f %% of the sample is clipped in both captures: not filled "
-                    "(over-exposed photos)", i, 100 * float(fraction[i]))
-    hole &= (fraction <= MAX_FRACTION).view(-1, 1, 1, 1)
+    hole = fill_region(near, far, threshold, warn=True)
     if not hole.any():
         return m
     rows, cols = torch.nonzero(hole.any(0)[0], as_tuple=True)

@@ -9,7 +9,15 @@ import torch
 
 from nfp.app.loading import compose_config
 from nfp.errors import ConfigError
-from nfp.learn.fill import DEFAULT_FILL, GROW, MAX_FRACTION, both_clipped, fill_clipped, pull_push
+from nfp.learn.fill import (
+    DEFAULT_FILL,
+    GROW,
+    MAX_FRACTION,
+    both_clipped,
+    fill_clipped,
+    fill_region,
+    pull_push,
+)
 from nfp.learn.inference import estimate
 from nfp.learn.model import build_model
 from nfp.physics.render import capture_pair
@@ -60,6 +68,7 @@ def test_the_region_is_where_both_clip_without_isolated_pixels_and_grown():
     assert not region[0, 0, 40, 5]
     assert torch.equal(region, disc(48, 6 + 1.5 * GROW) & region)  # within the grown disc
     assert region.sum() > core.sum()  # and larger than the clipped one
+    assert torch.equal(fill_region(near, far, 0.95), region)  # a highlight's size: filled
 
 
 def test_a_guess_under_a_highlight_clipped_in_both_is_replaced_by_its_surroundings():
@@ -88,6 +97,7 @@ def test_an_over_exposed_capture_is_not_filled(caplog):
         got = fill_clipped(m, near, near.clone(), 0.95)
     assert torch.equal(got.d, m.d)
     assert "clipped in both captures: not filled" in caplog.text
+    assert not fill_region(near, near, 0.95).any()
 
 
 @pytest.fixture(scope="module")

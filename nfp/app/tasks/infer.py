@@ -34,6 +34,7 @@ from nfp.io.outputs import StagedOutputs, refuse_existing
 from nfp.io.photos import Photo, exposure_ratio, load_photo
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn import refinement
+from nfp.learn.fill import fill_region
 from nfp.learn.inference import Estimate, estimate
 from nfp.learn.model import MaterialModel, checkpoint_path
 from nfp.physics.metrics import RenderConfigs, rerender
@@ -155,6 +156,10 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
         "quality": {"summary": qc.summary(checks), "checks": [c.to_json() for c in checks]},
         "k_l_used": float(est.relation.k_l[0]),
         "h_near_used": float(est.relation.h_near[0]),  # relation.heights=kl: the K_L height
+        # the share of the sample whose maps infer.fill=clipped filled (both photos clip)
+        "fill": {"mode": str(cfg.infer.fill), "filled_fraction": (
+            float(fill_region(pair.near, pair.far, model.relation.threshold).float().mean())
+            if str(cfg.infer.fill) == "clipped" else 0.0)},
         "refine": refined,
         "notes": notes,
         "model": {"checkpoint": str(checkpoint_path(cfg.checkpoint)),
