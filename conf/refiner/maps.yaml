@@ -6,7 +6,8 @@ time_s: 20.0  # stop after this many seconds, or after the iterations, whichever
 prior:  # weight of each map's squared network-space distance to the estimate (tuned on
   # validation for the session-12 default, benchmarks/RESULTS.md, session 18: weaker n and s
   # priors let the fit tilt a metal's normals to explain its highlight; roughness 10 -> 1
-  # for the session-31 default in session 32: better on all 20 validation figures)
+  # for the session-31 default in session 32: better on all 20 validation figures; the
+  # plugin's default_prior is the same, a test checks)
   normal: 10.0
   diffuse: 10.0
   roughness: 1.0

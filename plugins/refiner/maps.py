@@ -50,9 +50,10 @@ class MapsRefiner(Refiner):
     name = "maps"
     # Tuned on validation for the session-12 default (benchmarks/RESULTS.md, session 18):
     # with weaker normal and specular priors the fit tilts a metal's normals to explain its
-    # highlight.
+    # highlight; roughness 10 -> 1 for the session-31 default (session 32). As in
+    # conf/refiner/maps.yaml (a test checks they agree).
     default_prior = MappingProxyType(
-        {"normal": 10.0, "diffuse": 10.0, "roughness": 10.0, "specular": 10.0})
+        {"normal": 10.0, "diffuse": 10.0, "roughness": 1.0, "specular": 10.0})
 
     def __init__(self, iterations: Sequence[int] = (100, 60, 30), lr: float = 0.01,
                  time_s: float = 20.0, prior: Mapping[str, float] | None = None,

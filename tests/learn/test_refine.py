@@ -270,3 +270,11 @@ def test_eval_labels_rows_by_refiner() -> None:
             build_method(compose_config(["task=eval", "checkpoint=default", bad]))
     with pytest.raises(ConfigError, match="refiner=maps refines"):
         build_method(compose_config(["task=eval", "baseline=mean", "refiner=maps"]))
+
+
+def test_the_maps_refiners_code_default_prior_is_its_configs() -> None:
+    from nfp.app.loading import group_config
+
+    plugins.discover()
+    cls = registry.get("refiner", "maps")
+    assert dict(cls.default_prior) == dict(group_config("refiner", "maps")["prior"])
