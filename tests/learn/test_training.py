@@ -622,8 +622,8 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
 
     script = validate_script()
 
-    def fake(model, d, r, s, symmetries):
-        assert symmetries == 2
+    def fake(model, d, r, s, symmetries, fill):
+        assert symmetries == 2 and fill == "clipped"  # the entry points' defaults
         inside = dict.fromkeys(MAP_NAMES, 0.001)
         if (d, r, s) == CONSTANTS[-1]:
             inside["specular"] = 0.03  # the one cell over the criterion
@@ -654,17 +654,17 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
     assert "PASS  worst 0.0100 (x)  base" in out
 
     # A material whose near capture does not clip has no disc: left out and named.
-    def unclipped(model, d, r, s, symmetries):
+    def unclipped(model, d, r, s, symmetries, fill):
         if (d, r, s) == CONSTANTS[0]:
             raise ValueError("does not saturate")
-        return fake(model, d, r, s, symmetries)
+        return fake(model, d, r, s, symmetries, fill)
 
     monkeypatch.setattr(script, "constancy", unclipped)
     d0, r0, s0 = CONSTANTS[0]
     assert script.constancy_of(None, 2) == {**got, "cells": cells(CONSTANTS[1:]),
                                             "unclipped": [f"d={d0} r={r0} s={s0}"]}
 
-    def never(model, d, r, s, symmetries):
+    def never(model, d, r, s, symmetries, fill):
         raise ValueError("does not saturate")
 
     monkeypatch.setattr(script, "constancy", never)
