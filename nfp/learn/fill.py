@@ -19,7 +19,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from nfp.errors import check_choice
 from nfp.physics.svbrdf import SVBRDF, normalize
 
 log = logging.getLogger(__name__)
@@ -76,16 +75,17 @@ def fill_region(near: Tensor, far: Tensor, threshold: float, warn: bool = False)
     return hole & (fraction <= MAX_FRACTION).view(-1, 1, 1, 1)
 
 
-def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float) -> SVBRDF:
+def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
+                 ) -> tuple[SVBRDF, Tensor]:
     """``m`` with its maps inside :func:`fill_region` of the captures ``(B, 3, H, W)``
-    filled from around it (:func:`pull_push`).
+    filled from around it (:func:`pull_push`), and that region ``(B, 1, H, W)``.
 
     Only the region's bounding box, with a margin of half its size on each side, is
     worked on: a flash highlight is a small part of a large photo.
     """
     hole = fill_region(near, far, threshold, warn=True)
     if not hole.any():
-        return m
+        return m, hole
     rows, cols = torch.nonzero(hole.any(0)[0], as_tuple=True)
     h, w = hole.shape[-2:]
     pad_r = max(8, int(rows.max() - rows.min()) // 2)
@@ -99,11 +99,4 @@ def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float) -> SVBR
         out[..., box[0], box[1]] = pull_push(t[..., box[0], box[1]], known)
         return out
 
-    return SVBRDF(normalize(filled(m.n)), filled(m.d), filled(m.r), filled(m.s))
-
-
-def apply_fill(fill: str, m: SVBRDF, near: Tensor, far: Tensor, threshold: float) -> SVBRDF:
-    """``infer.fill`` ``fill`` (one of :data:`FILLS`) applied to the maps ``m`` of captures
-    ``(B, 3, H, W)``."""
-    check_choice("infer.fill", fill, FILLS)
-    return fill_clipped(m, near, far, threshold) if fill == "clipped" else m
+    return SVBRDF(normalize(filled(m.n)), filled(m.d), filled(m.r), filled(m.s)), hole

@@ -24,7 +24,7 @@ from torch import Tensor
 
 from nfp.errors import ConfigError, InputError, check_choice
 from nfp.learn.data import flip_x, rot90
-from nfp.learn.fill import DEFAULT_FILL, FILLS, apply_fill
+from nfp.learn.fill import DEFAULT_FILL, FILLS, fill_clipped
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.physics.relation import RelationResult
 from nfp.physics.render import validate_capture
@@ -91,6 +91,8 @@ class Estimate:
     near: Tensor  # denoised near (B, 3, H, W)
     far: Tensor
     relation: RelationResult
+    # (B, 1, H, W) bool: where infer.fill=clipped filled the maps; None: no fill was run
+    filled: Tensor | None = None
 
 
 def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
@@ -209,8 +211,18 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     (_, _), *others = SYMMETRIES[symmetries]  # the first is the identity
     if not others:
         est = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
-        return replace(est, svbrdf=apply_fill(fill, est.svbrdf, near, far,
-                                              model.relation.threshold))
+    else:
+        est = _ensemble(model, near, far, h_near, h_far, exposure_ratio, tile, overlap, others)
+    if fill == "none":
+        return est
+    maps, region = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
+    return replace(est, svbrdf=maps, filled=region)
+
+
+def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
+              exposure_ratio: float, tile: int, overlap: int,
+              others: tuple[tuple[bool, int], ...]) -> Estimate:
+    """:func:`estimate` averaged over the identity and ``others`` (mirror, quarter turns)."""
     # The other symmetries run first and keep only their maps, summed in place; the
     # identity runs last, so its denoised pair and relation map (returned) are not held
     # through the other runs: at 4096 px the ensemble's peak memory is one run's plus
@@ -224,10 +236,9 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
         del est
         total = maps if not total else [acc.add_(t) for acc, t in zip(total, maps, strict=True)]
     first = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
-    n, d, r, s = (acc.add_(t).div_(symmetries)
+    n, d, r, s = (acc.add_(t).div_(len(others) + 1)
                   for acc, t in zip(total, first.svbrdf.maps().values(), strict=True))
-    maps = apply_fill(fill, SVBRDF(normalize(n), d, r, s), near, far, model.relation.threshold)
-    return Estimate(maps, first.near, first.far, first.relation)
+    return Estimate(SVBRDF(normalize(n), d, r, s), first.near, first.far, first.relation)
 
 
 def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: float,

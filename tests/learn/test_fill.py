@@ -78,7 +78,8 @@ def test_a_guess_under_a_highlight_clipped_in_both_is_replaced_by_its_surroundin
     guess = SVBRDF(m.n, m.d, m.r, torch.where(hole, torch.tensor([0.9, 0.5, 0.2]).view(1, 3, 1, 1),
                                                   m.s))
     near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
-    got = fill_clipped(guess, near, near.clone(), 0.95)
+    got, region = fill_clipped(guess, near, near.clone(), 0.95)
+    assert torch.equal(region, fill_region(near, near, 0.95))
     assert float((got.s - m.s).abs().max()) < 1e-5
     for want, have in ((m.d, got.d), (m.r, got.r), (m.n, got.n)):
         assert torch.allclose(have, want, atol=1e-6)
@@ -94,10 +95,10 @@ def test_an_over_exposed_capture_is_not_filled(caplog):
     near[..., :10, :] = 0.5  # about 70 % clipped
     assert 1 - 10 / size > MAX_FRACTION
     with caplog.at_level(logging.WARNING, logger="nfp.learn.fill"):
-        got = fill_clipped(m, near, near.clone(), 0.95)
+        got, region = fill_clipped(m, near, near.clone(), 0.95)
     assert torch.equal(got.d, m.d)
     assert "clipped in both captures: not filled" in caplog.text
-    assert not fill_region(near, near, 0.95).any()
+    assert not region.any() and not fill_region(near, near, 0.95).any()
 
 
 @pytest.fixture(scope="module")
@@ -113,9 +114,13 @@ def test_estimate_fills_only_where_both_captures_clip(small_model):
     assert torch.equal(estimate(small_model, near, far, 2.414, 10.0).svbrdf.d, plain.d)
     hole = disc(32, 5)
     near_c, far_c = near.masked_fill(hole, 1.0), far.masked_fill(hole, 1.0)
-    got = estimate(small_model, near_c, far_c, 2.414, 10.0).svbrdf
-    unfilled = estimate(small_model, near_c, far_c, 2.414, 10.0, fill="none").svbrdf
+    filled = estimate(small_model, near_c, far_c, 2.414, 10.0)
+    got = filled.svbrdf
+    unfilled = estimate(small_model, near_c, far_c, 2.414, 10.0, fill="none")
+    assert unfilled.filled is None
     region = both_clipped(near_c, far_c, small_model.relation.threshold)
+    assert torch.equal(filled.filled, region)  # what task=infer reports
+    unfilled = unfilled.svbrdf
     assert torch.equal(got.d[~region.expand_as(got.d)], unfilled.d[~region.expand_as(got.d)])
     assert not torch.equal(got.d, unfilled.d)
     assert torch.equal(small_model.predict(near_c, far_c).d, got.d)

@@ -34,7 +34,6 @@ from nfp.io.outputs import StagedOutputs, refuse_existing
 from nfp.io.photos import Photo, exposure_ratio, load_photo
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn import refinement
-from nfp.learn.fill import fill_region
 from nfp.learn.inference import Estimate, estimate
 from nfp.learn.model import MaterialModel, checkpoint_path
 from nfp.physics.metrics import RenderConfigs, rerender
@@ -158,8 +157,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
         "h_near_used": float(est.relation.h_near[0]),  # relation.heights=kl: the K_L height
         # the share of the sample whose maps infer.fill=clipped filled (both photos clip)
         "fill": {"mode": str(cfg.infer.fill), "filled_fraction": (
-            float(fill_region(pair.near, pair.far, model.relation.threshold).float().mean())
-            if str(cfg.infer.fill) == "clipped" else 0.0)},
+            0.0 if est.filled is None else float(est.filled.float().mean()))},
         "refine": refined,
         "notes": notes,
         "model": {"checkpoint": str(checkpoint_path(cfg.checkpoint)),
