@@ -147,6 +147,16 @@ def constancy_of(model: MaterialModel, symmetries: int, fill: str = DEFAULT_FILL
     return {**out, "unclipped": unclipped} if unclipped else out
 
 
+def materials_passed(cells: dict[str, float]) -> tuple[int, int]:
+    """How many of the constant materials in :func:`constancy_of`'s ``cells`` pass (every
+    map of theirs under :data:`CONSTANCY_RMSE`, inside and outside), and of how many."""
+    worst: dict[str, float] = {}
+    for key, value in cells.items():
+        material = key.split(": ")[0]
+        worst[material] = max(worst.get(material, 0.0), value)
+    return sum(v < CONSTANCY_RMSE for v in worst.values()), len(worst)
+
+
 def constancy_report(table: dict[str, dict[str, Any]]) -> str:
     """``--constancy``'s measurements as lines of text, one per candidate."""
     lines = [f"constancy (issue 12): every map within {CONSTANCY_RMSE} RMSE of its mean, "
@@ -157,9 +167,12 @@ def constancy_report(table: dict[str, dict[str, Any]]) -> str:
         else:
             verdict = "PASS" if c["worst"] < CONSTANCY_RMSE else "fail"
             worst = f"{c['worst']:.4f}"
+        count = ""
+        if c.get("cells"):
+            count = "{} of {} materials pass, ".format(*materials_passed(c["cells"]))
         skipped = f"; not clipped, left out: {', '.join(c['unclipped'])}" if c.get(
             "unclipped") else ""
-        lines.append(f"  {verdict}  worst {worst} ({c['where']}{skipped})  {spec}")
+        lines.append(f"  {verdict}  {count}worst {worst} ({c['where']}{skipped})  {spec}")
     return "\n".join(lines)
 
 

@@ -28,9 +28,12 @@ from nfp.physics.svbrdf import SVBRDF
 CONSTANCY_RMSE = 0.02
 DENOISER_CHANGE = 0.10
 SATURATED = 0.99  # a near pixel whose RGB max is above this is in the clipped disc
-# (d, r, s): a matte dielectric and a smooth metal; both clip the near centre at the
-# synthetic geometry (CONVENTIONS section 1), the metal over a wide disc.
-CONSTANTS = ((0.3, 0.3, 0.04), (0.05, 0.25, 0.6))
+# (d, r, s): dielectrics from dark to bright and from smooth to matte, a rough
+# semi-metallic finish and metals; each clips the near centre at the synthetic geometry
+# (CONVENTIONS section 1), the metals and the rough finish over a wide disc; the far centre
+# of the smooth metal and of the two smoothest dielectrics clips too.
+CONSTANTS = ((0.3, 0.3, 0.04), (0.05, 0.25, 0.6), (0.15, 0.2, 0.04), (0.5, 0.15, 0.04),
+             (0.1, 0.1, 0.1), (0.2, 0.5, 0.3), (0.05, 0.4, 0.9))
 
 
 @dataclass

@@ -1,22 +1,37 @@
-"""Maps where both photos clipped: filled from around them (``infer.fill``).
+"""Maps where a capture clipped: filled from around them, or from the far photo (``infer.fill``).
 
-Where the near *and* the far capture are over-exposed (a smooth metal's flash highlight
-clips in both shots), neither photo holds anything about the material. The network
-still answers there, and its answer is a guess: on a constant metal it shows as a
-coloured disc in the specular map (issue 12's constancy criterion). ``clipped`` replaces
-the maps inside that region (opened by a 3 x 3 square, so isolated clipped noise pixels
-are left alone, then grown by :data:`GROW` px) with a pull-push interpolation of the
-maps around it. Where only the near shot clips, the far one still constrains the maps
-and the network's estimate is kept: filling there too cost 2-9 % of validation accuracy
-(MODEL_CARD.md, session 32).
+``clipped`` does two things, each only inside the bounding box of its region. Both regions
+are opened by a 3 x 3 square (isolated clipped noise pixels are left alone) and grown by
+:data:`GROW` px (the network's answer is off a little past a clipped disc's edge).
+
+- **A highlight clipped in both photos.** Where the near *and* the far capture are
+  over-exposed (a smooth finish's flash highlight clips in both shots), neither photo
+  holds anything about the material, and around that core the far photo is all
+  highlight. The network still answers there, and its answer is a guess: on a constant
+  metal it shows as a coloured disc in the specular map, on a smooth bright dielectric as
+  a bright disc and a dark ring in the diffuse one (issue 12's constancy criterion). The
+  maps over the whole near-clipped highlight that holds such a core are replaced with a
+  pull-push interpolation of the maps around it.
+- **A highlight clipped in the near photo only.** There the far shot still constrains the
+  maps and the network's estimate is kept: filling every near-clipped highlight cost 2-9 %
+  of validation accuracy (MODEL_CARD.md, session 32). But the near photo's colour is gone
+  there, and the network tints the diffuse map under the highlight (a grey comes back
+  pink-brown inside the disc). The diffuse map's chroma there is taken from the far
+  photo: its ratio to the far photo's chroma is pull-pushed in from around the region and
+  multiplied back by the far photo's chroma, so colour detail the far photo shows stays;
+  the diffuse level (the mean of its channels) is the network's.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 
+import cv2
+import numpy as np
 import torch
 import torch.nn.functional as F
+from kornia.filters import gaussian_blur2d
 from torch import Tensor
 
 from nfp.physics.svbrdf import SVBRDF, normalize
@@ -26,19 +41,53 @@ log = logging.getLogger(__name__)
 FILLS = ("none", "clipped")
 # What every entry point does unless told otherwise (``infer.fill``; a test checks they agree).
 DEFAULT_FILL = "clipped"
-GROW = 2  # px: the network's guess bleeds a little past the clipped disc's edge
+# px: a grey's clipped disc of radius 13 px is tinted out to about 28 px; 2 and 6 px were
+# within 0.2 % of each other on validation, and only 6 px fills a dark glossy
+# dielectric's disc (d = r = s = 0.1) constant.
+GROW = 6
+FAR_BLUR = 1.0  # px: the far photo's chroma is blurred so that its noise stays out of the map
+EPS = 1e-4  # the least channel mean a chroma is taken of
 # A capture clipped over more than this fraction of the sample is over-exposed as a whole
 # (the capture checks say so): a fill from the few pixels left would be a worse guess.
 MAX_FRACTION = 0.25
 
 
+def _opened(clipped: Tensor) -> Tensor:
+    """``clipped`` ``(B, 1, H, W)`` bool opened by 3 x 3."""
+    return F.max_pool2d(-F.max_pool2d(-clipped.float(), 3, 1, 1), 3, 1, 1) > 0
+
+
+def _grown(region: Tensor) -> Tensor:
+    """``region`` ``(B, 1, H, W)`` bool grown by :data:`GROW` px."""
+    return F.max_pool2d(region.float(), 2 * GROW + 1, 1, GROW) > 0
+
+
+def _components_holding(mask: Tensor, seed: Tensor) -> Tensor:
+    """The 8-connected components of ``mask`` ``(B, 1, H, W)`` bool that hold a pixel of
+    ``seed`` (same shape): ``(B, 1, H, W)`` bool."""
+    out = torch.zeros_like(mask)
+    for i in torch.nonzero(seed.flatten(1).any(1)).flatten().tolist():
+        _, labels = cv2.connectedComponents(mask[i, 0].cpu().numpy().astype(np.uint8),
+                                            connectivity=8)
+        labels = torch.from_numpy(labels).to(mask.device)
+        held = labels[seed[i, 0] & mask[i, 0]].unique()
+        out[i, 0] = torch.isin(labels, held[held > 0])
+    return out
+
+
 def both_clipped(near: Tensor, far: Tensor, threshold: float) -> Tensor:
-    """Where both captures ``(B, 3, H, W)`` are over-exposed (RGB max above ``threshold``
-    in each), opened by 3 x 3 and grown by :data:`GROW` px: ``(B, 1, H, W)`` bool."""
-    clipped = ((near.amax(1, keepdim=True) > threshold)
-               & (far.amax(1, keepdim=True) > threshold)).float()
-    opened = F.max_pool2d(-F.max_pool2d(-clipped, 3, 1, 1), 3, 1, 1)
-    return F.max_pool2d(opened, 2 * GROW + 1, 1, GROW) > 0
+    """The near-clipped highlights of captures ``(B, 3, H, W)`` whose core the far capture
+    clips too (RGB max above ``threshold``), opened by 3 x 3 and grown by :data:`GROW` px:
+    ``(B, 1, H, W)`` bool."""
+    near_c = _opened(near.amax(1, keepdim=True) > threshold)
+    core = _opened(near_c & (far.amax(1, keepdim=True) > threshold))
+    return _grown(_components_holding(near_c, core))
+
+
+def near_clipped(near: Tensor, threshold: float) -> Tensor:
+    """Where the near capture ``(B, 3, H, W)`` is over-exposed, opened by 3 x 3 and grown
+    by :data:`GROW` px: ``(B, 1, H, W)`` bool."""
+    return _grown(_opened(near.amax(1, keepdim=True) > threshold))
 
 
 def pull_push(x: Tensor, known: Tensor) -> Tensor:
@@ -62,41 +111,87 @@ def pull_push(x: Tensor, known: Tensor) -> Tensor:
     return torch.where(none_known.view(-1, 1, 1, 1), x, filled)
 
 
+def chroma(x: Tensor) -> Tensor:
+    """``x`` ``(B, 3, H, W)`` over the mean of its channels (grey: 1, 1, 1)."""
+    return x / x.mean(1, keepdim=True).clamp_min(EPS)
+
+
+def recolour(d: Tensor, far: Tensor, known: Tensor) -> Tensor:
+    """Diffuse map ``d`` ``(B, 3, H, W)`` with its chroma where ``known`` ``(B, 1, H, W)`` is
+    0 taken from the far capture ``far`` ``(B, 3, H, W)``: the ratio of the two chromas is
+    pull-pushed in from the known pixels and multiplied back by the far one's. The mean of
+    the channels stays the network's; known pixels are returned as they are."""
+    guide = chroma(gaussian_blur2d(far, 2 * math.ceil(3 * FAR_BLUR) + 1, (FAR_BLUR, FAR_BLUR),
+                                   "replicate"))
+    hue = chroma(pull_push(chroma(d) / guide.clamp_min(EPS), known) * guide)
+    return known * d + (1 - known) * (d.mean(1, keepdim=True) * hue).clamp(0, 1)
+
+
+def _limited(region: Tensor, what: str, warn: bool) -> Tensor:
+    """``region`` ``(B, 1, H, W)`` bool, emptied in images where it covers more than
+    :data:`MAX_FRACTION` of the sample (``warn``: log those, ``what`` names the region)."""
+    fraction = region.flatten(1).float().mean(1)
+    if warn:
+        for i in torch.nonzero(fraction > MAX_FRACTION).flatten().tolist():
+            log.warning("image %d: %.0f %% of the sample is clipped in %s (over-exposed "
+                        "photos)", i, 100 * float(fraction[i]), what)
+    return region & (fraction <= MAX_FRACTION).view(-1, 1, 1, 1)
+
+
 def fill_region(near: Tensor, far: Tensor, threshold: float, warn: bool = False) -> Tensor:
     """The pixels :func:`fill_clipped` fills in captures ``(B, 3, H, W)``: ``(B, 1, H, W)``
     bool, :func:`both_clipped` except in images where it covers more than
     :data:`MAX_FRACTION` of the sample (``warn``: log those)."""
-    hole = both_clipped(near.clamp(0, 1), far.clamp(0, 1), threshold)
-    fraction = hole.flatten(1).float().mean(1)
-    if warn:
-        for i in torch.nonzero(fraction > MAX_FRACTION).flatten().tolist():
-            log.warning("image %d: %.0f %% of the sample is clipped in both captures: not "
-                        "filled (over-exposed photos)", i, 100 * float(fraction[i]))
-    return hole & (fraction <= MAX_FRACTION).view(-1, 1, 1, 1)
+    return _limited(both_clipped(near.clamp(0, 1), far.clamp(0, 1), threshold),
+                    "both captures: not filled", warn)
+
+
+def recolour_region(near: Tensor, threshold: float, warn: bool = False) -> Tensor:
+    """The pixels whose diffuse colour :func:`fill_clipped` takes from the far capture:
+    ``(B, 1, H, W)`` bool, :func:`near_clipped` of ``near`` ``(B, 3, H, W)`` except in images
+    where it covers more than :data:`MAX_FRACTION` of the sample (``warn``: log those)."""
+    return _limited(near_clipped(near.clamp(0, 1), threshold),
+                    "the near capture: its diffuse colour not taken from the far one", warn)
+
+
+def _box(region: Tensor) -> tuple[slice, slice]:
+    """Rows and columns of the bounding box of ``region`` ``(B, 1, H, W)`` (over the batch),
+    with a margin of half its size (at least 8 px) on each side."""
+    rows, cols = torch.nonzero(region.any(0)[0], as_tuple=True)
+    h, w = region.shape[-2:]
+    pad_r = max(8, int(rows.max() - rows.min()) // 2)
+    pad_c = max(8, int(cols.max() - cols.min()) // 2)
+    return (slice(max(0, int(rows.min()) - pad_r), min(h, int(rows.max()) + pad_r + 1)),
+            slice(max(0, int(cols.min()) - pad_c), min(w, int(cols.max()) + pad_c + 1)))
 
 
 def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
-                 ) -> tuple[SVBRDF, Tensor]:
-    """``m`` with its maps inside :func:`fill_region` of the captures ``(B, 3, H, W)``
-    filled from around it (:func:`pull_push`), and that region ``(B, 1, H, W)``.
+                 ) -> tuple[SVBRDF, Tensor, Tensor]:
+    """``m`` with its maps inside :func:`fill_region` of the captures ``(B, 3, H, W)`` filled
+    from around it (:func:`pull_push`), then its diffuse chroma inside
+    :func:`recolour_region` taken from ``far`` (:func:`recolour`); and those two regions,
+    ``(B, 1, H, W)`` bool each.
 
-    Only the region's bounding box, with a margin of half its size on each side, is
-    worked on: a flash highlight is a small part of a large photo.
+    Only each region's bounding box (:func:`_box`) is worked on: a flash highlight is a
+    small part of a large photo.
     """
+    near, far = near.clamp(0, 1), far.clamp(0, 1)
     hole = fill_region(near, far, threshold, warn=True)
-    if not hole.any():
-        return m, hole
-    rows, cols = torch.nonzero(hole.any(0)[0], as_tuple=True)
-    h, w = hole.shape[-2:]
-    pad_r = max(8, int(rows.max() - rows.min()) // 2)
-    pad_c = max(8, int(cols.max() - cols.min()) // 2)
-    box = (slice(max(0, int(rows.min()) - pad_r), min(h, int(rows.max()) + pad_r + 1)),
-           slice(max(0, int(cols.min()) - pad_c), min(w, int(cols.max()) + pad_c + 1)))
-    known = (~hole[..., box[0], box[1]]).to(m.d.dtype)
+    if hole.any():
+        rows, cols = _box(hole)
+        known = (~hole[..., rows, cols]).to(m.d.dtype)
 
-    def filled(t: Tensor) -> Tensor:
-        out = t.clone()
-        out[..., box[0], box[1]] = pull_push(t[..., box[0], box[1]], known)
-        return out
+        def filled(t: Tensor) -> Tensor:
+            out = t.clone()
+            out[..., rows, cols] = pull_push(t[..., rows, cols], known)
+            return out
 
-    return SVBRDF(normalize(filled(m.n)), filled(m.d), filled(m.r), filled(m.s)), hole
+        m = SVBRDF(normalize(filled(m.n)), filled(m.d), filled(m.r), filled(m.s))
+    tint = recolour_region(near, threshold, warn=True)
+    if tint.any():
+        rows, cols = _box(tint)
+        d = m.d.clone()
+        d[..., rows, cols] = recolour(m.d[..., rows, cols], far[..., rows, cols],
+                                      (~tint[..., rows, cols]).to(m.d.dtype))
+        m = SVBRDF(m.n, d, m.r, m.s)
+    return m, hole, tint

@@ -91,8 +91,11 @@ class Estimate:
     near: Tensor  # denoised near (B, 3, H, W)
     far: Tensor
     relation: RelationResult
-    # (B, 1, H, W) bool: where infer.fill=clipped filled the maps; None: no fill was run
+    # (B, 1, H, W) bool: where infer.fill=clipped filled the maps (both photos clipped) and
+    # where it took the diffuse colour from the far photo (the near one clipped); None: no
+    # fill was run
     filled: Tensor | None = None
+    recoloured: Tensor | None = None
 
 
 def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
@@ -189,7 +192,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             square (:data:`SYMMETRIES`), at that many times the cost. The denoised images
             and the relation map returned are the untransformed run's.
         fill: ``clipped``: the maps where both captures are over-exposed are filled from
-            around them (:mod:`nfp.learn.fill`); ``none``: the network's as they are.
+            around them, and the diffuse colour where the near one is takes the far
+            photo's (:mod:`nfp.learn.fill`); ``none``: the network's maps as they are.
 
     The model is put in eval mode and channels-last memory format (in place); the
     captures are moved to its device.
@@ -215,8 +219,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
         est = _ensemble(model, near, far, h_near, h_far, exposure_ratio, tile, overlap, others)
     if fill == "none":
         return est
-    maps, region = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
-    return replace(est, svbrdf=maps, filled=region)
+    maps, filled, recoloured = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
+    return replace(est, svbrdf=maps, filled=filled, recoloured=recoloured)
 
 
 def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,

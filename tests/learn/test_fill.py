@@ -1,4 +1,5 @@
-"""The fill of maps where both captures clipped (nfp.learn.fill)."""
+"""The fill of maps where both captures clipped, and the diffuse colour where the near one
+clipped (nfp.learn.fill)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,9 @@ from nfp.learn.fill import (
     both_clipped,
     fill_clipped,
     fill_region,
+    near_clipped,
     pull_push,
+    recolour_region,
 )
 from nfp.learn.inference import estimate
 from nfp.learn.model import build_model
@@ -71,6 +74,18 @@ def test_the_region_is_where_both_clip_without_isolated_pixels_and_grown():
     assert torch.equal(fill_region(near, far, 0.95), region)  # a highlight's size: filled
 
 
+def test_the_region_is_the_whole_near_highlight_around_a_core_both_clip():
+    size = 96
+    near, far = torch.full((1, 3, size, size), 0.5), torch.full((1, 3, size, size), 0.5)
+    held, alone = disc(size, 12, (30, 30)), disc(size, 12, (66, 66))
+    near[(held | alone).expand_as(near)] = 1.0
+    far[disc(size, 3, (30, 30)).expand_as(far)] = 1.0  # the far shot clips one core
+    region = both_clipped(near, far, 0.95)
+    assert torch.equal(region & held, held)  # all of that highlight, not only its core
+    assert not (region & alone).any()  # the other one clips in the near shot alone
+    assert torch.equal(region, disc(size, 12 + 1.5 * GROW, (30, 30)) & region)
+
+
 def test_a_guess_under_a_highlight_clipped_in_both_is_replaced_by_its_surroundings():
     size = 64
     m = SVBRDF.constant(d=0.3, r=0.4, s=(0.6, 0.6, 0.6), size=size)
@@ -78,7 +93,7 @@ def test_a_guess_under_a_highlight_clipped_in_both_is_replaced_by_its_surroundin
     guess = SVBRDF(m.n, m.d, m.r, torch.where(hole, torch.tensor([0.9, 0.5, 0.2]).view(1, 3, 1, 1),
                                                   m.s))
     near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
-    got, region = fill_clipped(guess, near, near.clone(), 0.95)
+    got, region, _ = fill_clipped(guess, near, near.clone(), 0.95)
     assert torch.equal(region, fill_region(near, near, 0.95))
     assert float((got.s - m.s).abs().max()) < 1e-5
     for want, have in ((m.d, got.d), (m.r, got.r), (m.n, got.n)):
@@ -95,10 +110,45 @@ def test_an_over_exposed_capture_is_not_filled(caplog):
     near[..., :10, :] = 0.5  # about 70 % clipped
     assert 1 - 10 / size > MAX_FRACTION
     with caplog.at_level(logging.WARNING, logger="nfp.learn.fill"):
-        got, region = fill_clipped(m, near, near.clone(), 0.95)
+        got, region, tint = fill_clipped(m, near, near.clone(), 0.95)
     assert torch.equal(got.d, m.d)
     assert "clipped in both captures: not filled" in caplog.text
+    assert "its diffuse colour not taken from the far one" in caplog.text
     assert not region.any() and not fill_region(near, near, 0.95).any()
+    assert not tint.any() and not recolour_region(near, 0.95).any()
+
+
+def test_a_tint_where_only_the_near_capture_clips_takes_the_far_photos_colour():
+    size = 64
+    m = SVBRDF.constant(d=0.3, r=0.4, s=0.04, size=size)
+    hole = disc(size, 9)
+    tinted = torch.where(hole, torch.tensor([0.33, 0.29, 0.25]).view(1, 3, 1, 1), m.d)
+    guess = SVBRDF(m.n, tinted, m.r, m.s)
+    near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
+    far = torch.full((1, 3, size, size), 0.06)  # grey and far from clipping
+    got, region, tint = fill_clipped(guess, near, far, 0.95)
+    assert not region.any()  # the far photo does not clip: no map is filled
+    assert torch.equal(tint, near_clipped(near, 0.95))
+    assert torch.equal(tint, disc(size, 9 + 1.5 * GROW) & tint)  # grown, not further
+    assert tint.sum() > hole.sum()
+    # grey again, at the network's level (the mean of its channels: 0.29)
+    assert torch.allclose(got.d, torch.where(hole, 0.29, m.d), atol=1e-5)
+    for want, have in ((m.n, got.n), (m.r, got.r), (m.s, got.s)):
+        assert torch.equal(have, want)
+
+
+def test_colour_detail_the_far_photo_shows_under_a_near_clip_comes_back():
+    size = 64
+    truth = torch.where(disc(size, 4), torch.tensor([0.5, 0.2, 0.2]).view(1, 3, 1, 1), 0.3)
+    hole = disc(size, 9)
+    level = truth.mean(1, keepdim=True)
+    lost = torch.where(hole, level.expand_as(truth), truth)  # right level, no colour
+    m = SVBRDF.constant(d=0.3, r=0.4, s=0.04, size=size)
+    near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
+    got, _, _ = fill_clipped(SVBRDF(m.n, lost, m.r, m.s), near, 0.2 * truth, 0.95)
+    centre = (..., size // 2, size // 2)
+    assert torch.allclose(got.d[centre], truth[centre], atol=0.01)
+    assert float((lost[centre] - truth[centre]).abs().max()) > 0.1  # it was lost
 
 
 @pytest.fixture(scope="module")
@@ -107,22 +157,27 @@ def small_model():
     return build_model(compose_config(["denoiser=none"]))
 
 
-def test_estimate_fills_only_where_both_captures_clip(small_model):
+def test_estimate_fills_only_where_the_captures_clip(small_model):
     assert str(compose_config([]).infer.fill) == DEFAULT_FILL == "clipped"
-    near, far = capture_pair(SVBRDF.constant(d=0.4, r=0.4, s=0.05, size=32), 2.414, 10.0, 16.0)
+    near, far = capture_pair(SVBRDF.constant(d=0.4, r=0.4, s=0.05, size=64), 2.414, 10.0, 16.0)
+    assert float(near.max()) < 0.9  # nothing clips: nothing changes
     plain = estimate(small_model, near, far, 2.414, 10.0, fill="none").svbrdf
     assert torch.equal(estimate(small_model, near, far, 2.414, 10.0).svbrdf.d, plain.d)
-    hole = disc(32, 5)
+    hole = disc(64, 5)
     near_c, far_c = near.masked_fill(hole, 1.0), far.masked_fill(hole, 1.0)
     filled = estimate(small_model, near_c, far_c, 2.414, 10.0)
     got = filled.svbrdf
     unfilled = estimate(small_model, near_c, far_c, 2.414, 10.0, fill="none")
     assert unfilled.filled is None
     region = both_clipped(near_c, far_c, small_model.relation.threshold)
-    assert torch.equal(filled.filled, region)  # what task=infer reports
+    tint = near_clipped(near_c, small_model.relation.threshold)
+    # what task=infer reports
+    assert torch.equal(filled.filled, region) and torch.equal(filled.recoloured, tint)
     unfilled = unfilled.svbrdf
-    assert torch.equal(got.d[~region.expand_as(got.d)], unfilled.d[~region.expand_as(got.d)])
-    assert not torch.equal(got.d, unfilled.d)
+    for have, want, where in ((got.s, unfilled.s, region), (got.d, unfilled.d, tint)):
+        outside = ~where.expand_as(have)
+        assert torch.equal(have[outside], want[outside])
+        assert not torch.equal(have, want)
     assert torch.equal(small_model.predict(near_c, far_c).d, got.d)
     with pytest.raises(ConfigError, match=r"infer\.fill must be one of"):
         estimate(small_model, near, far, 2.414, 10.0, fill="inpaint")

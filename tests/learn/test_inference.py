@@ -305,15 +305,15 @@ def test_the_default_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
-                   "under a saturated highlight (session-31 default with infer.fill=clipped, "
-                   "measured: diffuse 0.023 RMSE to its mean inside the disc of a d=0.3, "
-                   "r=0.3 material, 0.010 outside; the metal passes, specular 0.009 inside, "
-                   "0.016 outside)")
+                   "under a saturated highlight on two of the seven constant materials "
+                   "(session-31 default with infer.fill=clipped, session 33: the diffuse map "
+                   "of d=0.5 r=0.15 s=0.04, 0.043 RMSE to its mean inside the disc, and the "
+                   "specular map of d=0.2 r=0.5 s=0.3, 0.032 inside; the other five pass)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
     from nfp.evaluation.clean_inputs import CONSTANTS, constancy
 
     model = load_model("default")
-    for d, r, s in CONSTANTS:
-        got = constancy(model, d, r, s)
-        assert got.passed, (got.material, got.inside, got.outside)
+    failed = [(got.material, got.inside, got.outside)
+              for got in (constancy(model, d, r, s) for d, r, s in CONSTANTS) if not got.passed]
+    assert not failed, failed

@@ -650,8 +650,10 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
                                      str(tmp_path / "a.json")])
     script.main()
     out = capsys.readouterr().out
-    assert f"fail  worst 0.0300 (d={d} r={r} s={s}: specular inside)  c" in out
-    assert "PASS  worst 0.0100 (x)  base" in out
+    n = len(CONSTANTS)
+    assert (f"fail  {n - 1} of {n} materials pass, worst 0.0300 (d={d} r={r} s={s}: specular "
+            "inside)  c") in out
+    assert "PASS  worst 0.0100 (x)  base" in out  # no cells: no count
 
     # A material whose near capture does not clip has no disc: left out and named.
     def unclipped(model, d, r, s, symmetries, fill):
