@@ -91,6 +91,9 @@ class Estimate:
     near: Tensor  # denoised near (B, 3, H, W)
     far: Tensor
     relation: RelationResult
+    # the infer.symmetries and infer.fill that made the maps (a re-estimate runs the same)
+    symmetries: int = 1
+    fill: str = "none"
     # (B, 1, H, W) bool: where infer.fill=clipped filled the maps (both photos clipped) and
     # where it took the diffuse colour from the far photo (the near one clipped); None: no
     # fill was run
@@ -217,10 +220,11 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
         est = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
     else:
         est = _ensemble(model, near, far, h_near, h_far, exposure_ratio, tile, overlap, others)
+    est = replace(est, symmetries=symmetries)
     if fill == "none":
         return est
     maps, filled, recoloured = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
-    return replace(est, svbrdf=maps, filled=filled, recoloured=recoloured)
+    return replace(est, svbrdf=maps, fill=fill, filled=filled, recoloured=recoloured)
 
 
 def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,

@@ -111,7 +111,8 @@ class NetworkRefiner(Refiner):
             done += 1
         net.requires_grad_(False)
         refined = (estimate(net, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
-                            self.tile, self.overlap).svbrdf if done else est.svbrdf)
+                            self.tile, self.overlap, est.symmetries, est.fill).svbrdf
+                   if done else est.svbrdf)
         tgt = level_targets(full, est.svbrdf, self.report_size(height))
         return self.finished(refined, {
             "refiner": self.name, "layers": self.layers,

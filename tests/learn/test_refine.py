@@ -13,7 +13,8 @@ from nfp import plugins, registry
 from nfp.app.loading import compose_config, load_model
 from nfp.errors import ConfigError
 from nfp.learn.data import quantize
-from nfp.learn.inference import Estimate, estimate
+from nfp.learn.fill import DEFAULT_FILL
+from nfp.learn.inference import DEFAULT_SYMMETRIES, Estimate, estimate
 from nfp.learn.refinement import (
     CaptureFacts,
     build,
@@ -121,6 +122,25 @@ def test_network_refiner_lowers_the_data_term_and_leaves_the_model(model) -> Non
     assert out.report["iterations"] == 5
     assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
     assert all(not p.requires_grad or p.grad is None for p in model.parameters())
+
+
+def test_network_refiner_re_estimates_with_the_options_of_its_estimate(model, monkeypatch
+                                                                        ) -> None:
+    from nfp_plugins.builtin.refiner import network
+
+    near, far = captures(material(32))
+    plain = estimate(model, near, far, FACTS.h_near, FACTS.h_far)
+    assert (plain.symmetries, plain.fill) == (DEFAULT_SYMMETRIES, DEFAULT_FILL)
+    est = estimate(model, near, far, FACTS.h_near, FACTS.h_far, symmetries=1, fill="none")
+    seen, real = [], network.estimate
+
+    def spy(*args, **kwargs):
+        seen.append(args[8:])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(network, "estimate", spy)
+    build({"name": "network", "iterations": 1, "time_s": 600})(model, near, far, FACTS, est)
+    assert seen == [(1, "none")]
 
 
 def test_decoder_only_adapts_no_encoder_weight() -> None:
