@@ -28,12 +28,16 @@ from nfp.physics.svbrdf import SVBRDF
 CONSTANCY_RMSE = 0.02
 DENOISER_CHANGE = 0.10
 SATURATED = 0.99  # a near pixel whose RGB max is above this is in the clipped disc
-# (d, r, s): dielectrics from dark to bright and from smooth to matte, a rough
-# semi-metallic finish and metals; each clips the near centre at the synthetic geometry
-# (CONVENTIONS section 1), the metals and the rough finish over a wide disc; the far centre
-# of the smooth metal and of the two smoothest dielectrics clips too.
-CONSTANTS = ((0.3, 0.3, 0.04), (0.05, 0.25, 0.6), (0.15, 0.2, 0.04), (0.5, 0.15, 0.04),
-             (0.1, 0.1, 0.1), (0.2, 0.5, 0.3), (0.05, 0.4, 0.9))
+# (d, r, s): grey dielectrics from dark to bright and from smooth to matte, two coloured
+# ones (a red-brown and a blue paint), a rough semi-metallic finish and metals; each clips
+# the near centre at the synthetic geometry (CONVENTIONS section 1), the metals and the
+# rough finish over a wide disc; the far centre of the smooth metal and of the three
+# smoothest dielectrics clips too.
+Colour = float | tuple[float, float, float]
+CONSTANTS: tuple[tuple[Colour, float, float], ...] = (
+    (0.3, 0.3, 0.04), (0.05, 0.25, 0.6), (0.15, 0.2, 0.04), (0.5, 0.15, 0.04),
+    (0.1, 0.1, 0.1), ((0.5, 0.2, 0.1), 0.2, 0.04), ((0.1, 0.3, 0.5), 0.15, 0.04),
+    (0.2, 0.5, 0.3), (0.05, 0.4, 0.9))
 
 
 @dataclass
@@ -41,7 +45,7 @@ class Constancy:
     """One constant material's estimate (``inside``/``outside``: map name -> mean per-pixel
     RMS deviation of the estimated map from its own mean, in [0, 1] map space)."""
 
-    material: tuple[float, float, float]
+    material: tuple[Colour, float, float]
     disc_px: int
     inside: dict[str, float]
     outside: dict[str, float]
@@ -60,7 +64,7 @@ def deviation(t: Tensor) -> Tensor:
 
 
 @torch.no_grad()
-def constancy(model: MaterialModel, d: float, r: float, s: float, size: int = 256,
+def constancy(model: MaterialModel, d: Colour, r: float, s: float, size: int = 256,
               symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL) -> Constancy:
     """Estimate the constant material ``(d, r, s)`` from its 8-bit ideal captures at the
     model's capture distances.

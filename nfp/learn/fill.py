@@ -1,4 +1,4 @@
-"""Maps where a capture clipped: filled from around them, or from the far photo (``infer.fill``).
+"""Maps where the flash highlight clipped, filled from around it (``infer.fill``).
 
 ``clipped`` does two things, each only inside the bounding box of its region. Both regions
 are opened by a 3 x 3 square (isolated clipped noise pixels are left alone) and grown by
@@ -17,23 +17,21 @@ are opened by a 3 x 3 square (isolated clipped noise pixels are left alone) and 
 - **A highlight clipped in the near photo only.** There the far shot still constrains the
   maps and the network's estimate is kept: filling every near-clipped highlight cost 2-9 %
   of validation accuracy (MODEL_CARD.md, session 32). But the near photo's colour is gone
-  there, and the network tints the diffuse map under the highlight (a grey comes back
-  pink-brown inside the disc). The diffuse map's chroma there is taken from the far
-  photo: its ratio to the far photo's chroma is pull-pushed in from around the region and
-  multiplied back by the far photo's chroma, so colour detail the far photo shows stays;
-  the diffuse level (the mean of its channels) is the network's.
+  there, and the network loses the diffuse map's colour under the highlight: a grey comes
+  back pink-brown inside the disc, a red-brown paint nearly grey. The diffuse map's
+  chroma there is pull-pushed in from around the highlight; its level (the mean of its
+  channels) stays the network's. Taking the chroma from the far photo instead kept less
+  colour: its own highlight whitens it (MODEL_CARD.md, session 33).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 
 import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
-from kornia.filters import gaussian_blur2d
 from torch import Tensor
 
 from nfp.physics.svbrdf import SVBRDF, normalize
@@ -47,7 +45,6 @@ DEFAULT_FILL = "clipped"
 # within 0.2 % of each other on validation, and only 6 px fills a dark glossy
 # dielectric's disc (d = r = s = 0.1) constant.
 GROW = 6
-FAR_BLUR = 1.0  # px: the far photo's chroma is blurred so that its noise stays out of the map
 EPS = 1e-4  # the least channel mean a chroma is taken of
 # A capture clipped over more than this fraction of the sample is over-exposed as a whole
 # (the capture checks say so): a fill from the few pixels left would be a worse guess.
@@ -130,14 +127,11 @@ def chroma(x: Tensor) -> Tensor:
     return x / x.mean(1, keepdim=True).clamp_min(EPS)
 
 
-def recolour(d: Tensor, far: Tensor, known: Tensor) -> Tensor:
+def recolour(d: Tensor, known: Tensor) -> Tensor:
     """Diffuse map ``d`` ``(B, 3, H, W)`` with its chroma where ``known`` ``(B, 1, H, W)`` is
-    0 taken from the far capture ``far`` ``(B, 3, H, W)``: the ratio of the two chromas is
-    pull-pushed in from the known pixels and multiplied back by the far one's. The mean of
-    the channels stays the network's; known pixels are returned as they are."""
-    guide = chroma(gaussian_blur2d(far, 2 * math.ceil(3 * FAR_BLUR) + 1, (FAR_BLUR, FAR_BLUR),
-                                   "replicate"))
-    hue = chroma(pull_push(chroma(d) / guide.clamp_min(EPS), known) * guide)
+    0 pull-pushed in from the known pixels; the mean of the channels stays the network's,
+    and known pixels are returned as they are."""
+    hue = chroma(pull_push(chroma(d), known))
     return known * d + (1 - known) * (d.mean(1, keepdim=True) * hue).clamp(0, 1)
 
 
@@ -161,11 +155,11 @@ def fill_region(near: Tensor, far: Tensor, threshold: float, warn: bool = False)
 
 
 def recolour_region(near: Tensor, threshold: float, warn: bool = False) -> Tensor:
-    """The pixels whose diffuse colour :func:`fill_clipped` takes from the far capture:
+    """The pixels whose diffuse colour :func:`fill_clipped` takes from around them:
     ``(B, 1, H, W)`` bool, :func:`near_clipped` of ``near`` ``(B, 3, H, W)`` except in images
     where it covers more than :data:`MAX_FRACTION` of the sample (``warn``: log those)."""
     return _limited(near_clipped(near.clamp(0, 1), threshold),
-                    "the near capture: its diffuse colour not taken from the far one", warn)
+                    "the near capture: its diffuse colour not taken from around it", warn)
 
 
 def _box(region: Tensor) -> tuple[slice, slice]:
@@ -183,9 +177,8 @@ def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
                  ) -> tuple[SVBRDF, Tensor, Tensor]:
     """``m`` with its maps inside :func:`fill_region` of the captures ``(B, 3, H, W)`` filled
     from around it (:func:`pull_push`; the normals only inside :func:`clipped_core`), then
-    its diffuse chroma inside
-    :func:`recolour_region` taken from ``far`` (:func:`recolour`); and those two regions,
-    ``(B, 1, H, W)`` bool each.
+    its diffuse chroma inside :func:`recolour_region` taken from around it
+    (:func:`recolour`); and those two regions, ``(B, 1, H, W)`` bool each.
 
     Only each region's bounding box (:func:`_box`) is worked on: a flash highlight is a
     small part of a large photo.
@@ -211,7 +204,7 @@ def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
     if tint.any():
         rows, cols = _box(tint)
         d = m.d.clone()
-        d[..., rows, cols] = recolour(m.d[..., rows, cols], far[..., rows, cols],
+        d[..., rows, cols] = recolour(m.d[..., rows, cols],
                                       (~tint[..., rows, cols]).to(m.d.dtype))
         m = SVBRDF(m.n, d, m.r, m.s)
     return m, hole, tint

@@ -95,7 +95,7 @@ class Estimate:
     symmetries: int = 1
     fill: str = "none"
     # (B, 1, H, W) bool: where infer.fill=clipped filled the maps (both photos clipped) and
-    # where it took the diffuse colour from the far photo (the near one clipped); None: no
+    # where it took the diffuse colour from around (the near one clipped); None: no
     # fill was run
     filled: Tensor | None = None
     recoloured: Tensor | None = None

@@ -126,7 +126,7 @@ def test_an_over_exposed_capture_is_not_filled(caplog):
         got, region, tint = fill_clipped(m, near, near.clone(), 0.95)
     assert torch.equal(got.d, m.d)
     assert "clipped in both captures: not filled" in caplog.text
-    assert "its diffuse colour not taken from the far one" in caplog.text
+    assert "its diffuse colour not taken from around it" in caplog.text
     assert not region.any() and not fill_region(near, near, 0.95).any()
     assert not tint.any() and not recolour_region(near, 0.95).any()
 
@@ -150,18 +150,16 @@ def test_a_tint_where_only_the_near_capture_clips_takes_the_far_photos_colour():
         assert torch.equal(have, want)
 
 
-def test_colour_detail_the_far_photo_shows_under_a_near_clip_comes_back():
+def test_a_colour_lost_under_a_near_only_clip_comes_back_from_around_it():
     size = 64
-    truth = torch.where(disc(size, 4), torch.tensor([0.5, 0.2, 0.2]).view(1, 3, 1, 1), 0.3)
+    colour = torch.tensor([0.5, 0.2, 0.1]).view(1, 3, 1, 1)
+    m = SVBRDF.constant(d=(0.5, 0.2, 0.1), r=0.4, s=0.04, size=size)
     hole = disc(size, 9)
-    level = truth.mean(1, keepdim=True)
-    lost = torch.where(hole, level.expand_as(truth), truth)  # right level, no colour
-    m = SVBRDF.constant(d=0.3, r=0.4, s=0.04, size=size)
+    lost = torch.where(hole, 0.9 * m.d.mean(1, keepdim=True), m.d)  # grey, a little darker
     near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
-    got, _, _ = fill_clipped(SVBRDF(m.n, lost, m.r, m.s), near, 0.2 * truth, 0.95)
-    centre = (..., size // 2, size // 2)
-    assert torch.allclose(got.d[centre], truth[centre], atol=0.01)
-    assert float((lost[centre] - truth[centre]).abs().max()) > 0.1  # it was lost
+    got, _, _ = fill_clipped(SVBRDF(m.n, lost, m.r, m.s), near, 0.2 * m.d, 0.95)
+    # the colour of the surroundings at the network's level
+    assert torch.allclose(got.d, torch.where(hole, 0.9 * colour, m.d), atol=1e-5)
 
 
 @pytest.fixture(scope="module")

@@ -156,7 +156,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
         "k_l_used": float(est.relation.k_l[0]),
         "h_near_used": float(est.relation.h_near[0]),  # relation.heights=kl: the K_L height
         # the shares of the sample whose maps infer.fill=clipped filled (both photos clip)
-        # and whose diffuse colour it took from the far photo (the near one clips)
+        # and whose diffuse colour it took from around (the near one clips)
         "fill": {"mode": str(cfg.infer.fill),
                  **{f"{k}_fraction": 0.0 if v is None else float(v.float().mean())
                     for k, v in (("filled", est.filled), ("recoloured", est.recoloured))}},
