@@ -10,10 +10,10 @@ are opened by a 3 x 3 square (isolated clipped noise pixels are left alone) and 
   highlight. The network still answers there, and its answer is a guess: on a constant
   metal it shows as a coloured disc in the specular map, on a smooth bright dielectric as
   a bright disc and a dark ring in the diffuse one (issue 12's constancy criterion). The
-  diffuse, roughness and specular maps over the whole near-clipped highlight that holds
-  such a core are replaced with a pull-push interpolation of the maps around it; the
-  normals only over the core itself (not grown), as the far photo's highlight around it
-  still shows the relief.
+  diffuse and specular maps over the whole near-clipped highlight that holds such a core
+  are replaced with a pull-push interpolation of the maps around it; the normals and the
+  roughness only over the core itself (not grown), as the far photo's highlight around
+  it still shows the relief and the lobe's width.
 - **A highlight clipped in the near photo only.** There the far shot still constrains the
   maps and the network's estimate is kept: filling every near-clipped highlight cost 2-9 %
   of validation accuracy (MODEL_CARD.md, session 32). But the near photo's colour is gone
@@ -176,9 +176,9 @@ def _box(region: Tensor) -> tuple[slice, slice]:
 def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
                  ) -> tuple[SVBRDF, Tensor, Tensor]:
     """``m`` with its maps inside :func:`fill_region` of the captures ``(B, 3, H, W)`` filled
-    from around it (:func:`pull_push`; the normals only inside :func:`clipped_core`), then
-    its diffuse chroma inside :func:`recolour_region` taken from around it
-    (:func:`recolour`); and those two regions, ``(B, 1, H, W)`` bool each.
+    from around it (:func:`pull_push`; the normals and the roughness only inside
+    :func:`clipped_core`), then its diffuse chroma inside :func:`recolour_region` taken
+    from around it (:func:`recolour`); and those two regions, ``(B, 1, H, W)`` bool each.
 
     Only each region's bounding box (:func:`_box`) is worked on: a flash highlight is a
     small part of a large photo.
@@ -194,11 +194,13 @@ def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
                                              (~region[..., rows, cols]).to(t.dtype))
             return out
 
-        # the normals only where both photos clip, not grown: around that core the far
-        # photo's highlight still shows the relief (on the one held-out file with such a
-        # core, N 2 % worse when grown by GROW, 0.1 % better when not)
+        # the normals and the roughness only where both photos clip, not grown: around
+        # that core the far photo's highlight still shows the relief and the lobe's width
+        # (on the one held-out file with such a core, N 2 % worse when grown by GROW, 0.1 %
+        # better when not; on 100 validation materials R 0.1 % better than over the
+        # whole highlight)
         core = hole & clipped_core(near, far, threshold)
-        m = SVBRDF(normalize(filled(m.n, core)), filled(m.d, hole), filled(m.r, hole),
+        m = SVBRDF(normalize(filled(m.n, core)), filled(m.d, hole), filled(m.r, core),
                    filled(m.s, hole))
     tint = recolour_region(near, threshold, warn=True)
     if tint.any():

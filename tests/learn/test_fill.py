@@ -85,17 +85,20 @@ def test_the_region_is_the_whole_near_highlight_around_a_core_both_clip():
     assert not (region & alone).any()  # the other one clips in the near shot alone
     assert torch.equal(region, disc(size, 12 + 1.5 * GROW, (30, 30)) & region)
     # the whole highlight's diffuse map comes from around it; its normals (a relief, A,
-    # and another guess, B, in the core) only in the core, from the relief around it
+    # and another guess, B, in the core) and roughness only in the core, from around it
     m = SVBRDF.constant(d=0.3, r=0.4, s=0.04, size=size)
     a, b = (torch.nn.functional.normalize(torch.tensor(v), dim=0).view(1, 3, 1, 1)
             for v in ([0.3, 0.0, 1.0], [-0.3, 0.2, 1.0]))
     core, ring = disc(size, 3, (30, 30)), held & ~disc(size, 5, (30, 30))
     normals = torch.where(core, b, torch.where(held, a, m.n))
-    guess = SVBRDF(normals, torch.where(held, 0.7, m.d), m.r, m.s)
+    rough = torch.where(core, 0.9, torch.where(held, 0.6, m.r))  # likewise
+    guess = SVBRDF(normals, torch.where(held, 0.7, m.d), rough, m.s)
     got, filled, _ = fill_clipped(guess, near, far, 0.95)
     assert torch.equal(filled, region)
     assert torch.allclose(got.d, m.d, atol=1e-5)
     assert float((got.n[..., 30, 30] - a[..., 0, 0]).abs().max()) < 0.03
+    assert abs(float(got.r[..., 30, 30]) - 0.6) < 0.03
+    assert torch.equal(got.r[ring], guess.r[ring])
     assert torch.allclose(got.n[ring.expand_as(got.n)], guess.n[ring.expand_as(got.n)], atol=1e-6)
 
 
