@@ -51,14 +51,24 @@ EPS = 1e-4  # the least channel mean a chroma is taken of
 MAX_FRACTION = 0.25
 
 
+def _morphed(region: Tensor, op: int, size: int) -> Tensor:
+    """``region`` ``(B, 1, H, W)`` bool under OpenCV's morphology ``op`` with a square of
+    ``size`` px (pixels outside the image do not count): ``(B, 1, H, W)`` bool. OpenCV's
+    on 8-bit masks: torch's max pooling of one 1024-px channel costs 15 ms a pass."""
+    kernel = np.ones((size, size), np.uint8)
+    out = [torch.from_numpy(cv2.morphologyEx(r[0].cpu().numpy().astype(np.uint8), op, kernel))
+           for r in region]
+    return torch.stack(out)[:, None].to(region.device) > 0
+
+
 def _opened(clipped: Tensor) -> Tensor:
     """``clipped`` ``(B, 1, H, W)`` bool opened by 3 x 3."""
-    return F.max_pool2d(-F.max_pool2d(-clipped.float(), 3, 1, 1), 3, 1, 1) > 0
+    return _morphed(clipped, cv2.MORPH_OPEN, 3)
 
 
 def _grown(region: Tensor) -> Tensor:
     """``region`` ``(B, 1, H, W)`` bool grown by :data:`GROW` px."""
-    return F.max_pool2d(region.float(), 2 * GROW + 1, 1, GROW) > 0
+    return _morphed(region, cv2.MORPH_DILATE, 2 * GROW + 1)
 
 
 def _components_holding(mask: Tensor, seed: Tensor) -> Tensor:
