@@ -305,10 +305,11 @@ def test_the_default_leaves_clean_captures_clean():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
-                   "under a saturated highlight on two of the seven constant materials "
-                   "(session-31 default with infer.fill=clipped, session 33: the diffuse map "
-                   "of d=0.5 r=0.15 s=0.04, 0.043 RMSE to its mean inside the disc, and the "
-                   "specular map of d=0.2 r=0.5 s=0.3, 0.032 inside; the other five pass)")
+                   "under a saturated highlight on four of the nine constant materials "
+                   "(session-31 default with session 33's infer.fill=clipped; RMSE to the "
+                   "map's mean inside the disc: d=0.5 r=0.15 s=0.04 diffuse 0.043, d=0.2 "
+                   "r=0.5 s=0.3 specular 0.032, d=(0.1, 0.3, 0.5) r=0.15 roughness 0.029, "
+                   "d=(0.5, 0.2, 0.1) r=0.2 diffuse 0.020; the other five pass)")
 def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
     from nfp.app.loading import load_model
     from nfp.evaluation.clean_inputs import CONSTANTS, constancy
