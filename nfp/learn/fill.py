@@ -53,8 +53,8 @@ MAX_FRACTION = 0.25
 
 def _morphed(region: Tensor, op: int, size: int) -> Tensor:
     """``region`` ``(B, 1, H, W)`` bool under OpenCV's morphology ``op`` with a square of
-    ``size`` px (pixels outside the image do not count): ``(B, 1, H, W)`` bool. OpenCV's
-    on 8-bit masks: torch's max pooling of one 1024-px channel costs 15 ms a pass."""
+    ``size`` px (pixels outside the image do not count): ``(B, 1, H, W)`` bool. OpenCV on
+    8-bit masks, as torch's max pooling of one 1024-px channel takes 15 ms a pass."""
     kernel = np.ones((size, size), np.uint8)
     out = [torch.from_numpy(cv2.morphologyEx(r[0].cpu().numpy().astype(np.uint8), op, kernel))
            for r in region]
