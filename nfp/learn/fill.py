@@ -27,6 +27,7 @@ are opened by a 3 x 3 square (isolated clipped noise pixels are left alone) and 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -84,31 +85,36 @@ def _components_holding(mask: Tensor, seed: Tensor) -> Tensor:
     return out
 
 
-def _near_and_core(near: Tensor, far: Tensor, threshold: float) -> tuple[Tensor, Tensor]:
-    """Where the near capture ``(B, 3, H, W)`` clips (RGB max above ``threshold``), and
-    where the far one clips too, each opened by 3 x 3: ``(B, 1, H, W)`` bool each."""
-    near_c = _opened(near.amax(1, keepdim=True) > threshold)
-    return near_c, _opened(near_c & (far.amax(1, keepdim=True) > threshold))
+@dataclass
+class ClippedRegions:
+    """Where :func:`fill_clipped` works, ``(B, 1, H, W)`` bool each.
+
+    Attributes:
+        highlight: the near-clipped highlights whose core the far capture clips too,
+            opened by 3 x 3 and grown by :data:`GROW` px (the diffuse and specular fill).
+        core: where both captures clip, opened by 3 x 3, within ``highlight`` (the
+            normals' and roughness' fill).
+        near: where the near capture clips, opened by 3 x 3 and grown by :data:`GROW` px
+            (the diffuse colour).
+    """
+
+    highlight: Tensor
+    core: Tensor
+    near: Tensor
 
 
-def both_clipped(near: Tensor, far: Tensor, threshold: float) -> Tensor:
-    """The near-clipped highlights of captures ``(B, 3, H, W)`` whose core the far capture
-    clips too (RGB max above ``threshold``), opened by 3 x 3 and grown by :data:`GROW` px:
-    ``(B, 1, H, W)`` bool."""
-    near_c, core = _near_and_core(near, far, threshold)
-    return _grown(_components_holding(near_c, core))
-
-
-def clipped_core(near: Tensor, far: Tensor, threshold: float) -> Tensor:
-    """Where both captures ``(B, 3, H, W)`` clip, opened by 3 x 3 (within
-    :func:`both_clipped`; not grown): ``(B, 1, H, W)`` bool."""
-    return _near_and_core(near, far, threshold)[1]
-
-
-def near_clipped(near: Tensor, threshold: float) -> Tensor:
-    """Where the near capture ``(B, 3, H, W)`` is over-exposed, opened by 3 x 3 and grown
-    by :data:`GROW` px: ``(B, 1, H, W)`` bool."""
-    return _grown(_opened(near.amax(1, keepdim=True) > threshold))
+def clipped_regions(near: Tensor, far: Tensor, threshold: float, warn: bool = False
+                    ) -> ClippedRegions:
+    """The regions of captures ``(B, 3, H, W)`` (RGB max above ``threshold``), each emptied
+    in images where it covers more than :data:`MAX_FRACTION` of the sample (``warn``: log
+    those)."""
+    near_c = _opened(near.clamp(0, 1).amax(1, keepdim=True) > threshold)
+    core = _opened(near_c & (far.clamp(0, 1).amax(1, keepdim=True) > threshold))
+    highlight = _limited(_grown(_components_holding(near_c, core)),
+                         "both captures: not filled", warn)
+    return ClippedRegions(highlight, highlight & core,
+                          _limited(_grown(near_c), "the near capture: its diffuse colour not "
+                                   "taken from around it", warn))
 
 
 def pull_push(x: Tensor, known: Tensor) -> Tensor:
@@ -156,22 +162,6 @@ def _limited(region: Tensor, what: str, warn: bool) -> Tensor:
     return region & (fraction <= MAX_FRACTION).view(-1, 1, 1, 1)
 
 
-def fill_region(near: Tensor, far: Tensor, threshold: float, warn: bool = False) -> Tensor:
-    """The pixels :func:`fill_clipped` fills in captures ``(B, 3, H, W)``: ``(B, 1, H, W)``
-    bool, :func:`both_clipped` except in images where it covers more than
-    :data:`MAX_FRACTION` of the sample (``warn``: log those)."""
-    return _limited(both_clipped(near.clamp(0, 1), far.clamp(0, 1), threshold),
-                    "both captures: not filled", warn)
-
-
-def recolour_region(near: Tensor, threshold: float, warn: bool = False) -> Tensor:
-    """The pixels whose diffuse colour :func:`fill_clipped` takes from around them:
-    ``(B, 1, H, W)`` bool, :func:`near_clipped` of ``near`` ``(B, 3, H, W)`` except in images
-    where it covers more than :data:`MAX_FRACTION` of the sample (``warn``: log those)."""
-    return _limited(near_clipped(near.clamp(0, 1), threshold),
-                    "the near capture: its diffuse colour not taken from around it", warn)
-
-
 def _box(region: Tensor) -> tuple[slice, slice]:
     """Rows and columns of the bounding box of ``region`` ``(B, 1, H, W)`` (over the batch),
     with a margin of half its size (at least 8 px) on each side."""
@@ -184,17 +174,17 @@ def _box(region: Tensor) -> tuple[slice, slice]:
 
 
 def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
-                 ) -> tuple[SVBRDF, Tensor, Tensor]:
-    """``m`` with its maps inside :func:`fill_region` of the captures ``(B, 3, H, W)`` filled
-    from around it (:func:`pull_push`; the normals and the roughness only inside
-    :func:`clipped_core`), then its diffuse chroma inside :func:`recolour_region` taken
-    from around it (:func:`recolour`); and those two regions, ``(B, 1, H, W)`` bool each.
+                 ) -> tuple[SVBRDF, ClippedRegions]:
+    """``m`` with its maps inside the :func:`clipped_regions` of the captures
+    ``(B, 3, H, W)`` filled from around them (:func:`pull_push`: the diffuse and specular
+    maps over ``highlight``, the normals and the roughness over ``core``), then its diffuse
+    chroma over ``near`` taken from around it (:func:`recolour`); and the regions.
 
     Only each region's bounding box (:func:`_box`) is worked on: a flash highlight is a
     small part of a large photo.
     """
-    near, far = near.clamp(0, 1), far.clamp(0, 1)
-    hole = fill_region(near, far, threshold, warn=True)
+    regions = clipped_regions(near, far, threshold, warn=True)
+    hole, core, tint = regions.highlight, regions.core, regions.near
     if hole.any():
         rows, cols = _box(hole)
 
@@ -209,14 +199,12 @@ def fill_clipped(m: SVBRDF, near: Tensor, far: Tensor, threshold: float
         # (on the one held-out file with such a core, N 2 % worse when grown by GROW, 0.1 %
         # better when not; on 100 validation materials R 0.1 % better than over the
         # whole highlight)
-        core = hole & clipped_core(near, far, threshold)
         m = SVBRDF(normalize(filled(m.n, core)), filled(m.d, hole), filled(m.r, core),
                    filled(m.s, hole))
-    tint = recolour_region(near, threshold, warn=True)
     if tint.any():
         rows, cols = _box(tint)
         d = m.d.clone()
         d[..., rows, cols] = recolour(m.d[..., rows, cols],
                                       (~tint[..., rows, cols]).to(m.d.dtype))
         m = SVBRDF(m.n, d, m.r, m.s)
-    return m, hole, tint
+    return m, regions

@@ -195,8 +195,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             square (:data:`SYMMETRIES`), at that many times the cost. The denoised images
             and the relation map returned are the untransformed run's.
         fill: ``clipped``: the maps where both captures are over-exposed are filled from
-            around them, and the diffuse colour where the near one is takes the far
-            photo's (:mod:`nfp.learn.fill`); ``none``: the network's maps as they are.
+            around them, and the diffuse colour where the near one is from around it
+            (:mod:`nfp.learn.fill`); ``none``: the network's maps as they are.
 
     The model is put in eval mode and channels-last memory format (in place); the
     captures are moved to its device.
@@ -223,8 +223,9 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     est = replace(est, symmetries=symmetries)
     if fill == "none":
         return est
-    maps, filled, recoloured = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
-    return replace(est, svbrdf=maps, fill=fill, filled=filled, recoloured=recoloured)
+    maps, regions = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
+    return replace(est, svbrdf=maps, fill=fill, filled=regions.highlight,
+                   recoloured=regions.near)
 
 
 def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,

@@ -14,12 +14,9 @@ from nfp.learn.fill import (
     DEFAULT_FILL,
     GROW,
     MAX_FRACTION,
-    both_clipped,
+    clipped_regions,
     fill_clipped,
-    fill_region,
-    near_clipped,
     pull_push,
-    recolour_region,
 )
 from nfp.learn.inference import estimate
 from nfp.learn.model import build_model
@@ -65,13 +62,12 @@ def test_the_region_is_where_both_clip_without_isolated_pixels_and_grown():
     near[core.expand_as(near)] = 1.0
     near[:, 0, 40, 5] = 1.0  # a single clipped noise pixel in both
     far[:, 0, 40, 5] = 1.0
-    assert not both_clipped(near, far, 0.95).any()  # the near shot alone clips the disc
+    assert not clipped_regions(near, far, 0.95).highlight.any()  # the near shot alone clips
     far[core.expand_as(far)] = 1.0
-    region = both_clipped(near, far, 0.95)
+    region = clipped_regions(near, far, 0.95).highlight
     assert not region[0, 0, 40, 5]
     assert torch.equal(region, disc(48, 6 + 1.5 * GROW) & region)  # within the grown disc
-    assert region.sum() > core.sum()  # and larger than the clipped one
-    assert torch.equal(fill_region(near, far, 0.95), region)  # a highlight's size: filled
+    assert region.sum() > core.sum()  # and larger than the clipped one: a highlight is filled
 
 
 def test_the_region_is_the_whole_near_highlight_around_a_core_both_clip():
@@ -80,7 +76,7 @@ def test_the_region_is_the_whole_near_highlight_around_a_core_both_clip():
     held, alone = disc(size, 12, (30, 30)), disc(size, 12, (66, 66))
     near[(held | alone).expand_as(near)] = 1.0
     far[disc(size, 3, (30, 30)).expand_as(far)] = 1.0  # the far shot clips one core
-    region = both_clipped(near, far, 0.95)
+    region = clipped_regions(near, far, 0.95).highlight
     assert torch.equal(region & held, held)  # all of that highlight, not only its core
     assert not (region & alone).any()  # the other one clips in the near shot alone
     assert torch.equal(region, disc(size, 12 + 1.5 * GROW, (30, 30)) & region)
@@ -93,8 +89,8 @@ def test_the_region_is_the_whole_near_highlight_around_a_core_both_clip():
     normals = torch.where(core, b, torch.where(held, a, m.n))
     rough = torch.where(core, 0.9, torch.where(held, 0.6, m.r))  # likewise
     guess = SVBRDF(normals, torch.where(held, 0.7, m.d), rough, m.s)
-    got, filled, _ = fill_clipped(guess, near, far, 0.95)
-    assert torch.equal(filled, region)
+    got, regions = fill_clipped(guess, near, far, 0.95)
+    assert torch.equal(regions.highlight, region)
     assert torch.allclose(got.d, m.d, atol=1e-5)
     assert float((got.n[..., 30, 30] - a[..., 0, 0]).abs().max()) < 0.03
     assert abs(float(got.r[..., 30, 30]) - 0.6) < 0.03
@@ -109,8 +105,9 @@ def test_a_guess_under_a_highlight_clipped_in_both_is_replaced_by_its_surroundin
     guess = SVBRDF(m.n, m.d, m.r, torch.where(hole, torch.tensor([0.9, 0.5, 0.2]).view(1, 3, 1, 1),
                                                   m.s))
     near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
-    got, region, _ = fill_clipped(guess, near, near.clone(), 0.95)
-    assert torch.equal(region, fill_region(near, near, 0.95))
+    got, regions = fill_clipped(guess, near, near.clone(), 0.95)
+    assert torch.equal(regions.highlight, clipped_regions(near, near, 0.95).highlight)
+    assert regions.highlight.any()
     assert float((got.s - m.s).abs().max()) < 1e-5
     for want, have in ((m.d, got.d), (m.r, got.r), (m.n, got.n)):
         assert torch.allclose(have, want, atol=1e-6)
@@ -126,15 +123,14 @@ def test_an_over_exposed_capture_is_not_filled(caplog):
     near[..., :10, :] = 0.5  # about 70 % clipped
     assert 1 - 10 / size > MAX_FRACTION
     with caplog.at_level(logging.WARNING, logger="nfp.learn.fill"):
-        got, region, tint = fill_clipped(m, near, near.clone(), 0.95)
+        got, regions = fill_clipped(m, near, near.clone(), 0.95)
     assert torch.equal(got.d, m.d)
     assert "clipped in both captures: not filled" in caplog.text
     assert "its diffuse colour not taken from around it" in caplog.text
-    assert not region.any() and not fill_region(near, near, 0.95).any()
-    assert not tint.any() and not recolour_region(near, 0.95).any()
+    assert not regions.highlight.any() and not regions.core.any() and not regions.near.any()
 
 
-def test_a_tint_where_only_the_near_capture_clips_takes_the_far_photos_colour():
+def test_a_tint_where_only_the_near_capture_clips_is_taken_out():
     size = 64
     m = SVBRDF.constant(d=0.3, r=0.4, s=0.04, size=size)
     hole = disc(size, 9)
@@ -142,11 +138,11 @@ def test_a_tint_where_only_the_near_capture_clips_takes_the_far_photos_colour():
     guess = SVBRDF(m.n, tinted, m.r, m.s)
     near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
     far = torch.full((1, 3, size, size), 0.06)  # grey and far from clipping
-    got, region, tint = fill_clipped(guess, near, far, 0.95)
+    got, regions = fill_clipped(guess, near, far, 0.95)
+    region, tint = regions.highlight, regions.near
     assert not region.any()  # the far photo does not clip: no map is filled
-    assert torch.equal(tint, near_clipped(near, 0.95))
     assert torch.equal(tint, disc(size, 9 + 1.5 * GROW) & tint)  # grown, not further
-    assert tint.sum() > hole.sum()
+    assert torch.equal(tint & hole, hole) and tint.sum() > hole.sum()
     # grey again, at the network's level (the mean of its channels: 0.29)
     assert torch.allclose(got.d, torch.where(hole, 0.29, m.d), atol=1e-5)
     for want, have in ((m.n, got.n), (m.r, got.r), (m.s, got.s)):
@@ -160,7 +156,7 @@ def test_a_colour_lost_under_a_near_only_clip_comes_back_from_around_it():
     hole = disc(size, 9)
     lost = torch.where(hole, 0.9 * m.d.mean(1, keepdim=True), m.d)  # grey, a little darker
     near = torch.where(hole, 1.0, 0.5).expand(1, 3, size, size)
-    got, _, _ = fill_clipped(SVBRDF(m.n, lost, m.r, m.s), near, 0.2 * m.d, 0.95)
+    got, _ = fill_clipped(SVBRDF(m.n, lost, m.r, m.s), near, 0.2 * m.d, 0.95)
     # the colour of the surroundings at the network's level
     assert torch.allclose(got.d, torch.where(hole, 0.9 * colour, m.d), atol=1e-5)
 
@@ -183,8 +179,8 @@ def test_estimate_fills_only_where_the_captures_clip(small_model):
     got = filled.svbrdf
     unfilled = estimate(small_model, near_c, far_c, 2.414, 10.0, fill="none")
     assert unfilled.filled is None
-    region = both_clipped(near_c, far_c, small_model.relation.threshold)
-    tint = near_clipped(near_c, small_model.relation.threshold)
+    regions = clipped_regions(near_c, far_c, small_model.relation.threshold)
+    region, tint = regions.highlight, regions.near
     # what task=infer reports
     assert torch.equal(filled.filled, region) and torch.equal(filled.recoloured, tint)
     unfilled = unfilled.svbrdf
