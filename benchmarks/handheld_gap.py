@@ -1,0 +1,114 @@
+"""Where does a model's hand-held gap come from? Each part of the capture noise alone.
+
+Issue 12 asks for hand-held figures within 15 % of the ideal ones. The hand-held inputs
+(CONVENTIONS section 5) carry three things at once: image noise, sideways offsets of the
+flash/camera (x, y) and height offsets (z). This scores a model on the same materials with
+each part alone, through ``task=eval``'s loop and metrics, and prints every figure's ratio
+to its ideal one:
+
+- ``ideal``: no offsets, no noise;
+- ``noise``: the image noise alone (``noise.position_scale=0``);
+- ``xy``: the sideways offsets alone (``noise.z_std=0 noise.snr_scale=0``);
+- ``z``: the height offsets alone (``noise.xy_std=0 noise.snr_scale=0``);
+- ``offsets``: both offsets, no image noise (``noise.snr_scale=0``);
+- ``handheld``: everything, the hand-held inputs of ``task=eval``.
+
+The noise model scales one set of draws per material, so every row sees the same offsets
+and noise, each part at its full size or at 0.
+
+    python benchmarks/handheld_gap.py [--checkpoint default] [--split val|test] [--count 24]
+        [--factors ideal z handheld] [--set data=deschaintre_split --set data.root=DIR]
+        [--threads 1] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import torch
+
+from nfp.app.loading import compose_config, load_model
+from nfp.errors import exit_on_error
+from nfp.evaluation.protocol import ModelMethod
+from nfp.evaluation.testset import evaluate
+from nfp.io import atomic_write
+
+FIGURES = ("N", "D", "R", "S", "render_rmse")
+# factor -> (eval.inputs, noise overrides): each part of the hand-held noise alone
+FACTORS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "ideal": ("ideal", ()),
+    "noise": ("handheld", ("noise.position_scale=0",)),
+    "xy": ("handheld", ("noise.z_std=0", "noise.snr_scale=0")),
+    "z": ("handheld", ("noise.xy_std=0", "noise.snr_scale=0")),
+    "offsets": ("handheld", ("noise.snr_scale=0",)),
+    "handheld": ("handheld", ()),
+}
+CRITERION = 1.15  # issue 12: hand-held within 15 % of ideal
+
+
+def gap(checkpoint: str, factors: list[str], split: str, count: int,
+        overrides: list[str]) -> dict[str, dict[str, float]]:
+    """Mean figures (:data:`FIGURES`) of ``checkpoint`` per factor, on the first ``count``
+    materials of ``split``, and the number of materials they are over (``count``: a
+    material that fails is left out, as in ``task=eval``)."""
+    model = load_model(checkpoint)
+    size = "val_size" if split == "val" else "test_size"
+    scores = {}
+    for name in factors:
+        inputs, noise = FACTORS[name]
+        cfg = compose_config(["task=eval", *overrides, *noise, f"data.{size}={count}",
+                              f"eval.inputs={inputs}", "eval.grid_rows=0"])
+        record, _ = evaluate(ModelMethod(model), f"{checkpoint} {name}", cfg, split=split)
+        for f in record["failures"]:  # logged by evaluate; the means leave it out
+            print(f"handheld_gap: {name}: material {f['index']} failed: {f['error']}")
+        scores[name] = {**{k: float(record["mean"][k]) for k in FIGURES},
+                        "count": record["count"]}
+    return scores
+
+
+def table(scores: dict[str, dict[str, float]]) -> str:
+    """Markdown: each factor's figures and, where ``ideal`` was scored, ratios to it (a
+    ratio over :data:`CRITERION` in bold)."""
+    ideal = scores.get("ideal")
+    lines = ["| inputs | " + " | ".join(FIGURES) + " |", "|---" * (len(FIGURES) + 1) + "|"]
+    for name, row in scores.items():
+        cells = []
+        for k in FIGURES:
+            cell = f"{row[k]:.4f}"
+            if ideal is not None and name != "ideal":
+                r = row[k] / ideal[k]
+                cell += f" ({f'**{r:.3f}**' if r > CRITERION else f'{r:.3f}'})"
+            cells.append(cell)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--checkpoint", default="default", help="a bundle name or folder")
+    ap.add_argument("--split", choices=("test", "val"), default="val")
+    ap.add_argument("--count", type=int, default=24, help="materials (the first COUNT)")
+    ap.add_argument("--factors", nargs="+", choices=tuple(FACTORS), default=list(FACTORS))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override (repeatable), e.g. the test set's data")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--json", help="write the scores here")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    scores = gap(args.checkpoint, args.factors, args.split, args.count, args.set)
+    print(f"{args.checkpoint} on the first {args.count} {args.split} materials "
+          f"({' '.join(args.set) or 'the configured sets'}); ratios to ideal in brackets, "
+          f"over {CRITERION} in bold\n")
+    print(table(scores))
+    if args.json:
+        record: dict[str, Any] = {"checkpoint": args.checkpoint, "split": args.split,
+                                  "count": args.count, "overrides": args.set,
+                                  "scores": scores}
+        with atomic_write(args.json) as tmp:
+            tmp.write_text(json.dumps(record, indent=1))
+
+
+if __name__ == "__main__":
+    exit_on_error("handheld_gap", main)

@@ -1,0 +1,46 @@
+"""``benchmarks/handheld_gap.py``: a model's hand-held gap, each part of the noise alone."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from tests.benchmark_scripts import load_script
+
+
+@pytest.fixture(scope="module")
+def script():
+    return load_script("handheld_gap")
+
+
+def test_a_part_set_to_zero_scores_as_ideal_and_the_others_do_not(script):
+    # With the sideways offsets off as well, the height factor has no offsets and no
+    # noise left: its captures are the ideal ones. The image noise alone is not.
+    scores = script.gap("default", ["ideal", "z", "noise"], "val", 1, ["noise.xy_std=0",
+                                                                       "noise.z_std=0"])
+    for k in script.FIGURES:
+        assert scores["z"][k] == pytest.approx(scores["ideal"][k], rel=1e-6)
+    assert any(scores["noise"][k] != pytest.approx(scores["ideal"][k], rel=1e-4)
+               for k in script.FIGURES)
+    assert scores["ideal"]["count"] == 1
+
+
+def test_the_table_gives_ratios_to_ideal_and_marks_those_over_the_criterion(script):
+    one = dict.fromkeys(script.FIGURES, 0.02)
+    text = script.table({"ideal": one, "z": {**one, "R": 0.024}, "xy": {**one, "R": 0.022}})
+    z_row = next(line for line in text.splitlines() if line.startswith("| z |"))
+    xy_row = next(line for line in text.splitlines() if line.startswith("| xy |"))
+    assert "0.0240 (**1.200**)" in z_row and "0.0220 (1.100)" in xy_row
+    assert "(" not in next(line for line in text.splitlines() if line.startswith("| ideal |"))
+
+
+def test_the_benchmark_writes_its_scores(script, monkeypatch, tmp_path, capsys):
+    out = tmp_path / "gap.json"
+    monkeypatch.setattr(sys, "argv", ["handheld_gap.py", "--count", "1", "--factors", "ideal",
+                                      "xy", "--json", str(out)])
+    script.main()
+    record = json.loads(out.read_text())
+    assert set(record["scores"]) == {"ideal", "xy"} and record["count"] == 1
+    assert "| xy |" in capsys.readouterr().out
