@@ -87,7 +87,9 @@ def table(scores: dict[str, dict[str, float]]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", default="default", help="a bundle name or folder")
+    ap.add_argument("--checkpoint", default="default",
+                    help="a bundle name or folder (a training checkpoint: write its bundle "
+                         "with validate_checkpoints.py --export first)")
     ap.add_argument("--split", choices=("test", "val"), default="val")
     ap.add_argument("--count", type=int, default=24, help="materials (the first COUNT)")
     ap.add_argument("--factors", nargs="+", choices=tuple(FACTORS), default=list(FACTORS))

@@ -12,6 +12,7 @@ from typing import Any
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
@@ -38,7 +39,12 @@ from nfp.learn.refinement import CaptureFacts, Refinement, build
 
 
 def compose_config(overrides: list[str] | None = None) -> DictConfig:
-    """The default run config with Hydra overrides, outside a Hydra app."""
+    """The default run config with Hydra overrides, outside a Hydra app.
+
+    Raises:
+        ConfigError: an override Hydra cannot apply (an unknown key or group, a value of
+            the wrong type), with Hydra's reason.
+    """
     register_configs()
     overrides = list(overrides or [])
     search = plugins.search_path_override(
@@ -46,7 +52,15 @@ def compose_config(overrides: list[str] | None = None) -> DictConfig:
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose("config", overrides=[*overrides, *([search] if search else [])])
+        try:
+            return compose("config", overrides=[*overrides, *([search] if search else [])])
+        except HydraException as exc:  # the scripts' one line instead of Hydra's traceback
+            cause = exc.__cause__
+            reason = f": {str(cause).splitlines()[0]}" if cause and str(cause) else ""
+            # Hydra's message, on one line and without its search path listing
+            text = str(exc).split("Config search path:")[0]
+            message = " ".join(line.strip() for line in text.splitlines() if line.strip())
+            raise ConfigError(f"{message}{reason}") from exc
 
 
 # The config groups a predictor name is built with on its own (over the defaults).

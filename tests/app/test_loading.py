@@ -247,3 +247,16 @@ def test_the_validation_script_writes_a_blend_as_a_bundle(bundle, tmp_path):
     facts = json.loads((tmp_path / "mix" / "config.json").read_text())["training"]
     assert facts == {"stage": "blend", "blend": {"from": [str(folder), str(other)],
                                                  "weight": 0.3}, "selected": "a test"}
+
+
+@pytest.mark.parametrize("override, needles", [
+    ("data.val_size=abc", ("data.val_size=abc", "could not be converted to Integer")),
+    ("nosuch.key=1", ("nosuch.key", "not in 'NfpConfig'")),
+    ("relation=nosuch", ("relation/nosuch", "Available options in 'relation': exact")),
+])
+def test_an_override_hydra_cannot_apply_is_one_config_error_line(override, needles):
+    with pytest.raises(ConfigError) as info:
+        compose_config([override])
+    message = str(info.value)
+    assert "\n" not in message and "search path" not in message
+    assert all(n in message for n in needles)
