@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from nfp import registry
+from nfp.errors import exit_on_error
 from nfp.plugins import discover
 from nfp.testing.simulate import handheld_photos
 
@@ -23,13 +24,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5, help="material seed (photos: seed 2)")
     ap.add_argument("--out", type=Path, required=True, help="folder for near.jpg, far.jpg")
     args = ap.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
     discover()
     material = registry.build("material", {"name": "procedural", "seed": args.seed,
                                            "kinds": [args.kind]})(0, args.size)
+    args.out.mkdir(parents=True, exist_ok=True)  # after the material: no empty folder
     near, far = handheld_photos(material, 2.414, 10.0, seed=2).save(args.out)
     print(f"{near}\n{far}")
 
 
 if __name__ == "__main__":
-    main()
+    exit_on_error("phone_pair", main)

@@ -41,6 +41,7 @@ import nfp.plugins
 from nfp import registry
 from nfp.app.tasks.bench import registration_method
 from nfp.capture import registration as R
+from nfp.errors import exit_on_error
 from nfp.io import atomic_write, load_deschaintre_panels
 from nfp.testing import synthetic as synth
 
@@ -215,7 +216,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("bench_registration.json"))
     args = ap.parse_args(argv)
-    fw, fh = (int(v) for v in args.full_size.lower().split("x"))
+    try:
+        fw, fh = (int(v) for v in args.full_size.lower().split("x"))
+    except ValueError:
+        ap.error(f"--full-size must be WxH in pixels (e.g. 4032x3024), got {args.full_size!r}")
     nfp.plugins.discover()
     available, skipped = methods()
     texs, source = textures(args.shared, args.textures)
@@ -255,4 +259,4 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    exit_on_error("registration", main)
