@@ -30,7 +30,7 @@ from typing import Any
 import torch
 
 from nfp.app.loading import compose_config, load_model
-from nfp.errors import exit_on_error
+from nfp.errors import NfpError, exit_on_error
 from nfp.evaluation.protocol import ModelMethod
 from nfp.evaluation.testset import evaluate
 from nfp.io import atomic_write
@@ -52,7 +52,11 @@ def gap(checkpoint: str, factors: list[str], split: str, count: int,
         overrides: list[str]) -> dict[str, dict[str, float]]:
     """Mean figures (:data:`FIGURES`) of ``checkpoint`` per factor, on the first ``count``
     materials of ``split``, and the number of materials they are over (``count``: a
-    material that fails is left out, as in ``task=eval``)."""
+    material that fails is left out, as in ``task=eval``).
+
+    Raises:
+        NfpError: every material of a factor failed.
+    """
     model = load_model(checkpoint)
     size = "val_size" if split == "val" else "test_size"
     scores = {}
@@ -63,6 +67,8 @@ def gap(checkpoint: str, factors: list[str], split: str, count: int,
         record, _ = evaluate(ModelMethod(model), f"{checkpoint} {name}", cfg, split=split)
         for f in record["failures"]:  # logged by evaluate; the means leave it out
             print(f"handheld_gap: {name}: material {f['index']} failed: {f['error']}")
+        if not record["count"]:
+            raise NfpError(f"{name}: every material failed ({record['failures'][0]['error']})")
         scores[name] = {**{k: float(record["mean"][k]) for k in FIGURES},
                         "count": record["count"]}
     return scores
