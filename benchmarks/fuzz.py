@@ -487,12 +487,35 @@ def main() -> None:
                         help="comma-separated: run the cases whose name has one of these")
     parser.add_argument("--json", type=Path, default=REPO / "outputs" / "fuzz" / "fuzz.json")
     args = parser.parse_args()
+    selected = [c for c in cases() if any(part in c.name for part in args.only.split(","))]
+    if not selected:
+        parser.error(f"--only {args.only!r} matches no case; the cases: "
+                     + ", ".join(c.name for c in cases()))
     root = Path(tempfile.mkdtemp(prefix="nfp-fuzz-"))
+    try:
+        rows = run_cases(selected, root)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    width = max(len(r["case"]) for r in rows)
+    print(f"\n{'case':{width}s}  item     expected        outcome         pass")
+    for r in rows:
+        print(f"{r['case']:{width}s}  {r['item']:7s}  {r['expected']:14s}  {r['outcome']:14s}  "
+              f"{'yes' if r['pass'] else 'NO'}")
+    counts = {k: sum(r["outcome"] == k for r in rows) for k in (CLEAR, TRACEBACK, SUCCESS, WRONG)}
+    print(f"\n{sum(r['pass'] for r in rows)}/{len(rows)} as expected; " +
+          ", ".join(f"{v} {k}" for k, v in counts.items()))
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.json.with_name(args.json.name + ".tmp")  # whole or not at all
+    tmp.write_text(json.dumps({"cases": rows, "counts": counts}, indent=2))
+    os.replace(tmp, args.json)
+    print(f"JSON: {args.json}")
+
+
+def run_cases(selected: list[Case], root: Path) -> list[dict[str, Any]]:
+    """Run ``selected`` in folders under ``root`` (prepared first): one row per case."""
     prepare(root)
     rows = []
-    for case in cases():
-        if not any(part in case.name for part in args.only.split(",")):
-            continue
+    for case in selected:
         work = root / "runs" / case.name
         work.mkdir(parents=True)
         t0 = time.perf_counter()
@@ -504,18 +527,7 @@ def main() -> None:
                      "detail": detail})
         print(f"{'ok ' if ok else 'BAD'} {case.name:28s} {outcome:15s} {detail[:110]}",
               file=sys.stderr, flush=True)
-    width = max(len(r["case"]) for r in rows)
-    print(f"\n{'case':{width}s}  item     expected        outcome         pass")
-    for r in rows:
-        print(f"{r['case']:{width}s}  {r['item']:7s}  {r['expected']:14s}  {r['outcome']:14s}  "
-              f"{'yes' if r['pass'] else 'NO'}")
-    counts = {k: sum(r["outcome"] == k for r in rows) for k in (CLEAR, TRACEBACK, SUCCESS, WRONG)}
-    print(f"\n{sum(r['pass'] for r in rows)}/{len(rows)} as expected; " +
-          ", ".join(f"{v} {k}" for k, v in counts.items()))
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"cases": rows, "counts": counts}, indent=2))
-    print(f"JSON: {args.json}")
-    shutil.rmtree(root, ignore_errors=True)
+    return rows
 
 
 if __name__ == "__main__":
