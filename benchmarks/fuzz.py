@@ -504,10 +504,10 @@ def main() -> None:
     counts = {k: sum(r["outcome"] == k for r in rows) for k in (CLEAR, TRACEBACK, SUCCESS, WRONG)}
     print(f"\n{sum(r['pass'] for r in rows)}/{len(rows)} as expected; " +
           ", ".join(f"{v} {k}" for k, v in counts.items()))
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.json.with_name(args.json.name + ".tmp")  # whole or not at all
-    tmp.write_text(json.dumps({"cases": rows, "counts": counts}, indent=2))
-    os.replace(tmp, args.json)
+    from nfp.io import atomic_write  # nfp is imported where used, as in the cases
+
+    with atomic_write(args.json) as tmp:
+        tmp.write_text(json.dumps({"cases": rows, "counts": counts}, indent=2))
     print(f"JSON: {args.json}")
 
 

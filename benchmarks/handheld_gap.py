@@ -29,13 +29,13 @@ from typing import Any
 
 import torch
 
-from nfp.app.loading import compose_config, load_model
+from nfp.app.loading import load_model, subset_config
 from nfp.errors import NfpError, exit_on_error
 from nfp.evaluation.protocol import ModelMethod
+from nfp.evaluation.selection import FIGURES
 from nfp.evaluation.testset import evaluate
 from nfp.io import atomic_write
 
-FIGURES = ("N", "D", "R", "S", "render_rmse")
 # factor -> (eval.inputs, noise overrides): each part of the hand-held noise alone
 FACTORS: dict[str, tuple[str, tuple[str, ...]]] = {
     "ideal": ("ideal", ()),
@@ -58,12 +58,10 @@ def gap(checkpoint: str, factors: list[str], split: str, count: int,
         NfpError: every material of a factor failed.
     """
     model = load_model(checkpoint)
-    size = "val_size" if split == "val" else "test_size"
     scores = {}
     for name in factors:
         inputs, noise = FACTORS[name]
-        cfg = compose_config(["task=eval", *overrides, *noise, f"data.{size}={count}",
-                              f"eval.inputs={inputs}", "eval.grid_rows=0"])
+        cfg = subset_config(split, count, inputs, [*overrides, *noise])
         record, _ = evaluate(ModelMethod(model), f"{checkpoint} {name}", cfg, split=split)
         for f in record["failures"]:  # logged by evaluate; the means leave it out
             print(f"handheld_gap: {name}: material {f['index']} failed: {f['error']}")

@@ -50,7 +50,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from nfp.app.loading import compose_config, load_model
+from nfp.app.loading import load_model, subset_config
 from nfp.app.runner import RESOLVED_CONFIG
 from nfp.errors import InputError, exit_on_error
 from nfp.evaluation.clean_inputs import CONSTANCY_RMSE, CONSTANTS, constancy
@@ -107,8 +107,7 @@ def validation_config(count: int, inputs: str, overrides: list[str] | None = Non
                       ) -> DictConfig:
     """``task=eval``'s config for the first ``count`` validation materials (``overrides``
     applied first: they may choose other validation sources, not the count or inputs)."""
-    return compose_config(["task=eval", *(overrides or []), f"data.val_size={count}",
-                           f"eval.inputs={inputs}", "eval.grid_rows=0"])
+    return subset_config("val", count, inputs, overrides)
 
 
 def score(model: MaterialModel, count: int, inputs: str, symmetries: int,

@@ -63,6 +63,16 @@ def compose_config(overrides: list[str] | None = None) -> DictConfig:
             raise ConfigError(f"{message}{reason}") from exc
 
 
+def subset_config(split: str, count: int, inputs: str, overrides: list[str] | None = None
+                  ) -> DictConfig:
+    """``task=eval``'s config for the first ``count`` materials of ``split`` (``val`` or
+    ``test``) with ``inputs`` (``ideal`` or ``handheld``) and no image grid; ``overrides``
+    come first (other sets or noise; not the count or the inputs)."""
+    size = "val_size" if split == "val" else "test_size"
+    return compose_config(["task=eval", *(overrides or []), f"data.{size}={count}",
+                           f"eval.inputs={inputs}", "eval.grid_rows=0"])
+
+
 # The config groups a predictor name is built with on its own (over the defaults).
 PRESETS: dict[str, dict[str, str]] = {
     "nfplight_reference": {"relation": "reference", "model": "paper", "denoiser": "none"},
