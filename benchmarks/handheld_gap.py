@@ -11,7 +11,10 @@ to its ideal one:
 - ``xy``: the sideways offsets alone (``noise.z_std=0 noise.snr_scale=0``);
 - ``z``: the height offsets alone (``noise.xy_std=0 noise.snr_scale=0``);
 - ``offsets``: both offsets, no image noise (``noise.snr_scale=0``);
-- ``handheld``: everything, the hand-held inputs of ``task=eval``.
+- ``handheld``: everything, the hand-held inputs of ``task=eval``;
+- ``far_height``: the hand-held inputs, and the model is told the height each far shot
+  was taken from (an oracle: a capture that measured it). :func:`nfp.learn.inference.estimate`
+  brings such a far photo to the brightness it would have at the model's far height.
 
 The noise model scales one set of draws per material, so every row sees the same offsets
 and noise, each part at its full size or at 0.
@@ -31,19 +34,30 @@ import torch
 
 from nfp.app.loading import load_model, subset_config
 from nfp.errors import NfpError, exit_on_error
-from nfp.evaluation.protocol import ModelMethod
+from nfp.evaluation.protocol import ModelMethod, Scene
 from nfp.evaluation.selection import FIGURES
 from nfp.evaluation.testset import evaluate
 from nfp.io import atomic_write
 
-# factor -> (eval.inputs, noise overrides): each part of the hand-held noise alone
-FACTORS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "ideal": ("ideal", ()),
-    "noise": ("handheld", ("noise.position_scale=0",)),
-    "xy": ("handheld", ("noise.z_std=0", "noise.snr_scale=0")),
-    "z": ("handheld", ("noise.xy_std=0", "noise.snr_scale=0")),
-    "offsets": ("handheld", ("noise.snr_scale=0",)),
-    "handheld": ("handheld", ()),
+
+class KnownFarHeight(ModelMethod):
+    """The model told the height of the scene's far shot (its true position)."""
+
+    def distances(self, scene: Scene) -> tuple[float, float]:
+        if scene.positions is None:
+            raise NfpError("far_height needs the shots' positions (synthetic scenes only)")
+        return scene.h_near, float(scene.positions[1, 2])
+
+
+# factor -> (eval.inputs, noise overrides, method): each part of the hand-held noise alone
+FACTORS: dict[str, tuple[str, tuple[str, ...], type[ModelMethod]]] = {
+    "ideal": ("ideal", (), ModelMethod),
+    "noise": ("handheld", ("noise.position_scale=0",), ModelMethod),
+    "xy": ("handheld", ("noise.z_std=0", "noise.snr_scale=0"), ModelMethod),
+    "z": ("handheld", ("noise.xy_std=0", "noise.snr_scale=0"), ModelMethod),
+    "offsets": ("handheld", ("noise.snr_scale=0",), ModelMethod),
+    "handheld": ("handheld", (), ModelMethod),
+    "far_height": ("handheld", (), KnownFarHeight),
 }
 CRITERION = 1.15  # issue 12: hand-held within 15 % of ideal
 
@@ -60,9 +74,9 @@ def gap(checkpoint: str, factors: list[str], split: str, count: int,
     model = load_model(checkpoint)
     scores = {}
     for name in factors:
-        inputs, noise = FACTORS[name]
+        inputs, noise, method = FACTORS[name]
         cfg = subset_config(split, count, inputs, [*overrides, *noise])
-        record, _ = evaluate(ModelMethod(model), f"{checkpoint} {name}", cfg, split=split)
+        record, _ = evaluate(method(model), f"{checkpoint} {name}", cfg, split=split)
         for f in record["failures"]:  # logged by evaluate; the means leave it out
             print(f"handheld_gap: {name}: material {f['index']} failed: {f['error']}")
         if not record["count"]:

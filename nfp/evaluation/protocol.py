@@ -38,6 +38,8 @@ class Scene:
         index: material index (seeds the re-rendering configurations).
         near, far: clipped linear captures ``(1, 3, H, W)``.
         h_near, h_far, lamp_intensity: the capture setup.
+        positions: where the near and the far shot were taken from, ``(2, 3)`` (synthetic
+            scenes: the hand-held offsets included; ``None``: unknown, a real capture).
     """
 
     index: int
@@ -47,6 +49,7 @@ class Scene:
     h_far: float
     lamp_intensity: float
     _material: SVBRDF | None = field(default=None, repr=False)
+    positions: Tensor | None = None
 
     def shots(self, positions: Tensor) -> Tensor:
         """Extra co-located captures from ``positions`` ``(n, 3)``, clipped linear
@@ -62,17 +65,24 @@ Method = Callable[[Scene], SVBRDF]
 
 
 class ModelMethod:
-    """A trained :class:`MaterialModel` as an evaluation method: :meth:`MaterialModel.predict`
-    (the captures are taken as the model was trained; ``task=eval`` warns where they are
-    not), averaged over ``symmetries`` symmetries of the square, with ``fill``
-    (:mod:`nfp.learn.fill`)."""
+    """A trained :class:`MaterialModel` as an evaluation method: :func:`estimate` of the
+    scene's captures at the scene's distances (``task=eval`` warns where they are not those
+    the model was trained for) and the model's exposure ratio, averaged over
+    ``symmetries`` symmetries of the square, with ``fill`` (:mod:`nfp.learn.fill`)."""
 
     def __init__(self, model: MaterialModel, symmetries: int = DEFAULT_SYMMETRIES,
                  fill: str = DEFAULT_FILL) -> None:
         self.model, self.symmetries, self.fill = model.eval(), symmetries, fill
 
+    def distances(self, scene: Scene) -> tuple[float, float]:
+        """The near and far distances the model is told."""
+        return scene.h_near, scene.h_far
+
     def __call__(self, scene: Scene) -> SVBRDF:
-        return self.model.predict(scene.near, scene.far, self.symmetries, self.fill).to("cpu")
+        ratio = float(self.model.capture.get("exposure_ratio", 1.0))
+        est = estimate(self.model, scene.near, scene.far, *self.distances(scene), ratio,
+                       symmetries=self.symmetries, fill=self.fill)
+        return est.svbrdf.to("cpu")
 
     @torch.no_grad()
     def denoise(self, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
@@ -156,7 +166,7 @@ def first_view(m: SVBRDF, configs: RenderConfigs) -> Tensor:
 
 def warn_capture_mismatch(cfg: DictConfig, trained: dict[str, float], name: str) -> bool:
     """Warn when the test captures are rendered at other distances than ``name`` was
-    trained for (the model is told its own, so its relation geometry would be wrong)."""
+    trained for (the model is told them, but it has not learnt their near-field geometry)."""
     keys = ("near", "far", "exposure_ratio")
     test = {k: float(cfg.capture[k]) for k in keys}
     model = {k: float(trained.get(k, 1.0 if k == "exposure_ratio" else test[k])) for k in keys}

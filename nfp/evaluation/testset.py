@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
@@ -54,10 +55,15 @@ def evaluate(method: Method, label: str, cfg: DictConfig, split: str = "test"
     for i in tqdm(range(len(ds)), desc=f"eval {label}", unit="material"):
         sample = ds[i]
         gt = as_material(sample["maps"])
-        near, far = ((sample["near"], sample["far"]) if ev.inputs == "ideal"
-                     else (sample["noisy_near"], sample["noisy_far"]))
+        if ev.inputs == "ideal":
+            near, far = sample["near"], sample["far"]
+            positions = torch.tensor([[0.0, 0.0, cfg.capture.near],
+                                      [0.0, 0.0, cfg.capture.far]])
+        else:
+            near, far = sample["noisy_near"], sample["noisy_far"]
+            positions = sample["noisy_positions"]
         scene = Scene(i, near[None], far[None], cfg.capture.near, cfg.capture.far,
-                      cfg.capture.lamp_intensity, _material=gt)
+                      cfg.capture.lamp_intensity, _material=gt, positions=positions)
         try:
             est = method(scene).validate(f"{label}: estimate of {ds.describe(i)}")
         except NfpError as exc:  # one failing material does not lose the others

@@ -245,7 +245,8 @@ def make_sample(m: SVBRDF, spec: SampleSpec, noise: Any, gen: torch.Generator,
     noisy = noise(m, p1, p2, spec.lamp_intensity, gen, crop)
     q = [quantize(t, spec.gamma, spec.quantize_bits)[0] for t in (*ideal, noisy.near, noisy.far)]
     return {"maps": m.to_network()[0], "near": q[0], "far": q[1], "noisy_near": q[2],
-            "noisy_far": q[3], "crop": crop[0]}
+            "noisy_far": q[3], "crop": crop[0],
+            "noisy_positions": torch.cat([noisy.near_position, noisy.far_position]).float()}
 
 
 class MaterialDataset(Dataset):
@@ -317,6 +318,7 @@ class MaterialDataset(Dataset):
                  and float(torch.rand(1, generator=gen)) < self.clean_fraction)
         if clean:
             sample["noisy_near"], sample["noisy_far"] = sample["near"], sample["far"]
+            sample["noisy_positions"] = torch.tensor(self.spec.positions())
         sample["clean"] = torch.tensor(float(clean))  # 1: the "noisy" captures are the clean ones
         sample["index"] = torch.tensor(index)
         return sample

@@ -46,6 +46,7 @@ SYMMETRIES: dict[int, tuple[tuple[bool, int], ...]] = {
 # photos and their mirror image. On the validation set it lowers every map's RMSE and the
 # re-rendering error by 0.7-2.6 % (MODEL_CARD.md, session 15) inside the 0.5-s budget at 256 px.
 DEFAULT_SYMMETRIES = 2
+CLIPPED = 1.0 - 1e-6  # a capture value at least this is at the clip level
 
 
 def check_captures(near: Any, far: Any) -> tuple[Tensor, Tensor]:
@@ -149,6 +150,16 @@ def crop_relation(rel: RelationResult, rows: slice, cols: slice) -> RelationResu
                           rel.gain[..., rows, cols], rel.h_near)
 
 
+def scaled(image: Tensor, gain: float) -> Tensor:
+    """A capture ``(B, C, H, W)`` times ``gain``, clamped to [0, 1]. Values at the clip
+    level (1, an 8-bit photo's 255) stay there: scaled down they would pass for measured
+    ones, and the over-exposure checks (K_L, M_R) would miss them."""
+    if gain == 1.0:
+        return image.clamp(0, 1)
+    out = (image * gain).clamp_(0, 1)
+    return out.masked_fill_((image >= CLIPPED) & (image <= 1), 1.0) if gain < 1 else out
+
+
 def centre_kl(model: MaterialModel, near: Tensor, far: Tensor, far_gain: float, h_near: float,
               h_far: float, exposure_ratio: float) -> Tensor:
     """K_L ``(B,)`` of the undenoised captures ``(B, 3, H, W)``, as in
@@ -160,7 +171,7 @@ def centre_kl(model: MaterialModel, near: Tensor, far: Tensor, far_gain: float, 
     rows, cols = slice(top, top + sh), slice(left, left + sw)
     crop = torch.tensor([[top, left, h, w]]).expand(near.shape[0], 4)
     return model.relation.measure_kl(near[..., rows, cols].clamp(0, 1),
-                                     (far[..., rows, cols] * far_gain).clamp(0, 1),
+                                     scaled(far[..., rows, cols], far_gain),
                                      h_near, h_far, exposure_ratio, crop)
 
 
@@ -184,7 +195,9 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     one forward path of inference (:meth:`MaterialModel.predict`, every task, the API).
 
     Args:
-        h_near, h_far: capture distances of these photos.
+        h_near, h_far: capture distances of these photos. A far photo from another height
+            than the model was trained for is scaled to the brightness it would have there
+            (the far shot is far-field: its light and view directions barely change).
         exposure_ratio: near exposure / far exposure of these photos. The far photo is
             scaled to the exposure ratio the model was trained with (its
             ``capture.exposure_ratio``): the networks see raw intensities, and a far
@@ -255,12 +268,19 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
     """:func:`estimate` of one orientation of checked captures on the model's device."""
     _, _, h, w = near.shape
     trained_ratio = float(model.capture.get("exposure_ratio", 1.0))
-    far_gain = exposure_ratio / trained_ratio
+    trained_far = float(model.capture.get("far", h_far))
+    # A far-field photo taken from another height than the model's far shot differs from
+    # one taken there in brightness alone, by (h_F / trained h_F)^2: it is brought there
+    # and treated as taken there. Held-out files, ideal far shot at 11 (9) for a model
+    # trained at 10: R .0430 (.0363) -> .0378 (.0386) against .0380 (MODEL_CARD.md,
+    # session 35). The geometry that drops, cos_F, differs by under 2 % at the corner
+    # between heights 6 and 12.
+    far_gain = exposure_ratio / trained_ratio * (h_far / trained_far) ** 2
+    h_far = trained_far
 
     # Inputs are clamped tile by tile: a clamped full-size copy would cost 400 MB at 4096 px.
     def raw(image: Tensor, rows: slice, cols: slice, gain: float = 1.0) -> Tensor:
-        part = image[..., rows, cols]
-        return (part * gain if gain != 1.0 else part).clamp(0, 1)
+        return scaled(image[..., rows, cols], gain)
 
     def denoise(rows: slice, cols: slice) -> Tensor:
         return torch.cat(model.denoiser(raw(near, rows, cols), raw(far, rows, cols, far_gain)),
@@ -271,7 +291,7 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
     rgb_max = None
     if model.relation.mask_from == "raw":  # M_R reads only the RGB max: no clamped copies
         rgb_max = (near.amax(1, keepdim=True).clamp_(0, 1),
-                   far.amax(1, keepdim=True).mul_(far_gain).clamp_(0, 1))
+                   scaled(far.amax(1, keepdim=True), far_gain))
     rel = model.relation(dn, df, h_near, h_far, trained_ratio,
                          k_l=centre_kl(model, near, far, far_gain, h_near, h_far, trained_ratio),
                          raw=rgb_max)

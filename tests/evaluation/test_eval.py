@@ -114,6 +114,26 @@ def test_a_failing_material_does_not_lose_the_others(tmp_path):
     assert "registration failed" in record["failures"][0]["error"]
 
 
+def test_a_model_is_told_the_scenes_distances_and_the_scene_its_shots_positions():
+    from nfp.evaluation.protocol import ModelMethod
+    from nfp.learn.inference import estimate
+    from nfp.learn.model import build_model
+    from nfp.physics.render import capture
+
+    torch.manual_seed(0)
+    model = build_model(compose_config(["denoiser=none"]))
+    gt = registry.build("material", {"name": "procedural", "seed": 5})(1, 32)
+    near, far = capture(gt, 2.414).clamp(0, 1), capture(gt, 12.0).clamp(0, 1)
+    got = ModelMethod(model)(Scene(0, near, far, 2.414, 12.0, 16.0))
+    assert torch.equal(got.d, estimate(model, near, far, 2.414, 12.0).svbrdf.d)
+    assert not torch.equal(got.d, estimate(model, near, far, 2.414, 10.0).svbrdf.d)
+    cfg = tiny_cfg("eval.inputs=handheld")
+    seen = []
+    evaluate(lambda scene: seen.append(scene.positions) or scene._material, "positions", cfg)
+    assert all(p.shape == (2, 3) for p in seen) and not torch.equal(seen[0], seen[1])
+    assert (seen[0][:, 2] - torch.tensor([2.414, 10.0])).abs().max() > 1e-3  # hand-held
+
+
 def test_optim_baseline_fits_its_inputs():
     from nfp.physics.render import capture
 

@@ -6,6 +6,7 @@ import json
 import sys
 
 import pytest
+import torch
 
 from tests.benchmark_scripts import load_script
 
@@ -44,3 +45,24 @@ def test_the_benchmark_writes_its_scores(script, monkeypatch, tmp_path, capsys):
     record = json.loads(out.read_text())
     assert set(record["scores"]) == {"ideal", "xy"} and record["count"] == 1
     assert "| xy |" in capsys.readouterr().out
+
+
+def test_the_far_height_oracle_tells_the_model_each_far_shots_height(script):
+    # Without height offsets the far shots are at the nominal height: telling it changes
+    # nothing. With them it does.
+    flat = script.gap("default", ["handheld", "far_height"], "val", 1, ["noise.z_std=0"])
+    for k in script.FIGURES:
+        assert flat["far_height"][k] == pytest.approx(flat["handheld"][k], rel=1e-6)
+    moved = script.gap("default", ["handheld", "far_height"], "val", 1, [])
+    assert any(moved["far_height"][k] != pytest.approx(moved["handheld"][k], rel=1e-4)
+               for k in script.FIGURES)
+
+
+def test_the_far_height_oracle_needs_the_shots_positions(script):
+    from nfp.app.loading import load_model
+    from nfp.errors import NfpError
+    from nfp.evaluation.protocol import Scene
+
+    near = far = torch.full((1, 3, 8, 8), 0.2)
+    with pytest.raises(NfpError, match="positions"):
+        script.KnownFarHeight(load_model("default"))(Scene(0, near, far, 2.414, 10.0, 16.0))

@@ -71,6 +71,24 @@ def test_dataset_is_a_pure_function_of_the_index():
     assert a["near"].max() <= 1 and a["near"].min() >= 0
 
 
+def test_samples_say_where_their_shots_were_taken_from():
+    """Hand-held samples carry the offset positions their noisy captures were rendered
+    from; the clean ones among them the ideal positions."""
+    noise = registry.build("noise", {"name": "handheld"})
+    ds = MaterialDataset([(ProceduralSource({"name": "procedural", "seed": 0}), 1.0)], SPEC,
+                         noise, 16, seed=0, length=12, clean_fraction=0.5)
+    ideal = torch.tensor(SPEC.positions())
+    samples = [ds[i] for i in range(12)]
+    clean = [s for s in samples if s["clean"]]
+    noisy = [s for s in samples if not s["clean"]]
+    assert clean and noisy
+    for s in clean:
+        assert torch.equal(s["noisy_positions"], ideal)
+    for s in noisy:
+        assert s["noisy_positions"].shape == (2, 3)
+        assert (s["noisy_positions"] - ideal).abs().max() > 1e-3
+
+
 def test_workers_do_not_duplicate_samples():
     noise = registry.build("noise", {"name": "handheld"})
     ds = MaterialDataset([(ProceduralSource({"name": "procedural", "seed": 0}), 1.0)], SPEC,

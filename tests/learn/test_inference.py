@@ -20,6 +20,7 @@ from nfp.learn.inference import (
     TILE,
     blend_window,
     estimate,
+    scaled,
     tile_starts,
     tiled,
     transform_image,
@@ -94,6 +95,46 @@ def test_a_brighter_far_exposure_is_brought_to_the_trained_one():
     torch.testing.assert_close(bright.relation.k_l, plain.relation.k_l)
     ignored = estimate(model, near, far * 8, 2.414, 10.0)  # the ratio matters
     assert (ignored.svbrdf.d - plain.svbrdf.d).abs().max() > 1e-3
+
+
+def test_a_far_photo_from_another_height_is_brought_to_the_trained_one():
+    """A far shot from 12 (8), told as such, is brought within 2 (3) % of the far shot from
+    the model's 10 (untold: 29 (51) % off), so the maps that follow its brightness, d and
+    s, are about those of the shot from 10. (The normals and roughness of this untrained
+    network follow the relation's shape, which the far-field geometry moves a little.)"""
+    torch.manual_seed(0)
+    model = build_model(compose_config(["denoiser=none"]))
+    m = SVBRDF.constant(d=0.3, r=0.5, s=0.04, size=64)
+    near, far = capture_pair(m, 2.414, 10.0, 16.0)
+    plain = estimate(model, near, far, 2.414, 10.0, symmetries=1).svbrdf
+    for h_far in (12.0, 8.0):
+        other = capture_pair(m, 2.414, h_far, 16.0)[1]
+        told = estimate(model, near, other, 2.414, h_far, symmetries=1).svbrdf
+        untold = estimate(model, near, other, 2.414, 10.0, symmetries=1).svbrdf
+        for k in ("d", "s"):
+            off_told = (getattr(told, k) - getattr(plain, k)).abs().mean()
+            off_untold = (getattr(untold, k) - getattr(plain, k)).abs().mean()
+            assert off_told < 0.3 * off_untold, (h_far, k, off_told, off_untold)
+
+
+def test_scaling_a_capture_down_leaves_its_clipped_values_clipped():
+    x = torch.tensor([0.0, 0.4, 1.0, 1.5]).view(1, 1, 1, 4)
+    for gain, want in ((0.5, [0.0, 0.2, 1.0, 0.75]),  # 1.5: a float capture's value
+                       (2.0, [0.0, 0.8, 1.0, 1.0]), (1.0, [0.0, 0.4, 1.0, 1.0])):
+        torch.testing.assert_close(scaled(x, gain).flatten(), torch.tensor(want))
+
+
+def test_a_far_highlight_clipped_in_a_longer_exposure_stays_over_exposed():
+    """A far photo exposed 8x longer than in training, with a clipped highlight: scaled to
+    the trained exposure, the highlight is still in the over-exposure mask M_R."""
+    torch.manual_seed(0)
+    model = build_model(compose_config(["denoiser=none"]))
+    near = torch.full((1, 3, 32, 32), 0.3)
+    far = torch.full((1, 3, 32, 32), 0.2)
+    far[..., 12:20, 12:20] = 1.0
+    est = estimate(model, near, far, 2.414, 10.0, exposure_ratio=1 / 8, symmetries=1)
+    assert est.relation.mask[0, 0, 12:20, 12:20].min() == 1
+    assert est.relation.mask[0, 0, :8, :8].max() == 0
 
 
 class Brighten(nn.Module):
