@@ -100,6 +100,9 @@ class Estimate:
     # fill was run
     filled: Tensor | None = None
     recoloured: Tensor | None = None
+    # what the far photo was scaled by on its way to the networks: to the exposure ratio
+    # and the far height the model was trained for
+    far_gain: float = 1.0
 
 
 def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
@@ -260,7 +263,7 @@ def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_
     first = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
     n, d, r, s = (acc.add_(t).div_(len(others) + 1)
                   for acc, t in zip(total, first.svbrdf.maps().values(), strict=True))
-    return Estimate(SVBRDF(normalize(n), d, r, s), first.near, first.far, first.relation)
+    return replace(first, svbrdf=SVBRDF(normalize(n), d, r, s))
 
 
 def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: float,
@@ -302,4 +305,5 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
         return model.predictor(part)
 
     out = tiled(predict, h, w, tile, overlap)
-    return Estimate(SVBRDF.from_network(out.clamp_(-1, 1), inplace=True), dn, df, rel)
+    return Estimate(SVBRDF.from_network(out.clamp_(-1, 1), inplace=True), dn, df, rel,
+                    far_gain=far_gain)

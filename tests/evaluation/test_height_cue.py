@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 import pytest
@@ -55,3 +56,26 @@ def test_the_benchmark_writes_its_rows(script, monkeypatch, tmp_path):
     script.main()
     record = json.loads(out.read_text())
     assert record["overrides"] == ["noise.xy_std=0"] and len(record["rows"]) == 2
+
+
+def test_the_height_readout_learns_to_read_the_near_height(script):
+    """Trained on 160 hand-held 64-px pairs, the readout's z_N error on 64 other pairs is
+    well under that of the nominal h_N (0.38 against 0.78 when written): it reads the
+    near photo's falloff, which a net fed the wrong targets or features could not."""
+    learn = ["capture.resolution=64", "noise.snr_scale=0"]
+    net, h_n, h_f = script.learn_readout(learn, 160, 300)
+    cfg = script.compose_config(["task=train", *learn, "data.seed=1"])  # unseen pairs
+    errors = script.readout_errors(net, script.dataset(cfg, "train", 64, 64), h_n, h_f)
+    assert errors["z_N"] < 0.7 * errors["nominal_z_N"]
+    assert set(errors) == {"z_N", "z_F", "nominal_z_N", "nominal_z_F"}
+
+
+def test_nominal_positions_are_the_readouts_zero():
+    import torch
+
+    script = load_script("height_cue")
+    pos = torch.tensor([[[0.0, 0.0, 2.414], [0.0, 0.0, 10.0]],
+                        [[0.1, 0.0, 4.828], [0.0, 0.0, 10.0]]])
+    t = script.readout_targets(pos, 2.414, 10.0)
+    assert torch.allclose(t[0], torch.zeros(2))
+    assert t[1, 0] == pytest.approx(math.log(2) / script.READOUT_SCALE[0])

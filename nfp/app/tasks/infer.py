@@ -153,6 +153,8 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
         "capture": {"near": h_n, "far": h_f, "exposure_ratio": ratio,
                     "exposure_ratio_source": ratio_source, "resolution": resolution},
         "quality": {"summary": qc.summary(checks), "checks": [c.to_json() for c in checks]},
+        # the far photo's scale on its way to the network (exposure ratio, far height)
+        "far_gain": est.far_gain,
         "k_l_used": float(est.relation.k_l[0]),
         "h_near_used": float(est.relation.h_near[0]),  # relation.heights=kl: the K_L height
         # the shares of the sample whose maps infer.fill=clipped filled (both photos clip)
