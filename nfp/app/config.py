@@ -93,6 +93,9 @@ class DataConfig:
     bank: int = MISSING
     bank_workers: int = MISSING
     clean_fraction: float = MISSING
+    # > 0: the clean captures' far shot is still taken from a height drawn N(h_F, this)
+    # (the one offset the photos do not tell; MODEL_CARD.md, session 35)
+    clean_far_std: float = 0.0
     curriculum: list[Any] = MISSING
     inputs: str = MISSING  # near_far | near_near | far_far
     second_offset: float = MISSING

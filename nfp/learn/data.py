@@ -262,7 +262,8 @@ class MaterialDataset(Dataset):
     def __init__(self, sources: list[tuple[Any, float]], spec: SampleSpec, noise: Any,
                  resolution: int, seed: int, length: int, fixed: bool = False,
                  sample_size: int = 0, clean_fraction: float = 0.0,
-                 curriculum: list[tuple[int, int]] | None = None) -> None:
+                 curriculum: list[tuple[int, int]] | None = None,
+                 clean_far_std: float = 0.0) -> None:
         if not sources:
             raise ConfigError("data.sources is empty")
         self.sources, self.spec, self.noise = sources, spec, noise
@@ -270,6 +271,9 @@ class MaterialDataset(Dataset):
         if not 0.0 <= clean_fraction <= 1.0:
             raise ConfigError(f"data.clean_fraction must be in [0, 1], got {clean_fraction}")
         self.clean_fraction = clean_fraction
+        if clean_far_std < 0:
+            raise ConfigError(f"data.clean_far_std must be >= 0, got {clean_far_std}")
+        self.clean_far_std = clean_far_std
         # (first sample index, crop size) pairs, ascending; the first starts at 0.
         self.curriculum = sorted(curriculum or [(0, resolution)])
         sizes = [size for _, size in self.curriculum]
@@ -319,9 +323,25 @@ class MaterialDataset(Dataset):
         if clean:
             sample["noisy_near"], sample["noisy_far"] = sample["near"], sample["far"]
             sample["noisy_positions"] = torch.tensor(self.spec.positions())
+            if self.clean_far_std > 0:  # the far shot's height stays hand-held
+                sample["noisy_far"], sample["noisy_positions"][1] = self._far_from_height(
+                    m, crop, gen)
+                clean = False
         sample["clean"] = torch.tensor(float(clean))  # 1: the "noisy" captures are the clean ones
         sample["index"] = torch.tensor(index)
         return sample
+
+
+    def _far_from_height(self, m: SVBRDF, crop: Tensor, gen: torch.Generator
+                         ) -> tuple[Tensor, Tensor]:
+        """The second capture ``(3, H, W)`` of ``m`` from its ideal position but at a height
+        drawn N(h_F, ``clean_far_std``) (floored at h_F / 2, as the noise model's), and
+        that position ``(3,)``."""
+        pos = torch.tensor(self.spec.positions()[1])
+        h_f = float(pos[2])
+        pos[2] = max(h_f + self.clean_far_std * float(torch.randn(1, generator=gen)), h_f / 2)
+        far = colocated(m, pos, self.spec.lamp_intensity, crop)
+        return quantize(far, self.spec.gamma, self.spec.quantize_bits)[0], pos
 
 
 class OffsetSampler(Sampler[int]):
@@ -415,6 +435,7 @@ def dataset(cfg: DictConfig, split: str, resolution: int, length: int | None = N
                            resolution, int(seed), length, fixed=not train,
                            sample_size=sample_size,
                            clean_fraction=float(d.get("clean_fraction") or 0) if train else 0.0,
+                           clean_far_std=float(d.get("clean_far_std") or 0) if train else 0.0,
                            curriculum=curriculum(d.get("curriculum"), resolution, length,
                                                  int(d.batch_size)) if train else None)
 

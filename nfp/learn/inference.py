@@ -200,7 +200,8 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     Args:
         h_near, h_far: capture distances of these photos. A far photo from another height
             than the model was trained for is scaled to the brightness it would have there
-            (the far shot is far-field: its light and view directions barely change).
+            (the far shot is far-field: its light and view directions barely change; a
+            sharp highlight's extent does, and is left as it is).
         exposure_ratio: near exposure / far exposure of these photos. The far photo is
             scaled to the exposure ratio the model was trained with (its
             ``capture.exposure_ratio``): the networks see raw intensities, and a far
@@ -272,12 +273,13 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
     _, _, h, w = near.shape
     trained_ratio = float(model.capture.get("exposure_ratio", 1.0))
     trained_far = float(model.capture.get("far", h_far))
-    # A far-field photo taken from another height than the model's far shot differs from
-    # one taken there in brightness alone, by (h_F / trained h_F)^2: it is brought there
-    # and treated as taken there. Held-out files, ideal far shot at 11 (9) for a model
-    # trained at 10: R .0430 (.0363) -> .0378 (.0386) against .0380 (MODEL_CARD.md,
-    # session 35). The geometry that drops, cos_F, differs by under 2 % at the corner
-    # between heights 6 and 12.
+    # A far-field photo taken from another height than the model's far shot is, to first
+    # order, the one taken there times (trained h_F / h_F)^2: it is brought there and
+    # treated as taken there. The light and view directions barely move (cos_F by under
+    # 2 % at the corner between heights 6 and 12); a sharp highlight, of a fixed angular
+    # size, covers more of the sample from higher up. Held-out files, an ideal far shot
+    # at 11 (9) for a model trained at 10: R .0430 (.0363) untold, .0378 (.0386) told,
+    # against .0380 (MODEL_CARD.md, session 35).
     far_gain = exposure_ratio / trained_ratio * (h_far / trained_far) ** 2
     h_far = trained_far
 

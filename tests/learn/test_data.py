@@ -89,6 +89,34 @@ def test_samples_say_where_their_shots_were_taken_from():
         assert (s["noisy_positions"] - ideal).abs().max() > 1e-3
 
 
+def test_clean_captures_can_keep_a_hand_held_far_height():
+    """With data.clean_far_std the clean samples' far shot is from a drawn height: its
+    capture is the far render from there, about (h_F / z)^2 as bright as the ideal one."""
+    class Rough:  # a rough constant material: the far photo's brightness is all that moves
+        def describe(self, index: int) -> str:
+            return "rough"
+
+        def get(self, index, resolution, gen, window) -> SVBRDF:
+            return SVBRDF.constant(d=0.5, r=0.8, s=0.04, size=resolution)
+
+    noise = registry.build("noise", {"name": "handheld"})
+    src = [(Rough(), 1.0)]
+    plain = MaterialDataset(src, SPEC, noise, 16, seed=0, length=12, clean_fraction=1.0)
+    moved = MaterialDataset(src, SPEC, noise, 16, seed=0, length=12, clean_fraction=1.0,
+                            clean_far_std=1.0)
+    heights = []
+    for i in range(12):
+        a, b = plain[i], moved[i]
+        assert torch.equal(a["noisy_near"], b["noisy_near"]) and a["clean"] and not b["clean"]
+        z = float(b["noisy_positions"][1, 2])
+        heights.append(z)
+        ratio = b["noisy_far"].mean() / a["noisy_far"].mean()
+        assert float(ratio) == pytest.approx((10.0 / z) ** 2, rel=0.03)
+    assert max(abs(z - 10.0) for z in heights) > 0.3
+    with pytest.raises(ConfigError, match="clean_far_std"):
+        MaterialDataset(src, SPEC, noise, 16, seed=0, length=2, clean_far_std=-1.0)
+
+
 def test_workers_do_not_duplicate_samples():
     noise = registry.build("noise", {"name": "handheld"})
     ds = MaterialDataset([(ProceduralSource({"name": "procedural", "seed": 0}), 1.0)], SPEC,
