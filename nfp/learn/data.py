@@ -331,7 +331,6 @@ class MaterialDataset(Dataset):
         sample["index"] = torch.tensor(index)
         return sample
 
-
     def _far_from_height(self, m: SVBRDF, crop: Tensor, gen: torch.Generator
                          ) -> tuple[Tensor, Tensor]:
         """The second capture ``(3, H, W)`` of ``m`` from its ideal position but at a height
