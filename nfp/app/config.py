@@ -132,6 +132,8 @@ class TrainConfig:
     clean_weight: float = 0.0  # joint stage: that L1, relative, on the clean samples only
     saturated_weight: float = 1.0  # predictor/joint stages: maps' L1 weight under a clipped near
     saturated_region: str = "near"  # near: all of it | far_unclipped: where the far is not
+    halo_weight: float = 1.0  # predictor/joint stages: maps' L1 weight on the ring around it
+    halo_margin: int = 24  # px: that ring's width past the highlight (training.HALO_MARGIN)
     normal_weight: float = 0.0  # predictor/joint stages: weight of the normals' angular loss
     # predictor/joint stages: per-map weights of the maps' L1 (train.map_weights.specular=2)
     # (the names of nfp.physics.svbrdf.MAP_NAMES, spelled out: the schema imports no torch)

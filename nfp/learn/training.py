@@ -103,6 +103,9 @@ def normal_angle_loss(pred: Tensor, target: Tensor) -> Tensor:
 
 SATURATED_MARGIN = 8  # px: the ring a network puts around a clipped disc lies this close
 SATURATED_REGIONS = ("near", "far_unclipped")  # train.saturated_region
+# px: the diffuse halo a network draws around a smooth dielectric's clipped disc reaches
+# about this far past its edge (d = 0.5, r = 0.15 at 256 px: MODEL_CARD.md, session 36)
+HALO_MARGIN = 24
 
 
 def clipped_region(near: Tensor, level: float, margin: int = SATURATED_MARGIN,
@@ -116,6 +119,16 @@ def clipped_region(near: Tensor, level: float, margin: int = SATURATED_MARGIN,
     if far is None:
         return region
     return region * (far.amax(1, keepdim=True) < level).to(near.dtype)
+
+
+def halo_region(near: Tensor, level: float, margin: int = HALO_MARGIN) -> Tensor:
+    """1 on the ring of a near capture ``(B, 3, H, W)`` around its clipped highlight: within
+    ``margin`` px of a pixel whose RGB max reaches ``level``, outside :func:`clipped_region`
+    (the highlight and its :data:`SATURATED_MARGIN`), ``(B, 1, H, W)``. There the near photo
+    is measured and mostly diffuse, and a network still draws its ring."""
+    clipped = (near.amax(1, keepdim=True) >= level).to(near.dtype)
+    grown = F.max_pool2d(clipped, 2 * margin + 1, stride=1, padding=margin)
+    return grown - clipped_region(near, level)
 
 
 def denoise_loss(near: Tensor, far: Tensor, batch: dict[str, Tensor],
@@ -261,6 +274,9 @@ class NfpModule(L.LightningModule):
         saturated_region: ``near``: all of that highlight; ``far_unclipped``: only where
             the input far capture is not clipped too (where neither photo holds the maps,
             the weight would sharpen a guess).
+        halo_weight, halo_margin: predictor and joint stages: weight of the maps' L1 on the
+            ring :func:`halo_region` of ``halo_margin`` px around that highlight (1: as
+            elsewhere).
         normal_weight: predictor and joint stages: weight of :func:`normal_angle_loss`.
         map_weights: per-map weights of the maps' L1 (``{"specular": 2.0}``; others 1).
         stage1_render_weight: predictor stage: weight of the rendering loss (the paper
@@ -278,6 +294,7 @@ class NfpModule(L.LightningModule):
                  max_steps: int, render_weight: float = 1.0, render_views: int = 3,
                  denoise_weight: float = 0.0, clean_weight: float = 0.0,
                  saturated_weight: float = 1.0, saturated_region: str = "near",
+                 halo_weight: float = 1.0, halo_margin: int = HALO_MARGIN,
                  normal_weight: float = 0.0,
                  map_weights: dict[str, float] | None = None,
                  stage1_render_weight: float = 0.0, ema: float = 0.0,
@@ -291,9 +308,13 @@ class NfpModule(L.LightningModule):
         if not 0.0 <= ema < 1.0:
             raise ConfigError(f"train.ema must be in [0, 1), got {ema}")
         for name, value in (("denoise_weight", denoise_weight), ("clean_weight", clean_weight),
-                            ("saturated_weight", saturated_weight)):
+                            ("saturated_weight", saturated_weight),
+                            ("halo_weight", halo_weight)):
             if not value >= 0:
                 raise ConfigError(f"train.{name} must be >= 0, got {value}")
+        if not isinstance(halo_margin, int) or halo_margin <= SATURATED_MARGIN:
+            raise ConfigError(f"train.halo_margin must be an integer > {SATURATED_MARGIN} px "
+                              f"(the highlight's own margin), got {halo_margin!r}")
         for part, value in (part_lr or {}).items():
             check_choice("train.part_lr key", part, (*STAGE_PARTS["joint"], GROWN))
             if not value > 0:
@@ -426,6 +447,10 @@ class NfpModule(L.LightningModule):
                        if self.hparams.saturated_region == "far_unclipped" else None)
             region = clipped_region(raw_near, self.model.relation.clip_level, far=raw_far)
             weights = weights * (1 + (self.hparams.saturated_weight - 1) * region)
+        if self.hparams.halo_weight != 1:
+            raw_near = batch["near" if stage == "predictor" else "noisy_near"]
+            ring = halo_region(raw_near, self.model.relation.clip_level, self.hparams.halo_margin)
+            weights = weights * (1 + (self.hparams.halo_weight - 1) * ring)
         loss = ((out.svbrdf - batch["maps"]).abs() * weights).mean()
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}
         if self.hparams.normal_weight > 0:

@@ -533,6 +533,29 @@ def test_saturated_region_far_unclipped_leaves_out_what_both_photos_lose():
                   saturated_region="far")
 
 
+def test_halo_weight_scales_the_l1_on_the_ring_around_the_highlight():
+    """halo_weight w adds (w - 1) x the L1 over the ring within halo_margin px of the clipped
+    near highlight, outside the highlight and its own margin; a margin inside that one is
+    refused."""
+    from nfp.learn.training import SATURATED_MARGIN, NfpModule, clipped_region, halo_region
+
+    model, batch = constant_batch(0.3, 0.15, 0.5)
+    near, level = batch["near"], model.relation.clip_level
+    ring = halo_region(near, level, 12)
+    inner = clipped_region(near, level)
+    assert float(ring.sum()) > 0 and not bool(ring[inner > 0].any())
+    edge = int((near.amax(1)[0, 16] >= level).nonzero().max())  # the disc's last pixel, row 16
+    assert [float(ring[0, 0, 16, edge + k]) for k in (SATURATED_MARGIN, SATURATED_MARGIN + 1,
+                                                      12, 13)] == [0.0, 1.0, 1.0, 0.0]
+    losses, extras = forward_at(model, "predictor", batch, "halo_weight", (1.0, 3.0),
+                                halo_margin=12)
+    err = (extras[3.0]["svbrdf"] - batch["maps"]).abs()
+    torch.testing.assert_close(losses[3.0] - losses[1.0], 2 * (err * ring).mean())
+    with pytest.raises(ConfigError, match="halo_margin"):
+        NfpModule(model, "predictor", lr=1e-4, lr_min=1e-5, max_steps=1,
+                  halo_margin=SATURATED_MARGIN)
+
+
 def test_map_weights_scale_each_maps_l1():
     """A specular weight of 3 adds 2x the specular channels' share of the L1; unit
     weights are the plain L1; unknown maps and negative weights are refused."""

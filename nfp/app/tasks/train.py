@@ -42,7 +42,7 @@ from nfp.learn.model import (
     read_state_dict,
     save_bundle,
 )
-from nfp.learn.training import NfpModule, mean_baseline
+from nfp.learn.training import HALO_MARGIN, NfpModule, mean_baseline
 from nfp.registry import register
 
 log = logging.getLogger("nfp.train")
@@ -349,6 +349,8 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         clean_weight=clean_weight,
         saturated_weight=float(cfg.train.get("saturated_weight", 1.0)),
         saturated_region=str(cfg.train.get("saturated_region", "near")),
+        halo_weight=float(cfg.train.get("halo_weight", 1.0)),
+        halo_margin=int(cfg.train.get("halo_margin", HALO_MARGIN)),
         normal_weight=float(cfg.train.get("normal_weight") or 0),
         map_weights=dict(cfg.train.get("map_weights") or {}),
         stage1_render_weight=float(cfg.train.get("stage1_render_weight") or 0),
