@@ -204,6 +204,17 @@ class BudgetCosine(torch.optim.lr_scheduler.LRScheduler):
         return [low + (base - low) * f for base, low in zip(self.base_lrs, self.lr_min,
                                                              strict=True)]
 
+    @property
+    def spent(self) -> bool:
+        """Whether the time budget has ended the schedule (its last lr is ``lr_min``)."""
+        return self.bound == "time" and self.progress >= 1.0
+
+    def seconds_left(self) -> float | None:
+        """Seconds of this fit's time budget left (``None``: no budget)."""
+        if not self.budget_s:
+            return None
+        return max(0.0, self.budget_s - (self.clock() - self._t0))
+
     def state_dict(self) -> dict[str, Any]:
         """Numbers and lists only (checkpoints load with ``weights_only=True``); the limits
         are the resumed command's, and the clock restarts with the resumed fit."""

@@ -322,6 +322,30 @@ def test_budget_cosine_resumes_the_rest_of_its_schedule_in_a_new_budget(tmp_path
     assert converted.progress == pytest.approx(0.6)
 
 
+def test_the_budget_stops_a_run_when_its_schedule_is_spent(tmp_path):
+    """StopOnSignal stops on the schedule's clock, not one of its own: a step before the
+    schedule's time is up it goes on, after it it saves and stops, at lr_min."""
+    import types
+
+    from nfp.app.tasks.train import StopOnSignal
+
+    clock = FakeClock()
+    opt, sched = budget_cosine(1000, 10.0, clock)
+    saved: list[Path] = []
+    trainer = types.SimpleNamespace(
+        strategy=types.SimpleNamespace(reduce_boolean_decision=lambda d, all=True: d),
+        save_checkpoint=lambda path, weights_only: saved.append(path), loggers=[],
+        global_step=1, should_stop=False,
+        lr_scheduler_configs=[types.SimpleNamespace(scheduler=sched)])
+    stop = StopOnSignal(tmp_path / "last.ckpt")
+    for t, stops in ((9.99, False), (10.0, True)):
+        clock.t = 100.0 + t
+        opt.step(), sched.step()
+        stop.on_train_batch_end(trainer)
+        assert trainer.should_stop is stops and len(saved) == int(stops)
+    assert sched.seconds_left() == 0.0 and opt.param_groups[0]["lr"] == pytest.approx(0.1)
+
+
 def test_a_time_budgeted_run_ends_at_the_bottom_of_its_schedule(tmp_path, capsys):
     facts = train(tmp_path, "predictor", 100000, "train.max_minutes=0.08", "train.lr=1e-3",
                   "train.lr_min=1e-5", "trainer.log_every_n_steps=1",
@@ -352,7 +376,7 @@ def test_another_ranks_signal_or_budget_stops_this_rank_too(tmp_path):
     trainer = types.SimpleNamespace(
         strategy=types.SimpleNamespace(reduce_boolean_decision=reduce_boolean_decision),
         save_checkpoint=lambda path, weights_only: saved.append((path, weights_only)),
-        loggers=[], global_step=5, should_stop=False)
+        loggers=[], global_step=5, should_stop=False, lr_scheduler_configs=[])
     stop = StopOnSignal(tmp_path / "last.ckpt")  # no budget, no signal on this rank
     others[:] = [False, False]
     stop.on_train_batch_end(trainer)

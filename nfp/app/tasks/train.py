@@ -42,7 +42,7 @@ from nfp.learn.model import (
     read_state_dict,
     save_bundle,
 )
-from nfp.learn.training import HALO_MARGIN, NfpModule, mean_baseline
+from nfp.learn.training import HALO_MARGIN, BudgetCosine, NfpModule, mean_baseline
 from nfp.registry import register
 
 log = logging.getLogger("nfp.train")
@@ -129,13 +129,14 @@ class TrainingInterrupted(NfpError):
 class StopOnSignal(Callback):
     """On SIGINT/SIGTERM, finish the current step, save ``last.ckpt`` and stop with
     :class:`TrainingInterrupted` (a scheduler sees a failure, the run can be resumed).
-    After ``budget_s`` seconds of fitting, save ``last.ckpt`` and stop normally (the run
-    is then exported like a finished one, and can be resumed with a larger budget)."""
+    When the time budget has ended the lr schedule (:attr:`BudgetCosine.spent`), save
+    ``last.ckpt`` and stop normally (the run is then exported like a finished one, and can
+    be resumed with a larger budget). The schedule's clock is the one: a clock of its own
+    could stop the run a step before the schedule reached its end."""
 
-    def __init__(self, ckpt: Path, budget_s: float | None = None) -> None:
-        self.ckpt, self.signum, self.budget_s = ckpt, 0, budget_s
+    def __init__(self, ckpt: Path) -> None:
+        self.ckpt, self.signum = ckpt, 0
         self._previous: dict[int, Any] = {}
-        self._start = time.monotonic()
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.signum:  # a second signal: stop now
@@ -145,7 +146,6 @@ class StopOnSignal(Callback):
     def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         # After Lightning has installed its own handlers (at fit start), which they replace:
         # Lightning's SIGTERM handler ends the fit with exit status 0 and no checkpoint.
-        self._start = time.monotonic()
         for sig in (signal.SIGINT, signal.SIGTERM):
             self._previous[sig] = signal.signal(sig, self._handler)
 
@@ -159,7 +159,7 @@ class StopOnSignal(Callback):
 
     def on_train_batch_end(self, trainer: L.Trainer, *args: Any) -> None:
         # Every rank of a distributed run stops at the same step (saving is collective):
-        # a signal to one of them, or one rank's clock past the budget, stops them all.
+        # a signal to one of them, or one rank's schedule at its end, stops them all.
         strategy = trainer.strategy
         signalled = strategy.reduce_boolean_decision(bool(self.signum), all=False)
         if signalled:
@@ -171,17 +171,17 @@ class StopOnSignal(Callback):
                 logger.save()
             self.restore()
             raise TrainingInterrupted(self.signum, self.ckpt)
-        over = self.budget_s is not None and time.monotonic() - self._start > self.budget_s
+        over = any(sched.spent for sched in budget_schedules(trainer))
         if strategy.reduce_boolean_decision(over, all=False):
             log.info("train.max_minutes reached at step %d: stopping", trainer.global_step)
             trainer.save_checkpoint(self.ckpt, weights_only=False)
             trainer.should_stop = True
 
-    def seconds_left(self) -> float | None:
-        """Seconds of this fit's time budget left (``None``: no budget)."""
-        if self.budget_s is None:
-            return None
-        return max(0.0, self.budget_s - (time.monotonic() - self._start))
+
+def budget_schedules(trainer: L.Trainer) -> list[BudgetCosine]:
+    """The trainer's :class:`BudgetCosine` schedules (none before the fit sets them up)."""
+    return [c.scheduler for c in trainer.lr_scheduler_configs
+            if isinstance(c.scheduler, BudgetCosine)]
 
 
 class StepProgressBar(TQDMProgressBar):
@@ -191,15 +191,12 @@ class StepProgressBar(TQDMProgressBar):
     Under a time budget it also shows the budget's time left (``budget left``): the run
     ends then if its steps take longer, so the steps' ETA would overstate the run."""
 
-    def __init__(self, stop: StopOnSignal | None = None) -> None:
-        super().__init__()
-        self.stop = stop
-
     def get_metrics(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict[str, Any]:
         items = super().get_metrics(trainer, pl_module)
-        left = self.stop.seconds_left() if self.stop is not None else None
-        if left is not None:
-            items["budget left"] = str(timedelta(seconds=round(left)))
+        for sched in budget_schedules(trainer):
+            left = sched.seconds_left()
+            if left is not None:
+                items["budget left"] = str(timedelta(seconds=round(left)))
         return items
 
     def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
@@ -284,10 +281,10 @@ def make_trainer(cfg: DictConfig, out_dir: Path) -> tuple[L.Trainer, ModelCheckp
         loggers.append(TensorBoardLogger(out_dir, name="tensorboard", version=""))
     except ImportError:
         pass
-    stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt", budget_seconds(cfg))
+    stop = StopOnSignal(out_dir / "checkpoints" / "last.ckpt")
     callbacks = [ckpt, stop, LearningRateMonitor(logging_interval="step")]  # lr-Adam/PART columns
     if options.get("enable_progress_bar", True):
-        callbacks.append(StepProgressBar(stop))
+        callbacks.append(StepProgressBar())
     trainer = L.Trainer(default_root_dir=out_dir, logger=loggers, callbacks=callbacks,
                         **options)
     return trainer, ckpt
