@@ -451,16 +451,15 @@ class NfpModule(L.LightningModule):
         else:
             out = self.model(batch["noisy_near"], batch["noisy_far"], crop=batch.get("crop"))
         weights = self._channel_weights
+        clean = stage == "predictor"  # the captures the network saw
+        raw_near, level = batch["near" if clean else "noisy_near"], self.model.relation.clip_level
         if self.hparams.saturated_weight != 1:
-            clean = stage == "predictor"
-            raw_near = batch["near" if clean else "noisy_near"]
             raw_far = (batch["far" if clean else "noisy_far"]
                        if self.hparams.saturated_region == "far_unclipped" else None)
-            region = clipped_region(raw_near, self.model.relation.clip_level, far=raw_far)
+            region = clipped_region(raw_near, level, far=raw_far)
             weights = weights * (1 + (self.hparams.saturated_weight - 1) * region)
         if self.hparams.halo_weight != 1:
-            raw_near = batch["near" if stage == "predictor" else "noisy_near"]
-            ring = halo_region(raw_near, self.model.relation.clip_level, self.hparams.halo_margin)
+            ring = halo_region(raw_near, level, self.hparams.halo_margin)
             weights = weights * (1 + (self.hparams.halo_weight - 1) * ring)
         loss = ((out.svbrdf - batch["maps"]).abs() * weights).mean()
         extras = {"svbrdf": out.svbrdf, "near": out.near, "far": out.far}

@@ -561,8 +561,16 @@ def test_halo_weight_scales_the_l1_on_the_ring_around_the_highlight():
     """halo_weight w adds (w - 1) x the L1 over the ring within halo_margin px of the clipped
     near highlight, outside the highlight and its own margin; a margin inside that one is
     refused."""
-    from nfp.learn.training import SATURATED_MARGIN, NfpModule, clipped_region, halo_region
+    from nfp.app.config import TrainConfig
+    from nfp.learn.training import (
+        HALO_MARGIN,
+        SATURATED_MARGIN,
+        NfpModule,
+        clipped_region,
+        halo_region,
+    )
 
+    assert TrainConfig.halo_margin == HALO_MARGIN  # the schema spells the default out
     model, batch = constant_batch(0.3, 0.15, 0.5)
     near, level = batch["near"], model.relation.clip_level
     ring = halo_region(near, level, 12)
