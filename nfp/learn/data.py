@@ -35,6 +35,7 @@ from nfp import plugins, registry
 from nfp.errors import ConfigError, InputError, check_choice
 from nfp.io import load_deschaintre
 from nfp.learn.bank import MaterialBank
+from nfp.physics.noise import MIN_HEIGHT
 from nfp.physics.render import colocated
 from nfp.physics.svbrdf import SVBRDF
 
@@ -220,6 +221,12 @@ class SampleSpec:
         second_x = 0.0 if self.inputs == "near_far" else self.second_offset
         return (0.0, 0.0, h1), (second_x, 0.0, h2)
 
+    def capture(self, m: SVBRDF, position: Sequence[float] | Tensor, crop: Tensor) -> Tensor:
+        """The 8-bit (``quantize_bits``) co-located capture ``(3, H, W)`` of ``m``
+        ``(1, C, H, W)`` from ``position`` ``(3,)``; ``crop`` ``(1, 4)`` places the maps."""
+        linear = colocated(m, position, self.lamp_intensity, crop)
+        return quantize(linear, self.gamma, self.quantize_bits)[0]
+
 
 def quantize(linear: Tensor, gamma: float, bits: int) -> Tensor:
     """Clip, gamma-encode, round to ``bits`` and decode back: an LDR camera file."""
@@ -241,11 +248,11 @@ def make_sample(m: SVBRDF, spec: SampleSpec, noise: Any, gen: torch.Generator,
     h, w = m.resolution
     crop = torch.tensor([[0, 0, h, w]]) if crop is None else crop
     p1, p2 = spec.positions()
-    ideal = [colocated(m, p, spec.lamp_intensity, crop) for p in (p1, p2)]
     noisy = noise(m, p1, p2, spec.lamp_intensity, gen, crop)
-    q = [quantize(t, spec.gamma, spec.quantize_bits)[0] for t in (*ideal, noisy.near, noisy.far)]
-    return {"maps": m.to_network()[0], "near": q[0], "far": q[1], "noisy_near": q[2],
-            "noisy_far": q[3], "crop": crop[0],
+    q = [quantize(t, spec.gamma, spec.quantize_bits)[0] for t in (noisy.near, noisy.far)]
+    return {"maps": m.to_network()[0], "near": spec.capture(m, p1, crop),
+            "far": spec.capture(m, p2, crop), "noisy_near": q[0], "noisy_far": q[1],
+            "crop": crop[0],
             "noisy_positions": torch.cat([noisy.near_position, noisy.far_position]).float()}
 
 
@@ -334,13 +341,13 @@ class MaterialDataset(Dataset):
     def _far_from_height(self, m: SVBRDF, crop: Tensor, gen: torch.Generator
                          ) -> tuple[Tensor, Tensor]:
         """The second capture ``(3, H, W)`` of ``m`` from its ideal position but at a height
-        drawn N(h_F, ``clean_far_std``) (floored at h_F / 2, as the noise model's), and
-        that position ``(3,)``."""
+        drawn N(h_F, ``clean_far_std``) (floored at :data:`MIN_HEIGHT` h_F), and that
+        position ``(3,)``."""
         pos = torch.tensor(self.spec.positions()[1])
         h_f = float(pos[2])
-        pos[2] = max(h_f + self.clean_far_std * float(torch.randn(1, generator=gen)), h_f / 2)
-        far = colocated(m, pos, self.spec.lamp_intensity, crop)
-        return quantize(far, self.spec.gamma, self.spec.quantize_bits)[0], pos
+        pos[2] = max(h_f + self.clean_far_std * float(torch.randn(1, generator=gen)),
+                     MIN_HEIGHT * h_f)
+        return self.spec.capture(m, pos, crop), pos
 
 
 class OffsetSampler(Sampler[int]):

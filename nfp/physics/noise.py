@@ -11,6 +11,9 @@ from torch import Tensor
 
 # An ideal capture position: a height h, meaning (0, 0, h), or an (x, y, z) point.
 Position = float | Sequence[float]
+# A drawn shot height is floored at this fraction of the ideal one: a large negative draw
+# cannot put the camera on or under the sample.
+MIN_HEIGHT = 0.5
 
 
 def ideal_position(p: Position) -> Tensor:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from nfp.physics.noise import Capture, Position, ideal_position, lognormal
+from nfp.physics.noise import MIN_HEIGHT, Capture, Position, ideal_position, lognormal
 from nfp.physics.render import colocated
 from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import register
@@ -34,7 +34,7 @@ class HandheldNoise:
         self,
         xy_std: float = 0.2,
         z_std: float = 1.0,
-        min_height: float = 0.5,
+        min_height: float = MIN_HEIGHT,
         sigma_mean_near: float = 0.001,
         sigma_mean_far: float = 0.005,
         sigma_std: float = 0.03,

@@ -109,9 +109,9 @@ def test_a_far_photo_from_another_height_is_brought_to_the_trained_one():
     plain = estimate(model, near, far, 2.414, 10.0, symmetries=1).svbrdf
     for h_far in (12.0, 8.0):
         other = capture_pair(m, 2.414, h_far, 16.0)[1]
-        told_est = estimate(model, near, other, 2.414, h_far)
+        told_est = estimate(model, near, other, 2.414, h_far, symmetries=1)
         assert told_est.far_gain == pytest.approx((h_far / 10.0) ** 2)
-        told = estimate(model, near, other, 2.414, h_far, symmetries=1).svbrdf
+        told = told_est.svbrdf
         untold = estimate(model, near, other, 2.414, 10.0, symmetries=1).svbrdf
         for k in ("d", "s"):
             off_told = (getattr(told, k) - getattr(plain, k)).abs().mean()
