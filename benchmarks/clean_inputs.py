@@ -11,8 +11,11 @@ It prints both tables, and writes ``--json`` and a picture ``--png``: per consta
 material its estimated normal, diffuse, roughness and specular maps, then the near
 capture, the denoised near, the far capture and the denoised far (both far images x3).
 
-    python benchmarks/clean_inputs.py [--checkpoint default] [--symmetries K] [--json OUT.json]
-        [--png OUT.png]
+    python benchmarks/clean_inputs.py [--checkpoint default] [--symmetries K] [--fill F]
+        [--json OUT.json] [--png OUT.png]
+
+``--fill clipped`` measures the network's own maps (with the clipped fill): the default,
+``uniform``, gives a capture a constant explains that constant (:mod:`nfp.learn.uniform`).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from nfp.evaluation.clean_inputs import (
 from nfp.io import atomic_write
 from nfp.io.images import write_png
 from nfp.learn.data import dataset
+from nfp.learn.fill import DEFAULT_FILL, FILLS
 from nfp.learn.inference import DEFAULT_SYMMETRIES
 
 MAPS = ("normal", "diffuse", "roughness", "specular")
@@ -58,17 +62,20 @@ def main() -> None:
     ap.add_argument("--symmetries", type=int, default=DEFAULT_SYMMETRIES,
                     help="symmetries the constancy estimates average (default: every entry "
                          f"point's, {DEFAULT_SYMMETRIES})")
+    ap.add_argument("--fill", choices=FILLS, default=DEFAULT_FILL,
+                    help=f"infer.fill of the constancy estimates (default {DEFAULT_FILL})")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", help="write the measurements here")
     ap.add_argument("--png", help="write the picture here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     model = load_model(args.checkpoint)
-    print(f"constancy ({args.checkpoint}, {args.symmetries} symmetries): mean RMS deviation "
+    print(f"constancy ({args.checkpoint}, {args.symmetries} symmetries, fill={args.fill}): "
+          "mean RMS deviation "
           f"from the map's mean, inside / outside the clipped disc "
           f"(criterion < {CONSTANCY_RMSE})\n")
     print("| d, r, s | disc px | " + " | ".join(MAPS) + " | passed |\n" + "|---" * 7 + "|")
-    rows = [constancy(model, *c, symmetries=args.symmetries) for c in CONSTANTS]
+    rows = [constancy(model, *c, symmetries=args.symmetries, fill=args.fill) for c in CONSTANTS]
     for c in rows:
         cells = " | ".join(f"{c.inside[k]:.4f} / {c.outside[k]:.4f}" for k in MAPS)
         print(f"| {', '.join(map(str, c.material))} | {c.disc_px} | {cells} | {c.passed} |")
@@ -86,6 +93,7 @@ def main() -> None:
             tmp.write_text(json.dumps({
                 "checkpoint": args.checkpoint,
                 "symmetries": args.symmetries,
+                "fill": args.fill,
                 "constancy": [{"material": c.material, "disc_px": c.disc_px,
                                "inside": c.inside, "outside": c.outside, "passed": c.passed}
                               for c in rows],

@@ -32,7 +32,11 @@ scores (merged) without scoring again.
 (:func:`nfp.evaluation.clean_inputs.constancy`: constant materials whose near centre clips
 must come back constant): its worst map deviation and where, printed with its verdict and
 again by ``--judge``, and kept in ``--json`` (key ``constancy``) with every map's deviation
-inside and outside each disc (``cells``); the shipping rule does not weigh it.
+inside and outside each disc (``cells``); the shipping rule does not weigh it. With the
+default ``--fill uniform`` every constant material comes back as the constant fitted to
+its photos, whatever the network; ``--fill clipped`` measures the network's own maps (the
+textured validation figures are the same with either: no such capture is taken as
+uniform, ``benchmarks/uniform_gate.py``).
 
 ``--export`` writes the checkpoint's bundle (the run's resolved config, its training facts,
 and the ``--json`` scores of that checkpoint as its validation metrics). ``--blend A B``

@@ -172,9 +172,11 @@ class InferConfig:
     # ensemble at that many times the cost; MODEL_CARD.md has what it buys). The default is
     # nfp.learn.inference.DEFAULT_SYMMETRIES (a test checks they agree).
     symmetries: int = 2
-    # clipped: where both photos are over-exposed (they hold nothing there), fill the maps
-    # from around it | none: keep the network's guess (nfp.learn.fill; default there too)
-    fill: str = "clipped"
+    # uniform: photos a constant material explains get that constant's maps
+    # (nfp.learn.uniform), then as clipped | clipped: where both photos are over-exposed
+    # (they hold nothing there), fill the maps from around it | none: keep the network's
+    # guess (nfp.learn.fill; default there too)
+    fill: str = "uniform"
     strict: bool = False  # refuse photos declared at other capture distances than the model's
     # Exporter plugins run after the maps are written (their configs: exporters.<name>).
     exporters: list[str] = field(default_factory=lambda: ["gltf", "viewer"])

@@ -26,6 +26,7 @@ from nfp.errors import ConfigError, InputError, check_choice
 from nfp.learn.data import flip_x, rot90
 from nfp.learn.fill import DEFAULT_FILL, FILLS, fill_clipped
 from nfp.learn.nets.interfaces import PredictorInputs
+from nfp.learn.uniform import UniformFit, fit_uniform
 from nfp.physics.relation import RelationResult
 from nfp.physics.render import validate_capture
 from nfp.physics.svbrdf import SVBRDF, normalize
@@ -100,6 +101,10 @@ class Estimate:
     # fill was run
     filled: Tensor | None = None
     recoloured: Tensor | None = None
+    # infer.fill=uniform: per image, the constant material fitted to its photos (its maps
+    # replaced the network's where it explains them, UniformFit.uniform), or None where a
+    # photo is not radially uniform; None: no fit was run
+    uniform: tuple[UniformFit | None, ...] | None = None
     # what the far photo was scaled by on its way to the networks: to the exposure ratio
     # and the far height the model was trained for
     far_gain: float = 1.0
@@ -213,7 +218,9 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             and the relation map returned are the untransformed run's.
         fill: ``clipped``: the maps where both captures are over-exposed are filled from
             around them, and the diffuse colour where the near one is from around it
-            (:mod:`nfp.learn.fill`); ``none``: the network's maps as they are.
+            (:mod:`nfp.learn.fill`); ``uniform``: first, an image whose photos a constant
+            material explains gets that constant's maps (:mod:`nfp.learn.uniform`), then
+            as ``clipped``; ``none``: the network's maps as they are.
 
     The model is put in eval mode and channels-last memory format (in place); the
     captures are moved to its device.
@@ -240,9 +247,28 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     est = replace(est, symmetries=symmetries)
     if fill == "none":
         return est
+    if fill == "uniform":
+        est = _uniform(est, near, far, h_near, h_far, exposure_ratio, model.relation.threshold)
     maps, regions = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
     return replace(est, svbrdf=maps, fill=fill, filled=regions.highlight,
                    recoloured=regions.near)
+
+
+def _uniform(est: Estimate, near: Tensor, far: Tensor, h_near: float, h_far: float,
+             exposure_ratio: float, threshold: float) -> Estimate:
+    """``est`` with the maps of each image whose captures ``(B, 3, H, W)`` a constant
+    material explains replaced by that constant (:func:`nfp.learn.uniform.fit_uniform`)."""
+    fits = tuple(fit_uniform(near.clamp(0, 1), far.clamp(0, 1), h_near, h_far, threshold,
+                             exposure_ratio))
+    if not any(fit is not None and fit.uniform for fit in fits):
+        return replace(est, uniform=fits)
+    maps = {k: v.clone() for k, v in est.svbrdf.maps().items()}
+    _, _, h, w = near.shape
+    for i, fit in enumerate(fits):
+        if fit is not None and fit.uniform:
+            for k, v in fit.svbrdf(h, w, near.dtype, near.device).maps().items():
+                maps[k][i] = v[0]
+    return replace(est, svbrdf=SVBRDF.from_maps(maps), uniform=fits)
 
 
 def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,

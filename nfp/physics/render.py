@@ -150,14 +150,32 @@ def render(
     Returns:
         ``(B, 3, H, W)`` linear radiance.
     """
-    b, h, w = svbrdf.shape
+    _, h, w = svbrdf.shape
     x = pixel_grid(h, w, svbrdf.dtype, svbrdf.device, crop)
-    to_light = _positions(light_pos, b, svbrdf.n) - x
-    to_cam = _positions(camera_pos, b, svbrdf.n) - x
+    return shade(x, svbrdf.n, svbrdf.d, svbrdf.r, svbrdf.s, light_pos, camera_pos,
+                 lamp_intensity)
+
+
+def shade(
+    x: Tensor, n: Tensor, d: Tensor, r: Tensor, s: Tensor,
+    light_pos: Tensor | tuple[float, float, float],
+    camera_pos: Tensor | tuple[float, float, float],
+    lamp_intensity: float = DEFAULT_LAMP_INTENSITY,
+) -> Tensor:
+    """:func:`render` at any surface points: linear radiance ``(B, C, H, W)``.
+
+    Args:
+        x: surface points ``(B, 3, H, W)`` (a pixel grid, or any subset of it laid out as
+            an image; B = 1 serves every image); n: unit normals ``(B, 3, H, W)``; d, s:
+            ``(B, C, H, W)`` with C = 3 or 1; r: ``(B, 1, H, W)`` (all broadcast).
+        light_pos, camera_pos: ``(3,)`` or ``(B, 3)`` world positions.
+    """
+    b = max(x.shape[0], n.shape[0])  # a pixel grid (B = 1) serves every image
+    to_light = _positions(light_pos, b, x) - x
+    to_cam = _positions(camera_pos, b, x) - x
     dist2 = (to_light * to_light).sum(dim=1, keepdim=True)
     l, v = normalize(to_light), normalize(to_cam)
-    f = cook_torrance(svbrdf.n, svbrdf.d, svbrdf.r, svbrdf.s, l, v)
-    return lamp_intensity * f * dot(svbrdf.n, l) / dist2
+    return lamp_intensity * cook_torrance(n, d, r, s, l, v) * dot(n, l) / dist2
 
 
 def colocated(

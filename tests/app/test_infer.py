@@ -82,9 +82,10 @@ def test_infer_writes_every_output(bundle, pair, tmp_path):
     assert order["level"] == "ok" and order["value"] > 0.5  # a hand-held pair is in order
     assert saved["capture"]["exposure_ratio"] == pytest.approx(1 / 8)
     assert saved["h_near_used"] == pytest.approx(2.414)  # the bundle's nominal heights
-    # the simulated photos do not clip: infer.fill (the default) changes nothing
-    assert saved["fill"] == {"mode": "clipped", "filled_fraction": 0.0,
-                             "recoloured_fraction": 0.0}
+    # the simulated photos of a textured sample do not clip: infer.fill (the default)
+    # changes nothing, and they are not taken for a uniform sample's
+    assert saved["fill"] == {"mode": "uniform", "filled_fraction": 0.0,
+                             "recoloured_fraction": 0.0, "uniform": None}
     assert saved["capture"]["exposure_ratio_source"].startswith("EXIF")
     gl, dx = read_image(out / "normal.png"), read_image(out / "normal_directx.png")
     np.testing.assert_allclose(dx[..., 1], 1 - gl[..., 1], atol=2 / 65535)

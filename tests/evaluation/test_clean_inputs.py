@@ -50,13 +50,14 @@ def test_deviation_is_zero_for_a_constant_map_and_local_to_a_bump():
 
 
 def test_a_model_that_returns_constant_maps_passes_and_a_random_one_does_not(model):
-    random = [constancy(model, *c, size=64) for c in CONSTANTS]
+    # the network's own maps: infer.fill=uniform would give each the constant it fits
+    random = [constancy(model, *c, size=64, fill="clipped") for c in CONSTANTS]
     assert all(0 < r.disc_px < 64 * 64 for r in random)
     assert not any(r.passed for r in random)
     assert max(random[0].inside.values()) > CONSTANCY_RMSE
     value = torch.tensor([0.0, 0.0, 1.0, -0.4, -0.4, -0.4, -0.4, -0.9, -0.9, -0.9])
     model.predictor = ConstantPredictor(value)
-    flat = constancy(model, *CONSTANTS[1], size=64)
+    flat = constancy(model, *CONSTANTS[1], size=64, fill="clipped")
     assert flat.passed and max(*flat.inside.values(), *flat.outside.values()) < 1e-6
     assert flat.estimate.svbrdf.d.mean() == pytest.approx(0.3)
 
@@ -89,15 +90,17 @@ def test_the_benchmark_averages_the_symmetries_it_is_given(model, monkeypatch, t
 
     script, seen = load_script("clean_inputs"), []
 
-    def small_constancy(m: MaterialModel, d: float, r: float, s: float, symmetries: int):
-        seen.append(symmetries)
-        return constancy(m, d, r, s, size=32, symmetries=symmetries)
+    def small_constancy(m: MaterialModel, d: float, r: float, s: float, symmetries: int,
+                        fill: str):
+        seen.append((symmetries, fill))
+        return constancy(m, d, r, s, size=32, symmetries=symmetries, fill=fill)
 
     monkeypatch.setattr(script, "load_model", lambda name: model)
     monkeypatch.setattr(script, "constancy", small_constancy)
     out = tmp_path / "c.json"
     monkeypatch.setattr(sys, "argv", ["clean_inputs.py", "--symmetries", "4", "--count", "1",
-                                      "--json", str(out)])
+                                      "--fill", "clipped", "--json", str(out)])
     script.main()
-    assert seen == [4] * len(CONSTANTS)
-    assert json.loads(out.read_text())["symmetries"] == 4
+    assert seen == [(4, "clipped")] * len(CONSTANTS)
+    saved = json.loads(out.read_text())
+    assert saved["symmetries"] == 4 and saved["fill"] == "clipped"

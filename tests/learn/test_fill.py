@@ -168,14 +168,16 @@ def small_model():
 
 
 def test_estimate_fills_only_where_the_captures_clip(small_model):
-    assert str(compose_config([]).infer.fill) == DEFAULT_FILL == "clipped"
+    assert str(compose_config([]).infer.fill) == DEFAULT_FILL == "uniform"
     near, far = capture_pair(SVBRDF.constant(d=0.4, r=0.4, s=0.05, size=64), 2.414, 10.0, 16.0)
     assert float(near.max()) < 0.9  # nothing clips: nothing changes
     plain = estimate(small_model, near, far, 2.414, 10.0, fill="none").svbrdf
-    assert torch.equal(estimate(small_model, near, far, 2.414, 10.0).svbrdf.d, plain.d)
+    assert torch.equal(estimate(small_model, near, far, 2.414, 10.0, fill="clipped").svbrdf.d,
+                       plain.d)
     hole = disc(64, 5)
     near_c, far_c = near.masked_fill(hole, 1.0), far.masked_fill(hole, 1.0)
-    filled = estimate(small_model, near_c, far_c, 2.414, 10.0)
+    # a constant sample: infer.fill=uniform would give it the constant (tests/learn/test_uniform.py)
+    filled = estimate(small_model, near_c, far_c, 2.414, 10.0, fill="clipped")
     got = filled.svbrdf
     unfilled = estimate(small_model, near_c, far_c, 2.414, 10.0, fill="none")
     assert unfilled.filled is None
@@ -188,6 +190,6 @@ def test_estimate_fills_only_where_the_captures_clip(small_model):
         outside = ~where.expand_as(have)
         assert torch.equal(have[outside], want[outside])
         assert not torch.equal(have, want)
-    assert torch.equal(small_model.predict(near_c, far_c).d, got.d)
+    assert torch.equal(small_model.predict(near_c, far_c, fill="clipped").d, got.d)
     with pytest.raises(ConfigError, match=r"infer\.fill must be one of"):
         estimate(small_model, near, far, 2.414, 10.0, fill="inpaint")

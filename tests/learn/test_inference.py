@@ -14,6 +14,7 @@ from torch import nn
 from nfp.app.loading import compose_config
 from nfp.app.tasks.plan import plan
 from nfp.errors import ConfigError, InputError
+from nfp.learn.fill import DEFAULT_FILL
 from nfp.learn.inference import (
     DEFAULT_SYMMETRIES,
     OVERLAP,
@@ -101,18 +102,19 @@ def test_a_far_photo_from_another_height_is_brought_to_the_trained_one():
     """A far shot from 12 (8), told as such, is brought within 2 (3) % of the far shot from
     the model's 10 (untold: 29 (51) % off), so the maps that follow its brightness, d and
     s, are about those of the shot from 10. (The normals and roughness of this untrained
-    network follow the relation's shape, which the far-field geometry moves a little.)"""
+    network follow the relation's shape, which the far-field geometry moves a little.) The
+    network's maps: infer.fill=uniform would fit this constant, far height included."""
     torch.manual_seed(0)
     model = build_model(compose_config(["denoiser=none"]))
     m = SVBRDF.constant(d=0.3, r=0.5, s=0.04, size=64)
     near, far = capture_pair(m, 2.414, 10.0, 16.0)
-    plain = estimate(model, near, far, 2.414, 10.0, symmetries=1).svbrdf
+    plain = estimate(model, near, far, 2.414, 10.0, symmetries=1, fill="clipped").svbrdf
     for h_far in (12.0, 8.0):
         other = capture_pair(m, 2.414, h_far, 16.0)[1]
-        told_est = estimate(model, near, other, 2.414, h_far, symmetries=1)
+        told_est = estimate(model, near, other, 2.414, h_far, symmetries=1, fill="clipped")
         assert told_est.far_gain == pytest.approx((h_far / 10.0) ** 2)
         told = told_est.svbrdf
-        untold = estimate(model, near, other, 2.414, 10.0, symmetries=1).svbrdf
+        untold = estimate(model, near, other, 2.414, 10.0, symmetries=1, fill="clipped").svbrdf
         for k in ("d", "s"):
             off_told = (getattr(told, k) - getattr(plain, k)).abs().mean()
             off_untold = (getattr(untold, k) - getattr(plain, k)).abs().mean()
@@ -347,17 +349,32 @@ def test_the_default_leaves_clean_captures_clean():
             < DENOISER_CHANGE
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12, open: the shipped default puts a disc "
-                   "under a saturated highlight on four of the nine constant materials "
-                   "(session-31 default with session 33's infer.fill=clipped; RMSE to the "
-                   "map's mean inside the disc: d=0.5 r=0.15 s=0.04 diffuse 0.043, d=0.2 "
-                   "r=0.5 s=0.3 specular 0.032, d=(0.1, 0.3, 0.5) r=0.15 roughness 0.029, "
-                   "d=(0.5, 0.2, 0.1) r=0.2 diffuse 0.020; the other five pass)")
-def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
+def constancy_failures(fill: str) -> list:
+    """The constant materials the shipped default does not return constant with ``fill``."""
     from nfp.app.loading import load_model
     from nfp.evaluation.clean_inputs import CONSTANTS, constancy
 
     model = load_model("default")
-    failed = [(got.material, got.inside, got.outside)
-              for got in (constancy(model, d, r, s) for d, r, s in CONSTANTS) if not got.passed]
+    return [(got.material, got.inside, got.outside)
+            for got in (constancy(model, d, r, s, fill=fill) for d, r, s in CONSTANTS)
+            if not got.passed]
+
+
+def test_a_constant_material_under_a_saturated_highlight_comes_back_constant():
+    """Issue 12's constancy criterion, on the default's own inference (infer.fill=uniform):
+    the photos of each constant material are explained by a constant, whose maps it gets."""
+    assert DEFAULT_FILL == "uniform"
+    failed = constancy_failures(DEFAULT_FILL)
+    assert not failed, failed
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 12: the network itself (infer.fill=clipped) "
+                   "still puts a disc or a ring under a saturated highlight on four of the "
+                   "nine constant materials (RMSE to the map's mean inside the disc: d=0.5 "
+                   "r=0.15 s=0.04 diffuse 0.043, d=0.2 r=0.5 s=0.3 specular 0.032, "
+                   "d=(0.1, 0.3, 0.5) r=0.15 roughness 0.029, d=(0.5, 0.2, 0.1) r=0.2 "
+                   "diffuse 0.020); textured samples keep such structure under a highlight")
+def test_the_network_alone_returns_a_constant_material_constant():
+    failed = constancy_failures("clipped")
     assert not failed, failed

@@ -678,7 +678,7 @@ def test_constancy_is_measured_kept_and_judged_beside_the_scores(tmp_path, monke
     script = validate_script()
 
     def fake(model, d, r, s, symmetries, fill):
-        assert symmetries == 2 and fill == "clipped"  # the entry points' defaults
+        assert symmetries == 2 and fill == "uniform"  # the entry points' defaults
         inside = dict.fromkeys(MAP_NAMES, 0.001)
         if (d, r, s) == CONSTANTS[-1]:
             inside["specular"] = 0.03  # the one cell over the criterion

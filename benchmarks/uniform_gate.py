@@ -1,0 +1,138 @@
+"""Which captures does ``infer.fill=uniform`` take for a uniform sample's, and how well does it
+fit those? The gate of :mod:`nfp.learn.uniform`, measured.
+
+1. **Textured captures** (``--count`` procedural validation materials, and with
+   ``--deschaintre DIR`` the held-out Deschaintre files, ideal and hand-held): each
+   pair's radial deviation (the larger of its photos'), its fit's residual where the
+   radial test lets it through, and whether it was taken as uniform (it should never be).
+2. **Constant materials** (:data:`nfp.evaluation.clean_inputs.CONSTANTS`, 256 px 8-bit,
+   ideal and ``--draws`` seeded hand-held captures each, CONVENTIONS section 5): the
+   same, and the fit's errors (the largest channel's) and time.
+
+It prints both tables and writes ``--json``.
+
+    python benchmarks/uniform_gate.py [--count 24] [--deschaintre ../shared/data/deschaintre2018]
+        [--draws 3] [--threads 1] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from nfp.app.loading import subset_config
+from nfp.errors import exit_on_error
+from nfp.evaluation.clean_inputs import CONSTANTS
+from nfp.evaluation.testset import dataset
+from nfp.io import atomic_write
+from nfp.learn.data import quantize
+from nfp.learn.uniform import MAX_RADIAL, MAX_RESIDUAL, fit_uniform, radial_deviation
+from nfp.physics.render import DEFAULT_LAMP_INTENSITY, capture_pair
+from nfp.physics.svbrdf import SVBRDF
+from nfp.registry import build
+
+THRESHOLD = 0.95  # the relation's over-exposure threshold (CONVENTIONS section 4)
+
+
+def gate(near: Tensor, far: Tensor, h_near: float, h_far: float) -> dict[str, Any]:
+    """The gate's measurements of one pair ``(3, H, W)``."""
+    t = time.perf_counter()
+    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, THRESHOLD)
+    return {"radial": max(radial_deviation(near), radial_deviation(far)),
+            "residual": None if fit is None else fit.residual,
+            "uniform": fit is not None and fit.uniform, "seconds": time.perf_counter() - t,
+            "fit": None if fit is None else fit.to_json()}
+
+
+def textured(split: str, count: int, overrides: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """:func:`gate` on the ideal and hand-held captures of a split's first materials."""
+    out = {}
+    for inputs in ("ideal", "handheld"):
+        cfg = subset_config(split, count, inputs, overrides)
+        ds = dataset(cfg, split, int(cfg.eval.resolution))
+        keys = ("near", "far") if inputs == "ideal" else ("noisy_near", "noisy_far")
+        out[inputs] = [{"material": ds.describe(i),
+                        **gate(*(ds[i][k] for k in keys), cfg.capture.near, cfg.capture.far)}
+                       for i in range(len(ds))]
+    return out
+
+
+def constants(draws: int, h_near: float, h_far: float) -> list[dict[str, Any]]:
+    """:func:`gate` on the constant materials' ideal and hand-held 8-bit captures, with
+    the fit's largest errors."""
+    noise, gen = build("noise", {"name": "handheld"}), torch.Generator().manual_seed(0)
+    rows = []
+    for d, r, s in CONSTANTS:
+        m = SVBRDF.constant(d=d, r=r, s=s, size=256)
+        shots = [("ideal", *capture_pair(m, h_near, h_far, DEFAULT_LAMP_INTENSITY),
+                  ((0.0, 0.0, h_near), (0.0, 0.0, h_far)))]
+        for k in range(draws):
+            cap = noise(m, h_near, h_far, DEFAULT_LAMP_INTENSITY, gen)
+            shots.append((f"handheld {k}", cap.near, cap.far,
+                          (tuple(cap.near_position[0].tolist()),
+                           tuple(cap.far_position[0].tolist()))))
+        for name, near, far, positions in shots:
+            got = gate(*(quantize(t, 2.2, 8)[0] for t in (near, far)), h_near, h_far)
+            fit = got["fit"]
+            if fit is not None:
+                truth = {"d": torch.tensor(d).expand(3), "s": torch.tensor(s).expand(3)}
+                got["error"] = {
+                    **{k: float((torch.tensor(fit[k]) - v).abs().max()) for k, v in truth.items()},
+                    "r": abs(fit["r"] - r),
+                    "height": max(abs(f[2] - p[2]) for f, p in
+                                  zip(fit["positions"], positions, strict=True))}
+            rows.append({"material": [d, r, s], "capture": name, **got})
+    return rows
+
+
+def fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--count", type=int, default=24, help="procedural validation materials")
+    ap.add_argument("--deschaintre", help="also the held-out Deschaintre files in this folder")
+    ap.add_argument("--draws", type=int, default=3, help="hand-held captures per constant")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", help="write the measurements here")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    sets = {"procedural val": textured("val", args.count, [])}
+    if args.deschaintre:
+        sets["Deschaintre test"] = textured("test", 10, ["data=deschaintre_split",
+                                                         f"data.root={args.deschaintre}"])
+    print(f"textured captures (radial test <= {MAX_RADIAL}, then residual <= {MAX_RESIDUAL})\n")
+    print("| set | inputs | pairs | through the radial test | taken as uniform | least radial "
+          "| least residual |\n" + "|---" * 7 + "|")
+    for name, by_inputs in sets.items():
+        for inputs, rows in by_inputs.items():
+            fitted = [r["residual"] for r in rows if r["residual"] is not None]
+            print(f"| {name} | {inputs} | {len(rows)} | {len(fitted)} | "
+                  f"{sum(r['uniform'] for r in rows)} | {fmt(min(r['radial'] for r in rows))} | "
+                  f"{fmt(min(fitted, default=None))} |")
+    rows = constants(args.draws, 2.414, 10.0)
+    print("\nconstant materials (errors: the largest channel's; height: the worse shot's)\n")
+    print("| d, r, s | capture | radial | residual | uniform | d err | r err | s err "
+          "| height err | s |\n" + "|---" * 10 + "|")
+    for r in rows:
+        e = r.get("error", {})
+        print(f"| {', '.join(map(str, r['material']))} | {r['capture']} | {fmt(r['radial'])} | "
+              f"{fmt(r['residual'])} | {r['uniform']} | {fmt(e.get('d'))} | {fmt(e.get('r'))} | "
+              f"{fmt(e.get('s'))} | {fmt(e.get('height'))} | {r['seconds']:.2f} |")
+    for kind in ("ideal", "handheld"):
+        sel = [r for r in rows if r["capture"].startswith(kind)]
+        print(f"{kind}: {sum(r['uniform'] for r in sel)} of {len(sel)} taken as uniform")
+    if args.json:
+        with atomic_write(args.json) as tmp:
+            tmp.write_text(json.dumps({"max_radial": MAX_RADIAL, "max_residual": MAX_RESIDUAL,
+                                       "textured": sets, "constants": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    exit_on_error("uniform_gate", main)

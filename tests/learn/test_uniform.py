@@ -1,0 +1,136 @@
+"""A uniform sample recognised from its photos and given the constant that explains them
+(nfp.learn.uniform; infer.fill=uniform)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from nfp.app.loading import compose_config
+from nfp.learn.data import quantize
+from nfp.learn.inference import estimate
+from nfp.learn.model import build_model
+from nfp.learn.uniform import (
+    MAX_RESIDUAL,
+    _lobes,
+    _points,
+    fit_uniform,
+    radially_uniform,
+)
+from nfp.physics.render import colocated, pixel_grid, render, shade
+from nfp.physics.svbrdf import SVBRDF
+
+H_NEAR, H_FAR, THRESHOLD = 2.414, 10.0, 0.95
+QUANTISATION = 1 / 255 / math.sqrt(12)  # RMS of 8-bit rounding in the encoded values
+
+
+def photos(m: SVBRDF, near: tuple[float, float, float] = (0.0, 0.0, H_NEAR),
+           far: tuple[float, float, float] = (0.0, 0.0, H_FAR)) -> tuple[torch.Tensor, ...]:
+    """8-bit captures ``(1, 3, H, W)`` of ``m`` with the flash at ``near`` and ``far``."""
+    return tuple(quantize(colocated(m, p), 2.2, 8) for p in (near, far))
+
+
+def ringed(size: int) -> SVBRDF:
+    """A flat sample whose diffuse albedo rings about the centre (0.3 to 0.5, four
+    periods out to the edge): radially symmetric like a uniform sample's photo, and no
+    constant seen from any height explains it."""
+    m = SVBRDF.constant(d=0.4, r=0.3, s=0.04, size=size)
+    rho = pixel_grid(size, size)[0, :2].pow(2).sum(0).sqrt()
+    d = 0.4 + 0.1 * torch.cos(2 * math.pi * 4 * rho / math.sqrt(2))
+    return SVBRDF(m.n, d.expand(1, 3, size, size).clone(), m.r, m.s)
+
+
+def test_shade_at_the_pixel_grid_is_render():
+    m = SVBRDF.constant(d=(0.3, 0.2, 0.1), r=0.25, s=0.5, size=16)
+    x = pixel_grid(16, 16)
+    got = shade(x, m.n, m.d, m.r, m.s, (0.1, 0.2, 3.0), (0.0, -0.1, 2.0))
+    assert torch.allclose(got, render(m, (0.1, 0.2, 3.0), (0.0, -0.1, 2.0)))
+
+
+def test_the_capture_is_linear_in_the_colours_at_a_given_roughness():
+    """The decomposition the fit rests on: I = A d + (B - C) s + C, per channel."""
+    x = _points(24, 24, torch.arange(24), torch.arange(24), torch.device("cpu"))
+    pos = torch.tensor([0.2, -0.1, 2.5], dtype=torch.float64)
+    a, b, c = _lobes(x, pos, torch.tensor(0.3, dtype=torch.float64), 16.0)
+    d, s = (0.6, 0.3, 0.1), (0.04, 0.5, 0.9)
+    m = SVBRDF.constant(d=d, r=0.3, s=s, size=24, dtype=torch.float64)
+    want = colocated(m, tuple(pos.tolist()))[0]
+    for ch in range(3):
+        assert torch.allclose(a * d[ch] + (b - c) * s[ch] + c, want[ch], rtol=1e-9)
+
+
+@pytest.mark.parametrize(("d", "r", "s"), [((0.5, 0.2, 0.1), 0.2, 0.04), (0.05, 0.4, 0.9),
+                                           (0.5, 0.15, 0.04)])
+def test_a_constant_material_is_fitted_to_its_quantisation(d, r, s):
+    near, far = photos(SVBRDF.constant(d=d, r=r, s=s, size=64))
+    (fit,) = fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD)
+    assert fit is not None and fit.uniform
+    assert fit.residual < 1.5 * QUANTISATION
+    assert torch.allclose(torch.tensor(fit.d), torch.tensor(d).expand(3), atol=0.005)
+    assert fit.r == pytest.approx(r, abs=0.005)
+    assert torch.allclose(torch.tensor(fit.s), torch.tensor(s).expand(3), atol=0.005)
+    for got, want in zip(fit.positions, (H_NEAR, H_FAR), strict=True):
+        assert torch.allclose(torch.tensor(got), torch.tensor([0.0, 0.0, want]), atol=0.03)
+
+
+def test_hand_held_flash_positions_are_fitted_with_the_material():
+    """Offsets of a hand-held shot (CONVENTIONS section 5), the near one 0.5 below its
+    height; a grey of a capture's far exposure a quarter of the near's."""
+    near_p, far_p = (0.25, -0.15, H_NEAR - 0.5), (-0.1, 0.2, H_FAR + 0.8)
+    near, far = photos(SVBRDF.constant(d=(0.1, 0.3, 0.5), r=0.25, s=0.04, size=64), near_p,
+                       far_p)
+    (fit,) = fit_uniform(near, quantize(far / 4, 2.2, 8), H_NEAR, H_FAR, THRESHOLD,
+                         exposure_ratio=4.0)
+    assert fit is not None and fit.uniform
+    assert torch.allclose(torch.tensor(fit.d), torch.tensor([0.1, 0.3, 0.5]), atol=0.01)
+    assert fit.r == pytest.approx(0.25, abs=0.01)
+    for got, want in zip(fit.positions, (near_p, far_p), strict=True):
+        assert torch.allclose(torch.tensor(got[:2]), torch.tensor(want[:2]), atol=0.02)
+        assert got[2] == pytest.approx(want[2], rel=0.02)
+
+
+def test_a_textured_photo_is_refused_without_a_fit():
+    m = SVBRDF.constant(d=0.4, r=0.3, s=0.04, size=64)
+    stripes = 0.4 + 0.2 * (torch.arange(64) // 8 % 2).float()
+    m = SVBRDF(m.n, stripes.view(1, 1, 1, 64).expand(1, 3, 64, 64).clone(), m.r, m.s)
+    near, far = photos(m)
+    assert not radially_uniform(near[0])
+    assert fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD) == [None]
+
+
+def test_a_radially_symmetric_sample_that_is_not_constant_is_fitted_and_refused():
+    near, far = photos(ringed(64))
+    assert radially_uniform(near[0]) and radially_uniform(far[0])
+    (fit,) = fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD)
+    assert fit is not None and not fit.uniform and fit.residual > MAX_RESIDUAL
+
+
+def test_a_non_square_capture_is_fitted():
+    """A 48 x 64 capture frames the sample square like a square one (CONVENTIONS section 1)."""
+    one = SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=1)
+    m = SVBRDF(*(t.expand(-1, -1, 48, 64).contiguous() for t in one.maps().values()))
+    near, far = photos(m)
+    (fit,) = fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD)
+    assert fit is not None and fit.uniform
+    assert fit.r == pytest.approx(0.3, abs=0.005)
+    assert fit.svbrdf(48, 64).d.shape == (1, 3, 48, 64)
+
+
+def test_estimate_gives_the_constant_only_to_the_photos_it_explains():
+    """A batch of a constant and a radially varying sample: the first gets the fitted
+    constant's maps, the second the network's (the same as infer.fill=clipped)."""
+    torch.manual_seed(0)
+    model = build_model(compose_config(["denoiser=none"]))
+    constant = SVBRDF.constant(d=(0.5, 0.2, 0.1), r=0.2, s=0.04, size=64)
+    pairs = [photos(constant), photos(ringed(64))]
+    near, far = (torch.cat([p[k] for p in pairs]) for k in (0, 1))
+    got = estimate(model, near, far, H_NEAR, H_FAR, fill="uniform")
+    plain = estimate(model, near, far, H_NEAR, H_FAR, fill="clipped")
+    first, second = got.uniform
+    assert first.uniform and not second.uniform
+    for key, value in first.svbrdf(64, 64).maps().items():
+        assert torch.allclose(got.svbrdf.maps()[key][0], value[0], atol=1e-6), key
+        assert torch.equal(got.svbrdf.maps()[key][1], plain.svbrdf.maps()[key][1]), key
+    assert plain.uniform is None
