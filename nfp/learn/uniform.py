@@ -48,15 +48,20 @@ GAMMA = 2.2  # the photos' encoding the residuals are measured in (CONVENTIONS s
 # RMSE of the encoded photos against the constant's re-rendering. An ideal 8-bit capture
 # of a constant material is off by its quantisation (1/255/sqrt(12) = 0.0011), a hand-held
 # one by its image noise too; no textured capture of the validation and held-out sets
-# comes within 0.04 (benchmarks/uniform_gate.py).
+# comes within 0.06 (benchmarks/uniform_gate.py).
 MAX_RESIDUAL = 0.006
 # Median absolute deviation of an encoded photo from its radial profile about the
-# highlight: at most 0.005 for the hand-held captures of constant materials whose noise
-# the residual lets through, 0.012 or more for the textured ones (benchmarks/uniform_gate.py).
+# highlight: at most 0.0035 for the hand-held captures of constant materials the residual
+# lets through; one of 420 textured validation and held-out pairs came under this (0.0051;
+# its fit's residual was 0.063), the others from 0.010 (benchmarks/uniform_gate.py).
 MAX_RADIAL = 0.008
-FIT_SIDE = 96  # px: the pixel subset the material and the flash positions are fitted on
-ROUGHNESS_GRID = 32  # log-spaced starting roughness candidates in [ROUGHNESS_FLOOR, 1]
-LBFGS_STEPS = 60
+# The fit's size: on the constant materials' ideal and hand-held captures, 96 px, 60 steps
+# and 32 candidates found the same materials as these (errors within 0.001), in 1.04 s
+# rather than 0.67 s a pair; 25 steps left one fit 0.12 off.
+RADIAL_SIDE = 512  # px: the pixel subset the radial test reads (its cost at 4096 px)
+FIT_SIDE = 64  # px: the pixel subset the material and the flash positions are fitted on
+ROUGHNESS_GRID = 24  # log-spaced starting roughness candidates in [ROUGHNESS_FLOOR, 1]
+LBFGS_STEPS = 40
 # near-height factors the fit restarts from when the nominal start does not explain the
 # photos (a hand-held near shot is up to 40 % off its height: CONVENTIONS section 5)
 RESTARTS = (0.6, 1.5)
@@ -190,12 +195,15 @@ def _highlight_centre(photo: Tensor, x: Tensor) -> Tensor:
 def radial_deviation(photo: Tensor) -> float:
     """How far a photo ``(3, H, W)`` (linear) is from a uniform flat sample's: the median
     absolute deviation of its encoded values from their radial profile about the
-    highlight (rings one pixel wide)."""
-    q = photo.clamp(0, 1).pow(1 / GAMMA).double()
-    _, h, w = q.shape
-    x = _points(h, w, torch.arange(h), torch.arange(w), q.device)
+    highlight, in rings one pixel wide (on a grid of at most :data:`RADIAL_SIDE` squared
+    pixels)."""
+    _, h, w = photo.shape
+    step = max(1, math.ceil(max(h, w) / RADIAL_SIDE))
+    rows, cols = torch.arange(0, h, step), torch.arange(0, w, step)
+    q = photo[:, rows[:, None], cols[None, :]].clamp(0, 1).pow(1 / GAMMA).double()
+    x = _points(h, w, rows, cols, q.device)
     offset = x[0, :2] - _highlight_centre(q, x).view(2, 1, 1)
-    pitch = 2 / max(w - 1, 1)  # sample units per pixel (CONVENTIONS section 1)
+    pitch = 2 * step / max(w - 1, 1)  # sample units per (subset) pixel (CONVENTIONS section 1)
     ring = (offset.pow(2).sum(0).sqrt() / pitch).round().long().flatten()
     count = torch.bincount(ring).clamp_min(1)
     flat = q.flatten(1)
