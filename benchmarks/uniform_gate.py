@@ -4,7 +4,8 @@ fit those? The gate of :mod:`nfp.learn.uniform`, measured.
 1. **Textured captures** (``--count`` procedural validation materials, and with
    ``--deschaintre DIR`` the held-out Deschaintre files, ideal and hand-held): each
    pair's radial deviation (the larger of its photos'), its fit's residual where the
-   radial test lets it through, and whether it was taken as uniform (it should never be).
+   radial test lets it through (RMSE, its structured part, and the correlation of the
+   two photos' residuals), and whether it was taken as uniform (it should never be).
 2. **Constant materials** (:data:`nfp.evaluation.clean_inputs.CONSTANTS`, 256 px 8-bit,
    ideal and ``--draws`` seeded hand-held captures each, CONVENTIONS section 5): the
    same, and the fit's errors (the largest channel's) and time.
@@ -31,7 +32,13 @@ from nfp.evaluation.clean_inputs import CONSTANTS
 from nfp.evaluation.testset import dataset
 from nfp.io import atomic_write
 from nfp.learn.data import quantize
-from nfp.learn.uniform import MAX_RADIAL, MAX_RESIDUAL, fit_uniform, radial_deviation
+from nfp.learn.uniform import (
+    MAX_CORRELATION,
+    MAX_RADIAL,
+    MAX_RESIDUAL,
+    fit_uniform,
+    radial_deviation,
+)
 from nfp.physics.render import DEFAULT_LAMP_INTENSITY, capture_pair
 from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import build
@@ -43,8 +50,11 @@ def gate(near: Tensor, far: Tensor, h_near: float, h_far: float) -> dict[str, An
     """The gate's measurements of one pair ``(3, H, W)``."""
     t = time.perf_counter()
     (fit,) = fit_uniform(near[None], far[None], h_near, h_far, THRESHOLD)
+    res = None if fit is None else fit.residual
     return {"radial": max(radial_deviation(near), radial_deviation(far)),
-            "residual": None if fit is None else fit.residual,
+            "residual": None if res is None else res.rmse,
+            "structured": None if res is None else res.structured,
+            "correlation": None if res is None else res.correlation,
             "uniform": fit is not None and fit.uniform, "seconds": time.perf_counter() - t,
             "fit": None if fit is None else fit.to_json()}
 
@@ -107,23 +117,27 @@ def main() -> None:
     if args.deschaintre:
         sets["Deschaintre test"] = textured("test", 10, ["data=deschaintre_split",
                                                          f"data.root={args.deschaintre}"])
-    print(f"textured captures (radial test <= {MAX_RADIAL}, then residual <= {MAX_RESIDUAL})\n")
+    print(f"textured captures (radial test <= {MAX_RADIAL}, then residual <= {MAX_RESIDUAL}, "
+          f"or its structure <= {MAX_RESIDUAL} and correlation <= {MAX_CORRELATION})\n")
     print("| set | inputs | pairs | through the radial test | taken as uniform | least radial "
-          "| least residual |\n" + "|---" * 7 + "|")
+          "| least residual | least structured | least correlation |\n" + "|---" * 9 + "|")
     for name, by_inputs in sets.items():
         for inputs, rows in by_inputs.items():
-            fitted = [r["residual"] for r in rows if r["residual"] is not None]
+            fitted = [r for r in rows if r["residual"] is not None]
+            least = {k: fmt(min((r[k] for r in fitted), default=None))
+                     for k in ("residual", "structured", "correlation")}
             print(f"| {name} | {inputs} | {len(rows)} | {len(fitted)} | "
                   f"{sum(r['uniform'] for r in rows)} | {fmt(min(r['radial'] for r in rows))} | "
-                  f"{fmt(min(fitted, default=None))} |")
+                  f"{least['residual']} | {least['structured']} | {least['correlation']} |")
     rows = constants(args.draws, 2.414, 10.0)
     print("\nconstant materials (errors: the largest channel's; height: the worse shot's)\n")
-    print("| d, r, s | capture | radial | residual | uniform | d err | r err | s err "
-          "| height err | s |\n" + "|---" * 10 + "|")
+    print("| d, r, s | capture | radial | residual | structured | correlation | uniform | d err "
+          "| r err | s err | height err | s |\n" + "|---" * 12 + "|")
     for r in rows:
         e = r.get("error", {})
         print(f"| {', '.join(map(str, r['material']))} | {r['capture']} | {fmt(r['radial'])} | "
-              f"{fmt(r['residual'])} | {r['uniform']} | {fmt(e.get('d'))} | {fmt(e.get('r'))} | "
+              f"{fmt(r['residual'])} | {fmt(r['structured'])} | {fmt(r['correlation'])} | "
+              f"{r['uniform']} | {fmt(e.get('d'))} | {fmt(e.get('r'))} | "
               f"{fmt(e.get('s'))} | {fmt(e.get('height'))} | {r['seconds']:.2f} |")
     for kind in ("ideal", "handheld"):
         sel = [r for r in rows if r["capture"].startswith(kind)]
@@ -131,6 +145,7 @@ def main() -> None:
     if args.json:
         with atomic_write(args.json) as tmp:
             tmp.write_text(json.dumps({"max_radial": MAX_RADIAL, "max_residual": MAX_RESIDUAL,
+                                       "max_correlation": MAX_CORRELATION,
                                        "textured": sets, "constants": rows}, indent=1))
 
 

@@ -29,7 +29,7 @@ vignetting lens comes back constant, a little darker).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
@@ -50,6 +50,10 @@ GAMMA = 2.2  # the photos' encoding the residuals are measured in (CONVENTIONS s
 # one by its image noise too; no textured capture of the validation and held-out sets
 # comes within 0.06 (benchmarks/uniform_gate.py).
 MAX_RESIDUAL = 0.006
+# Past MAX_RESIDUAL, the pair is still explained when the residual is image noise: no
+# structure past MAX_RESIDUAL, and the two photos' residuals this little correlated (a
+# sample's own structure shows in both photos at the same pixels, image noise does not).
+MAX_CORRELATION = 0.2
 # Median absolute deviation of an encoded photo from its radial profile about the
 # highlight: at most 0.0035 for the hand-held captures of constant materials the residual
 # lets through; one of 420 textured validation and held-out pairs came under this (0.0051;
@@ -72,6 +76,30 @@ Position = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
+class Residual:
+    """How a constant's re-rendering misses a capture pair, in encoded values (RMS over
+    pixels and channels; each the larger of the two photos')."""
+
+    rmse: float
+    # the part of the RMSE that changes from pixel to pixel (the RMS of neighbour
+    # differences over sqrt 2): image noise, or texture at the pixel scale
+    noise: float
+    # the rest, the structure a constant misses: sqrt(rmse^2 - noise^2), per photo
+    structured: float
+    # of the near and the far photo's residuals: the sample's own structure is in both
+    # photos at the same pixels, image noise is in each on its own
+    correlation: float
+
+    @property
+    def explained(self) -> bool:
+        """Within the quantisation (:data:`MAX_RESIDUAL`), or off by image noise alone:
+        no structure past :data:`MAX_RESIDUAL` and photos that miss it independently
+        (:data:`MAX_CORRELATION`)."""
+        return self.rmse <= MAX_RESIDUAL or (self.structured <= MAX_RESIDUAL
+                                             and self.correlation <= MAX_CORRELATION)
+
+
+@dataclass(frozen=True)
 class UniformFit:
     """The best constant material of one capture pair and how well it explains them."""
 
@@ -79,15 +107,15 @@ class UniformFit:
     r: float
     s: tuple[float, float, float]
     positions: tuple[Position, Position]  # the near and the far flash (x, y, z)
-    residual: float  # the larger of the two photos' encoded RMSE
+    residual: Residual
 
     @property
     def uniform(self) -> bool:
-        return self.residual <= MAX_RESIDUAL
+        return self.residual.explained
 
     def to_json(self) -> dict[str, Any]:
         """The fit as report.json keeps it (``used``: its maps replaced the network's)."""
-        return {"used": self.uniform, "residual": self.residual, "d": list(self.d),
+        return {"used": self.uniform, "residual": asdict(self.residual), "d": list(self.d),
                 "r": self.r, "s": list(self.s), "positions": [list(p) for p in self.positions]}
 
     def svbrdf(self, height: int, width: int, dtype: torch.dtype = torch.float32,
@@ -148,19 +176,37 @@ class _Pixels:
         return d, s, cost
 
 
-def _encoded_rmse(photo: Tensor, fit: SVBRDF, position: Position,
-                  gain: float, lamp: float) -> float:
-    """RMSE of ``photo`` ``(3, H, W)`` against the re-rendering of the constant ``fit``
-    ``(1, C, 1, 1)`` times ``gain``, clipped, both gamma-encoded; :data:`BAND` rows at a time."""
-    _, h, w = photo.shape
-    total = 0.0
+def _residual(photos: tuple[Tensor, Tensor], fit: SVBRDF, positions: tuple[Position, Position],
+              gains: tuple[float, float], lamp: float) -> Residual:
+    """How the re-renderings of the constant ``fit`` ``(1, C, 1, 1)`` from ``positions``,
+    times ``gains`` and clipped, miss ``photos`` ``(3, H, W)`` each, gamma-encoded;
+    :data:`BAND` rows at a time (memory)."""
+    _, h, w = photos[0].shape
+    sq, steps, cross = [0.0, 0.0], [0.0, 0.0], 0.0
+    sums = [0.0, 0.0]
     for top in range(0, h, BAND):
         rows = min(BAND, h - top)
-        x = pixel_grid(rows, w, photo.dtype, photo.device, torch.tensor([[top, 0, h, w]]))
-        band = shade(x, fit.n, fit.d, fit.r, fit.s, position, position, lamp) * gain
-        total += float((band.clamp(0, 1)[0].pow(1 / GAMMA)
-                        - photo[:, top:top + rows].clamp(0, 1).pow(1 / GAMMA)).pow(2).sum())
-    return math.sqrt(total / photo.numel())
+        x = pixel_grid(rows, w, photos[0].dtype, photos[0].device, torch.tensor([[top, 0, h, w]]))
+        errors = []
+        for k, (photo, position, gain) in enumerate(zip(photos, positions, gains, strict=True)):
+            band = shade(x, fit.n, fit.d, fit.r, fit.s, position, position, lamp) * gain
+            e = (band.clamp(0, 1)[0].pow(1 / GAMMA)
+                 - photo[:, top:top + rows].clamp(0, 1).pow(1 / GAMMA)).double()
+            sq[k] += float(e.pow(2).sum())
+            sums[k] += float(e.sum())
+            steps[k] += float((e[..., 1:] - e[..., :-1]).pow(2).sum())
+            errors.append(e)
+        cross += float((errors[0] * errors[1]).sum())
+    n, n_steps = photos[0].numel(), photos[0][..., 1:].numel()
+    mean_sq = [v / n for v in sq]
+    means = [v / n for v in sums]
+    noise = [math.sqrt(v / n_steps / 2) for v in steps]
+    var = [max(m2 - m * m, 1e-30) for m2, m in zip(mean_sq, means, strict=True)]
+    correlation = (cross / n - means[0] * means[1]) / math.sqrt(var[0] * var[1])
+    return Residual(math.sqrt(max(mean_sq)), max(noise),
+                    max(math.sqrt(max(m2 - s * s, 0.0)) for m2, s in zip(mean_sq, noise,
+                                                                        strict=True)),
+                    correlation)
 
 
 def _points(h: int, w: int, rows: Tensor, cols: Tensor, device: torch.device) -> Tensor:
@@ -271,12 +317,12 @@ def fit_uniform(near: Tensor, far: Tensor, h_near: float, h_far: float, threshol
             start = tuple(torch.cat([foot, foot.new_tensor([h])])
                           for foot, h in zip(feet, (h_near * factor, h_far), strict=True))
             r, d, s, positions = _fit(px, start, lamp)
-            fit = UniformFit(tuple(d.tolist()), r, tuple(s.tolist()), positions, math.inf)
-            maps = fit.svbrdf(1, 1, near.dtype, near.device)
-            residual = max(_encoded_rmse(near[i], maps, positions[0], 1.0, lamp),
-                           _encoded_rmse(far[i], maps, positions[1], 1 / exposure_ratio, lamp))
-            fit = replace(fit, residual=residual)
-            best = fit if best is None or fit.residual < best.residual else best
+            maps = SVBRDF.constant(d=tuple(d.tolist()), r=r, s=tuple(s.tolist()), size=1,
+                                   dtype=near.dtype, device=near.device)
+            residual = _residual((near[i], far[i]), maps, positions, (1.0, 1 / exposure_ratio),
+                                 lamp)
+            fit = UniformFit(tuple(d.tolist()), r, tuple(s.tolist()), positions, residual)
+            best = fit if best is None or fit.residual.rmse < best.residual.rmse else best
             if best.uniform:
                 break
         fits.append(best)

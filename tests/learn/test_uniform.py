@@ -13,6 +13,7 @@ from nfp.learn.data import quantize
 from nfp.learn.inference import estimate
 from nfp.learn.model import build_model
 from nfp.learn.uniform import (
+    MAX_CORRELATION,
     MAX_RESIDUAL,
     _lobes,
     _points,
@@ -67,7 +68,7 @@ def test_a_constant_material_is_fitted_to_its_quantisation(d, r, s):
     near, far = photos(SVBRDF.constant(d=d, r=r, s=s, size=64))
     (fit,) = fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD)
     assert fit is not None and fit.uniform
-    assert fit.residual < 1.5 * QUANTISATION
+    assert fit.residual.rmse < 1.5 * QUANTISATION
     assert torch.allclose(torch.tensor(fit.d), torch.tensor(d).expand(3), atol=0.005)
     assert fit.r == pytest.approx(r, abs=0.005)
     assert torch.allclose(torch.tensor(fit.s), torch.tensor(s).expand(3), atol=0.005)
@@ -104,7 +105,26 @@ def test_a_radially_symmetric_sample_that_is_not_constant_is_fitted_and_refused(
     near, far = photos(ringed(64))
     assert radially_uniform(near[0]) and radially_uniform(far[0])
     (fit,) = fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD)
-    assert fit is not None and not fit.uniform and fit.residual > MAX_RESIDUAL
+    assert fit is not None and not fit.uniform and fit.residual.structured > MAX_RESIDUAL
+
+
+def test_image_noise_is_told_from_a_fine_grain_by_the_two_photos():
+    """Past the quantisation, a residual is noise when it is white and the photos miss the
+    constant independently; a grain of the sample itself is in both at the same pixels."""
+    gen = torch.Generator().manual_seed(0)
+    m = SVBRDF.constant(d=0.4, r=0.3, s=0.04, size=64)
+    near, far = (colocated(m, (0.0, 0.0, h)) for h in (H_NEAR, H_FAR))
+    noisy_far = quantize((far + 0.004 * torch.randn(far.shape, generator=gen)).clamp(0, 1),
+                         2.2, 8)
+    (fit,) = fit_uniform(quantize(near, 2.2, 8), noisy_far, H_NEAR, H_FAR, THRESHOLD)
+    assert fit.residual.rmse > MAX_RESIDUAL and fit.uniform
+    assert abs(fit.residual.correlation) < 0.05
+    assert torch.allclose(torch.tensor(fit.d), torch.tensor(0.4).expand(3), atol=0.005)
+    grain = 0.4 * (1 + 0.03 * torch.randn(1, 1, 64, 64, generator=gen))
+    (fit,) = fit_uniform(*photos(SVBRDF(m.n, grain.expand(1, 3, 64, 64).clone(), m.r, m.s)),
+                         H_NEAR, H_FAR, THRESHOLD)
+    assert fit.residual.structured <= MAX_RESIDUAL < fit.residual.rmse
+    assert fit.residual.correlation > MAX_CORRELATION and not fit.uniform
 
 
 def test_a_non_square_capture_is_fitted():
