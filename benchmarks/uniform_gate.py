@@ -13,7 +13,10 @@ fit those? The gate of :mod:`nfp.learn.uniform`, measured.
 It prints both tables and writes ``--json``.
 
     python benchmarks/uniform_gate.py [--count 24] [--deschaintre ../shared/data/deschaintre2018]
-        [--draws 3] [--threads 1] [--json OUT.json]
+        [--draws 3] [--fit-all] [--threads 1] [--json OUT.json]
+
+``--fit-all`` fits every textured pair, whatever the radial test says: the fit's own gate,
+measured where the radial test would have stopped the pair.
 """
 
 from __future__ import annotations
@@ -46,10 +49,12 @@ from nfp.registry import build
 THRESHOLD = 0.95  # the relation's over-exposure threshold (CONVENTIONS section 4)
 
 
-def gate(near: Tensor, far: Tensor, h_near: float, h_far: float) -> dict[str, Any]:
-    """The gate's measurements of one pair ``(3, H, W)``."""
+def gate(near: Tensor, far: Tensor, h_near: float, h_far: float, pretest: bool = True
+         ) -> dict[str, Any]:
+    """The gate's measurements of one pair ``(3, H, W)`` (``pretest=False``: the fit
+    whatever the radial test says)."""
     t = time.perf_counter()
-    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, THRESHOLD)
+    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, THRESHOLD, pretest=pretest)
     res = None if fit is None else fit.residual
     return {"radial": max(radial_deviation(near), radial_deviation(far)),
             "residual": None if res is None else res.rmse,
@@ -59,7 +64,8 @@ def gate(near: Tensor, far: Tensor, h_near: float, h_far: float) -> dict[str, An
             "fit": None if fit is None else fit.to_json()}
 
 
-def textured(split: str, count: int, overrides: list[str]) -> dict[str, list[dict[str, Any]]]:
+def textured(split: str, count: int, overrides: list[str], pretest: bool
+             ) -> dict[str, list[dict[str, Any]]]:
     """:func:`gate` on the ideal and hand-held captures of a split's first materials."""
     out = {}
     for inputs in ("ideal", "handheld"):
@@ -67,7 +73,8 @@ def textured(split: str, count: int, overrides: list[str]) -> dict[str, list[dic
         ds = dataset(cfg, split, int(cfg.eval.resolution))
         keys = ("near", "far") if inputs == "ideal" else ("noisy_near", "noisy_far")
         out[inputs] = [{"material": ds.describe(i),
-                        **gate(*(ds[i][k] for k in keys), cfg.capture.near, cfg.capture.far)}
+                        **gate(*(ds[i][k] for k in keys), cfg.capture.near, cfg.capture.far,
+                               pretest)}
                        for i in range(len(ds))]
     return out
 
@@ -109,14 +116,19 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=24, help="procedural validation materials")
     ap.add_argument("--deschaintre", help="also the held-out Deschaintre files in this folder")
     ap.add_argument("--draws", type=int, default=3, help="hand-held captures per constant")
+    ap.add_argument("--fit-all", action="store_true",
+                    help="fit every textured pair, past the radial test too (the second "
+                         "stage on its own)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", help="write the measurements here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    sets = {"procedural val": textured("val", args.count, [])}
+    pretest = not args.fit_all
+    sets = {"procedural val": textured("val", args.count, [], pretest)}
     if args.deschaintre:
         sets["Deschaintre test"] = textured("test", 10, ["data=deschaintre_split",
-                                                         f"data.root={args.deschaintre}"])
+                                                         f"data.root={args.deschaintre}"],
+                                            pretest)
     print(f"textured captures (radial test <= {MAX_RADIAL}, then residual <= {MAX_RESIDUAL}, "
           f"or its structure <= {MAX_RESIDUAL} and correlation <= {MAX_CORRELATION})\n")
     print("| set | inputs | pairs | through the radial test | taken as uniform | least radial "

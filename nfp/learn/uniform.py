@@ -292,11 +292,12 @@ def _fit(px: _Pixels, start: tuple[Tensor, Tensor], lamp: float
 
 
 def fit_uniform(near: Tensor, far: Tensor, h_near: float, h_far: float, threshold: float,
-                exposure_ratio: float = 1.0, lamp: float = DEFAULT_LAMP_INTENSITY
-                ) -> list[UniformFit | None]:
+                exposure_ratio: float = 1.0, lamp: float = DEFAULT_LAMP_INTENSITY,
+                pretest: bool = True) -> list[UniformFit | None]:
     """The best constant material of each capture pair ``(B, 3, H, W)`` (linear, clipped
     to [0, 1]; ``exposure_ratio`` near exposure / far exposure), one :class:`UniformFit`
-    per image, or ``None`` where a photo is not :func:`radially_uniform` (no fit is run).
+    per image, or ``None`` where a photo is not :func:`radially_uniform` (no fit is run;
+    ``pretest=False`` fits every pair, to measure the gate).
 
     The colours, the roughness and both flash positions (from above each photo's
     highlight, ``h_near`` and ``h_far`` high; then from :data:`RESTARTS` times the near
@@ -307,7 +308,7 @@ def fit_uniform(near: Tensor, far: Tensor, h_near: float, h_far: float, threshol
     """
     fits: list[UniformFit | None] = []
     for i in range(near.shape[0]):
-        if not (radially_uniform(near[i]) and radially_uniform(far[i])):
+        if pretest and not (radially_uniform(near[i]) and radially_uniform(far[i])):
             fits.append(None)
             continue
         px = _pixels(near[i], far[i], threshold, exposure_ratio)

@@ -99,6 +99,8 @@ def test_a_textured_photo_is_refused_without_a_fit():
     near, far = photos(m)
     assert not radially_uniform(near[0])
     assert fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD) == [None]
+    (fit,) = fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD, pretest=False)
+    assert not fit.uniform and fit.residual.structured > MAX_RESIDUAL
 
 
 def test_a_radially_symmetric_sample_that_is_not_constant_is_fitted_and_refused():
