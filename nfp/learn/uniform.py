@@ -11,15 +11,16 @@ channel,
 exact renderer), so the best colours are a weighted least squares over the pixels neither
 photo clips, and the roughness and both flash positions (a hand-held shot is off the
 nominal ones) are fitted around it by L-BFGS. Where that constant re-renders *both whole
-photos* within :data:`MAX_RESIDUAL` (the RMSE of the gamma-encoded values), the sample
-is taken as uniform and its maps are the constant: flat normals, one colour, no disc or
-ring under a clipped highlight, where the network draws structure it learned on textured
-samples (issue 12's constancy criterion).
+photos* within :data:`MAX_RESIDUAL` (the RMSE of the gamma-encoded values), or misses
+them by image noise alone (:class:`Residual`), the sample is taken as uniform and its
+maps are the constant: flat normals, one colour, no disc or ring under a clipped
+highlight, where the network draws structure it learned on textured samples (issue 12's
+constancy criterion).
 
-Anything a constant cannot explain keeps the network's maps: texture, relief, image noise
-over the threshold. A cheap test comes first (:func:`radially_uniform`): a uniform sample's
-photo is a function of the distance to the flash's foot alone, and a textured one is
-rejected by it without a fit. Measured by ``benchmarks/uniform_gate.py``.
+Anything a constant cannot explain keeps the network's maps: texture, relief, a grain in
+both photos, heavy image noise. A cheap test comes first (:func:`radially_uniform`): a
+uniform sample's photo is a function of the distance to the flash's foot alone, and a
+textured one is rejected by it without a fit. Measured by ``benchmarks/uniform_gate.py``.
 
 What the photos cannot tell apart is not told apart: an albedo falling off radially from
 the flash's foot reads as a flash nearer the sample (a uniform sample photographed with a
@@ -59,10 +60,10 @@ MAX_CORRELATION = 0.2
 # lets through; one of 420 textured validation and held-out pairs came under this (0.0051;
 # its fit's residual was 0.063), the others from 0.010 (benchmarks/uniform_gate.py).
 MAX_RADIAL = 0.008
+RADIAL_SIDE = 512  # px: the pixel subset the radial test reads (its cost at 4096 px)
 # The fit's size: on the constant materials' ideal and hand-held captures, 96 px, 60 steps
 # and 32 candidates found the same materials as these (errors within 0.001), in 1.04 s
 # rather than 0.67 s a pair; 25 steps left one fit 0.12 off.
-RADIAL_SIDE = 512  # px: the pixel subset the radial test reads (its cost at 4096 px)
 FIT_SIDE = 64  # px: the pixel subset the material and the flash positions are fitted on
 ROUGHNESS_GRID = 24  # log-spaced starting roughness candidates in [ROUGHNESS_FLOOR, 1]
 LBFGS_STEPS = 40
@@ -203,10 +204,9 @@ def _residual(photos: tuple[Tensor, Tensor], fit: SVBRDF, positions: tuple[Posit
     noise = [math.sqrt(v / n_steps / 2) for v in steps]
     var = [max(m2 - m * m, 1e-30) for m2, m in zip(mean_sq, means, strict=True)]
     correlation = (cross / n - means[0] * means[1]) / math.sqrt(var[0] * var[1])
-    return Residual(math.sqrt(max(mean_sq)), max(noise),
-                    max(math.sqrt(max(m2 - s * s, 0.0)) for m2, s in zip(mean_sq, noise,
-                                                                        strict=True)),
-                    correlation)
+    structured = max(math.sqrt(max(m2 - nz * nz, 0.0))
+                     for m2, nz in zip(mean_sq, noise, strict=True))
+    return Residual(math.sqrt(max(mean_sq)), max(noise), structured, correlation)
 
 
 def _points(h: int, w: int, rows: Tensor, cols: Tensor, device: torch.device) -> Tensor:
@@ -225,7 +225,10 @@ def _pixels(near: Tensor, far: Tensor, threshold: float, exposure_ratio: float) 
     step = max(1, math.ceil(max(h, w) / FIT_SIDE))
     rows, cols = torch.arange(0, h, step), torch.arange(0, w, step)
     sub = [t[:, rows[:, None], cols[None, :]].double() for t in (near, far)]
-    weights = tuple(_weights(t) * (t < threshold) for t in sub)
+    # the far photo is fitted at the near's exposure, its errors weighed as its own
+    # encoded values' are
+    weights = tuple(_weights(t) * (t < threshold) / gain ** 2
+                    for t, gain in zip(sub, (1.0, exposure_ratio), strict=True))
     return _Pixels(_points(h, w, rows, cols, near.device), (sub[0], sub[1] * exposure_ratio),
                    weights)
 
