@@ -4,7 +4,7 @@ fit those? The gate of :mod:`nfp.learn.uniform`, measured.
 1. **Textured captures** (``--count`` procedural validation materials, and with
    ``--deschaintre DIR`` the held-out Deschaintre files, ideal and hand-held): each
    pair's radial deviation (the larger of its photos'), its fit's residual where the
-   radial test lets it through (RMSE, its structured part, and the correlation of the
+   radial test lets it through (``fitted``) (RMSE, its structured part, and the correlation of the
    two photos' residuals), and whether it was taken as uniform (it should never be).
 2. **Constant materials** (:data:`nfp.evaluation.clean_inputs.CONSTANTS`, 256 px 8-bit,
    ideal and ``--draws`` seeded hand-held captures each, CONVENTIONS section 5): the
@@ -131,7 +131,7 @@ def main() -> None:
                                             pretest)
     print(f"textured captures (radial test <= {MAX_RADIAL}, then residual <= {MAX_RESIDUAL}, "
           f"or its structure <= {MAX_RESIDUAL} and correlation <= {MAX_CORRELATION})\n")
-    print("| set | inputs | pairs | through the radial test | taken as uniform | least radial "
+    print("| set | inputs | pairs | fitted | taken as uniform | least radial "
           "| least residual | least structured | least correlation |\n" + "|---" * 9 + "|")
     for name, by_inputs in sets.items():
         for inputs, rows in by_inputs.items():

@@ -48,12 +48,13 @@ from nfp.physics.svbrdf import SVBRDF
 GAMMA = 2.2  # the photos' encoding the residuals are measured in (CONVENTIONS section 3)
 # RMSE of the encoded photos against the constant's re-rendering. An ideal 8-bit capture
 # of a constant material is off by its quantisation (1/255/sqrt(12) = 0.0011), a hand-held
-# one by its image noise too; no textured capture of the validation and held-out sets
-# comes within 0.06 (benchmarks/uniform_gate.py).
+# one by its image noise too. Fitted whatever the radial test says, 220 textured
+# validation and held-out pairs were off by 0.023 or more, 0.021 or more of it structure
+# (benchmarks/uniform_gate.py --fit-all).
 MAX_RESIDUAL = 0.006
 # Past MAX_RESIDUAL, the pair is still explained when the residual is image noise: no
-# structure past MAX_RESIDUAL, and the two photos' residuals this little correlated (a
-# sample's own structure shows in both photos at the same pixels, image noise does not).
+# structure past MAX_RESIDUAL, and the two photos' residuals this little correlated either
+# way (a sample's own structure shows in both photos at the same pixels, noise does not).
 MAX_CORRELATION = 0.2
 # Median absolute deviation of an encoded photo from its radial profile about the
 # highlight: at most 0.0035 for the hand-held captures of constant materials the residual
@@ -97,7 +98,7 @@ class Residual:
         no structure past :data:`MAX_RESIDUAL` and photos that miss it independently
         (:data:`MAX_CORRELATION`)."""
         return self.rmse <= MAX_RESIDUAL or (self.structured <= MAX_RESIDUAL
-                                             and self.correlation <= MAX_CORRELATION)
+                                             and abs(self.correlation) <= MAX_CORRELATION)
 
 
 @dataclass(frozen=True)
