@@ -271,7 +271,8 @@ def _fit(px: _Pixels, start: tuple[Tensor, Tensor], lamp: float
          ) -> tuple[float, Tensor, Tensor, tuple[Position, Position]]:
     """The roughness on a grid at the ``start`` positions ``(3,)`` each, then it and the
     positions by L-BFGS: r, d ``(3,)``, s ``(3,)``, the near and far positions."""
-    grid = torch.logspace(math.log10(ROUGHNESS_FLOOR), 0, ROUGHNESS_GRID, dtype=torch.float64)
+    grid = torch.logspace(math.log10(ROUGHNESS_FLOOR), 0, ROUGHNESS_GRID, dtype=torch.float64,
+                          device=px.x.device)
     costs = torch.tensor([float(px.solve(r, start, lamp)[2]) for r in grid])
     params = torch.cat([grid[int(costs.argmin())].log().view(1), *start]).requires_grad_(True)
     opt = torch.optim.LBFGS([params], max_iter=LBFGS_STEPS, line_search_fn="strong_wolfe",
