@@ -72,6 +72,9 @@ LBFGS_STEPS = 40
 # photos (a hand-held near shot is up to 40 % off its height: CONVENTIONS section 5)
 RESTARTS = (0.6, 1.5)
 BAND = 64  # rows re-rendered at a time for the residual (memory at 4096 px)
+# px: smaller captures are not fitted (a few pixels would be explained by a constant
+# whatever they show: the fit has thirteen unknowns)
+MIN_SIDE = 16
 
 
 Position = tuple[float, float, float]
@@ -199,7 +202,7 @@ def _residual(photos: tuple[Tensor, Tensor], fit: SVBRDF, positions: tuple[Posit
             steps[k] += float((e[..., 1:] - e[..., :-1]).pow(2).sum())
             errors.append(e)
         cross += float((errors[0] * errors[1]).sum())
-    n, n_steps = photos[0].numel(), photos[0][..., 1:].numel()
+    n, n_steps = photos[0].numel(), max(photos[0][..., 1:].numel(), 1)  # 1 px wide: no steps
     mean_sq = [v / n for v in sq]
     means = [v / n for v in sums]
     noise = [math.sqrt(v / n_steps / 2) for v in steps]
@@ -302,7 +305,8 @@ def fit_uniform(near: Tensor, far: Tensor, h_near: float, h_far: float, threshol
     """The best constant material of each capture pair ``(B, 3, H, W)`` (linear, clipped
     to [0, 1]; ``exposure_ratio`` near exposure / far exposure), one :class:`UniformFit`
     per image, or ``None`` where a photo is not :func:`radially_uniform` (no fit is run;
-    ``pretest=False`` fits every pair, to measure the gate).
+    ``pretest=False`` fits every pair, to measure the gate) or the captures are under
+    :data:`MIN_SIDE` px on a side.
 
     The colours, the roughness and both flash positions (from above each photo's
     highlight, ``h_near`` and ``h_far`` high; then from :data:`RESTARTS` times the near
@@ -312,8 +316,9 @@ def fit_uniform(near: Tensor, far: Tensor, h_near: float, h_far: float, threshol
     clipped ones included.
     """
     fits: list[UniformFit | None] = []
+    small = min(near.shape[-2:]) < MIN_SIDE
     for i in range(near.shape[0]):
-        if pretest and not (radially_uniform(near[i]) and radially_uniform(far[i])):
+        if small or (pretest and not (radially_uniform(near[i]) and radially_uniform(far[i]))):
             fits.append(None)
             continue
         px = _pixels(near[i], far[i], threshold, exposure_ratio)

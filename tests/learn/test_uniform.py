@@ -129,6 +129,11 @@ def test_image_noise_is_told_from_a_fine_grain_by_the_two_photos():
     assert fit.residual.correlation > MAX_CORRELATION and not fit.uniform
 
 
+def test_a_capture_of_a_few_pixels_is_not_fitted():
+    near, far = photos(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=8))
+    assert fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD, pretest=False) == [None]
+
+
 def test_a_non_square_capture_is_fitted():
     """A 48 x 64 capture frames the sample square like a square one (CONVENTIONS section 1)."""
     one = SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=1)
