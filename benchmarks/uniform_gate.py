@@ -10,10 +10,14 @@ fit those? The gate of :mod:`nfp.learn.uniform`, measured.
    ideal and ``--draws`` seeded hand-held captures each, CONVENTIONS section 5): the
    same, and the fit's errors (the largest channel's) and time.
 
-It prints both tables and writes ``--json``.
+It prints both tables and writes ``--json``, and ``--png`` a picture: per row a capture
+pair and what the fit makes of it (the near photo, the fitted constant's re-rendering,
+10x their difference; the same for the far photo, x3), for each constant material's ideal
+capture and first hand-held draw, then the first procedural validation materials (fitted
+whatever the radial test says), so the structure a constant misses can be seen.
 
     python benchmarks/uniform_gate.py [--count 24] [--deschaintre ../shared/data/deschaintre2018]
-        [--draws 3] [--fit-all] [--threads 1] [--json OUT.json]
+        [--draws 3] [--fit-all] [--threads 1] [--json OUT.json] [--png OUT.png]
 
 ``--fit-all`` fits every textured pair, whatever the radial test says: the fit's own gate,
 measured where the radial test would have stopped the pair.
@@ -29,11 +33,13 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from nfp import plugins
 from nfp.app.loading import subset_config
 from nfp.errors import exit_on_error
 from nfp.evaluation.clean_inputs import CONSTANTS
 from nfp.evaluation.testset import dataset
 from nfp.io import atomic_write
+from nfp.io.images import write_png
 from nfp.learn.data import quantize
 from nfp.learn.uniform import (
     MAX_CORRELATION,
@@ -42,7 +48,7 @@ from nfp.learn.uniform import (
     fit_uniform,
     radial_deviation,
 )
-from nfp.physics.render import DEFAULT_LAMP_INTENSITY, capture_pair
+from nfp.physics.render import DEFAULT_LAMP_INTENSITY, capture_pair, colocated
 from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import build
 
@@ -107,6 +113,38 @@ def constants(draws: int, h_near: float, h_far: float) -> list[dict[str, Any]]:
     return rows
 
 
+def picture_row(near: Tensor, far: Tensor, h_near: float, h_far: float) -> Tensor:
+    """``(3, H, 6 W)``: each photo ``(3, H, W)`` (the far one x3), the re-rendering of the
+    constant fitted to the pair, and 10x their absolute difference, all sRGB."""
+    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, THRESHOLD, pretest=False)
+    _, h, w = near.shape
+    maps = fit.svbrdf(h, w)
+    panels = []
+    for photo, position, gain in ((near, fit.positions[0], 1.0), (far, fit.positions[1], 3.0)):
+        again = colocated(maps, position, DEFAULT_LAMP_INTENSITY)[0].clamp(0, 1)
+        encoded = [(t * gain).clamp(0, 1) ** (1 / 2.2) for t in (photo, again)]
+        panels += [*encoded, (10 * (encoded[0] - encoded[1]).abs()).clamp(0, 1)]
+    return torch.cat(panels, dim=2)
+
+
+def picture(draws: int, count: int, h_near: float, h_far: float) -> Tensor:
+    """The rows of :func:`picture_row` (module docstring), ``(3, rows H, 6 W)``."""
+    noise, gen = build("noise", {"name": "handheld"}), torch.Generator().manual_seed(0)
+    rows = []
+    for d, r, s in CONSTANTS:
+        m = SVBRDF.constant(d=d, r=r, s=s, size=256)
+        pairs = [capture_pair(m, h_near, h_far, DEFAULT_LAMP_INTENSITY)]
+        if draws:
+            cap = noise(m, h_near, h_far, DEFAULT_LAMP_INTENSITY, gen)
+            pairs.append((cap.near, cap.far))
+        rows += [picture_row(*(quantize(t, 2.2, 8)[0] for t in pair), h_near, h_far)
+                 for pair in pairs]
+    cfg = subset_config("val", count, "ideal", [])
+    ds = dataset(cfg, "val", int(cfg.eval.resolution))
+    rows += [picture_row(ds[i]["near"], ds[i]["far"], h_near, h_far) for i in range(len(ds))]
+    return torch.cat(rows, dim=1)
+
+
 def fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:.4f}"
 
@@ -121,8 +159,10 @@ def main() -> None:
                          "stage on its own)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", help="write the measurements here")
+    ap.add_argument("--png", help="write the picture here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    plugins.discover()  # the hand-held noise model
     pretest = not args.fit_all
     sets = {"procedural val": textured("val", args.count, [], pretest)}
     if args.deschaintre:
@@ -154,6 +194,9 @@ def main() -> None:
     for kind in ("ideal", "handheld"):
         sel = [r for r in rows if r["capture"].startswith(kind)]
         print(f"{kind}: {sum(r['uniform'] for r in sel)} of {len(sel)} taken as uniform")
+    if args.png:
+        write_png(args.png, picture(min(args.draws, 1), 2, 2.414, 10.0), bits=8)
+        print(f"\npicture: {args.png}")
     if args.json:
         with atomic_write(args.json) as tmp:
             tmp.write_text(json.dumps({"max_radial": MAX_RADIAL, "max_residual": MAX_RESIDUAL,

@@ -161,3 +161,20 @@ def test_estimate_gives_the_constant_only_to_the_photos_it_explains():
         assert torch.allclose(got.svbrdf.maps()[key][0], value[0], atol=1e-6), key
         assert torch.equal(got.svbrdf.maps()[key][1], plain.svbrdf.maps()[key][1]), key
     assert plain.uniform is None
+
+
+def test_the_gate_benchmark_pictures_a_constant_as_explained():
+    from tests.benchmark_scripts import load_script
+
+    near, far = photos(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=32))
+    row = load_script("uniform_gate").picture_row(near[0], far[0], H_NEAR, H_FAR)
+    assert row.shape == (3, 32, 6 * 32)
+    assert float(row.min()) >= 0 and float(row.max()) <= 1
+    # 10x the differences: within the quantisation for a constant, a textured pair shows
+    assert float(row[..., 64:96].max()) < 0.1 and float(row[..., 160:].max()) < 0.1
+    stripes = SVBRDF(*(t.clone() for t in SVBRDF.constant(d=0.3, r=0.3, s=0.04,
+                                                          size=32).maps().values()))
+    stripes.d[..., ::4] = 0.6
+    near, far = photos(stripes)
+    row = load_script("uniform_gate").picture_row(near[0], far[0], H_NEAR, H_FAR)
+    assert float(row[..., 64:96].max()) > 0.5
