@@ -4,8 +4,8 @@ fit those? The gate of :mod:`nfp.learn.uniform`, measured.
 1. **Textured captures** (``--count`` procedural validation materials, and with
    ``--deschaintre DIR`` the held-out Deschaintre files, ideal and hand-held): each
    pair's radial deviation (the larger of its photos'), its fit's residual where the
-   radial test lets it through (``fitted``) (RMSE, its structured part, and the correlation of the
-   two photos' residuals), and whether it was taken as uniform (it should never be).
+   radial test lets it through (``fitted``: RMSE, its structured part, and the part the
+   two photos' residuals share), and whether it was taken as uniform (it should never be).
 2. **Constant materials** (:data:`nfp.evaluation.clean_inputs.CONSTANTS`, 256 px 8-bit,
    ideal and ``--draws`` seeded hand-held captures each, CONVENTIONS section 5): the
    same, and the fit's errors (the largest channel's) and time.
@@ -42,9 +42,9 @@ from nfp.io import atomic_write
 from nfp.io.images import write_png
 from nfp.learn.data import quantize
 from nfp.learn.uniform import (
-    MAX_CORRELATION,
     MAX_RADIAL,
     MAX_RESIDUAL,
+    MAX_SHARED,
     fit_uniform,
     radial_deviation,
 )
@@ -65,7 +65,7 @@ def gate(near: Tensor, far: Tensor, h_near: float, h_far: float, pretest: bool =
     return {"radial": max(radial_deviation(near), radial_deviation(far)),
             "residual": None if res is None else res.rmse,
             "structured": None if res is None else res.structured,
-            "correlation": None if res is None else res.correlation,
+            "shared": None if res is None else res.shared,
             "uniform": fit is not None and fit.uniform, "seconds": time.perf_counter() - t,
             "fit": None if fit is None else fit.to_json()}
 
@@ -170,25 +170,25 @@ def main() -> None:
                                                          f"data.root={args.deschaintre}"],
                                             pretest)
     print(f"textured captures (radial test <= {MAX_RADIAL}, then residual <= {MAX_RESIDUAL}, "
-          f"or its structure <= {MAX_RESIDUAL} and correlation <= {MAX_CORRELATION})\n")
+          f"or its structure <= {MAX_RESIDUAL} and its shared part <= {MAX_SHARED})\n")
     print("| set | inputs | pairs | fitted | taken as uniform | least radial "
-          "| least residual | least structured | least correlation |\n" + "|---" * 9 + "|")
+          "| least residual | least structured | least shared |\n" + "|---" * 9 + "|")
     for name, by_inputs in sets.items():
         for inputs, rows in by_inputs.items():
             fitted = [r for r in rows if r["residual"] is not None]
             least = {k: fmt(min((r[k] for r in fitted), default=None))
-                     for k in ("residual", "structured", "correlation")}
+                     for k in ("residual", "structured", "shared")}
             print(f"| {name} | {inputs} | {len(rows)} | {len(fitted)} | "
                   f"{sum(r['uniform'] for r in rows)} | {fmt(min(r['radial'] for r in rows))} | "
-                  f"{least['residual']} | {least['structured']} | {least['correlation']} |")
+                  f"{least['residual']} | {least['structured']} | {least['shared']} |")
     rows = constants(args.draws, 2.414, 10.0)
     print("\nconstant materials (errors: the largest channel's; height: the worse shot's)\n")
-    print("| d, r, s | capture | radial | residual | structured | correlation | uniform | d err "
+    print("| d, r, s | capture | radial | residual | structured | shared | uniform | d err "
           "| r err | s err | height err | s |\n" + "|---" * 12 + "|")
     for r in rows:
         e = r.get("error", {})
         print(f"| {', '.join(map(str, r['material']))} | {r['capture']} | {fmt(r['radial'])} | "
-              f"{fmt(r['residual'])} | {fmt(r['structured'])} | {fmt(r['correlation'])} | "
+              f"{fmt(r['residual'])} | {fmt(r['structured'])} | {fmt(r['shared'])} | "
               f"{r['uniform']} | {fmt(e.get('d'))} | {fmt(e.get('r'))} | "
               f"{fmt(e.get('s'))} | {fmt(e.get('height'))} | {r['seconds']:.2f} |")
     for kind in ("ideal", "handheld"):
@@ -200,7 +200,6 @@ def main() -> None:
     if args.json:
         with atomic_write(args.json) as tmp:
             tmp.write_text(json.dumps({"max_radial": MAX_RADIAL, "max_residual": MAX_RESIDUAL,
-                                       "max_correlation": MAX_CORRELATION,
                                        "textured": sets, "constants": rows}, indent=1))
 
 

@@ -103,7 +103,7 @@ class Estimate:
     recoloured: Tensor | None = None
     # infer.fill=uniform: per image, the constant material fitted to its photos (its maps
     # replaced the network's where it explains them, UniformFit.uniform), or None where a
-    # photo is not radially uniform; None: no fit was run
+    # photo is not radially uniform or the capture is too small to fit; None: no fit ran
     uniform: tuple[UniformFit | None, ...] | None = None
     # what the far photo was scaled by on its way to the networks: to the exposure ratio
     # and the far height the model was trained for
@@ -250,16 +250,18 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     if fill == "uniform":
         est = _uniform(est, near, far, h_near, h_far, exposure_ratio, model.relation.threshold)
     maps, regions = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
-    return replace(est, svbrdf=maps, fill=fill, filled=regions.highlight,
-                   recoloured=regions.near)
+    # a constant's maps are left as they are by the fill: none of its regions changed them
+    kept = torch.tensor([fit is None or not fit.uniform for fit in est.uniform or
+                         [None] * near.shape[0]], device=near.device).view(-1, 1, 1, 1)
+    return replace(est, svbrdf=maps, fill=fill, filled=regions.highlight & kept,
+                   recoloured=regions.near & kept)
 
 
 def _uniform(est: Estimate, near: Tensor, far: Tensor, h_near: float, h_far: float,
              exposure_ratio: float, threshold: float) -> Estimate:
     """``est`` with the maps of each image whose captures ``(B, 3, H, W)`` a constant
     material explains replaced by that constant (:func:`nfp.learn.uniform.fit_uniform`)."""
-    fits = tuple(fit_uniform(near.clamp(0, 1), far.clamp(0, 1), h_near, h_far, threshold,
-                             exposure_ratio))
+    fits = tuple(fit_uniform(near, far, h_near, h_far, threshold, exposure_ratio))
     if not any(fit is not None and fit.uniform for fit in fits):
         return replace(est, uniform=fits)
     maps = {k: v.clone() for k, v in est.svbrdf.maps().items()}

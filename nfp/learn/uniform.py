@@ -18,9 +18,11 @@ highlight, where the network draws structure it learned on textured samples (iss
 constancy criterion).
 
 Anything a constant cannot explain keeps the network's maps: texture, relief, a grain in
-both photos, heavy image noise. A cheap test comes first (:func:`radially_uniform`): a
-uniform sample's photo is a function of the distance to the flash's foot alone, and a
-textured one is rejected by it without a fit. Measured by ``benchmarks/uniform_gate.py``.
+both photos. A cheap test comes first (:func:`radially_uniform`): a uniform sample's photo
+is a function of the distance to the flash's foot alone, and a textured one is rejected
+by it without a fit; heavy image noise is too (the residual's noise clause bounds no
+noise level: it is the radial test that stops a photo drowned in noise). Measured by
+``benchmarks/uniform_gate.py``.
 
 What the photos cannot tell apart is not told apart: an albedo falling off radially from
 the flash's foot reads as a flash nearer the sample (a uniform sample photographed with a
@@ -52,10 +54,13 @@ GAMMA = 2.2  # the photos' encoding the residuals are measured in (CONVENTIONS s
 # validation and held-out pairs were off by 0.023 or more, 0.021 or more of it structure
 # (benchmarks/uniform_gate.py --fit-all).
 MAX_RESIDUAL = 0.006
-# Past MAX_RESIDUAL, the pair is still explained when the residual is image noise: no
-# structure past MAX_RESIDUAL, and the two photos' residuals this little correlated either
-# way (a sample's own structure shows in both photos at the same pixels, noise does not).
-MAX_CORRELATION = 0.2
+# Past it, the pair is still explained when the residual is image noise: no structure past
+# MAX_RESIDUAL, and no more than MAX_SHARED shared by the two photos (a sample's own
+# structure shows in both at the same pixels, noise does not; a ratio such as their
+# correlation shrinks with the noise and would let a grain through). A 1 % albedo grain
+# shares 0.0011 and a 3 % one 0.0034, at any noise (d = 0.4, 256 px), so this passes
+# grains to about 1.7 %; the first clause, without noise, to about 2.3 %.
+MAX_SHARED = 0.002
 # Median absolute deviation of an encoded photo from its radial profile about the
 # highlight: at most 0.0035 for the hand-held captures of constant materials the residual
 # lets through; one of 420 textured validation and held-out pairs came under this (0.0051;
@@ -91,17 +96,18 @@ class Residual:
     noise: float
     # the rest, the structure a constant misses: sqrt(rmse^2 - noise^2), per photo
     structured: float
-    # of the near and the far photo's residuals: the sample's own structure is in both
-    # photos at the same pixels, image noise is in each on its own
-    correlation: float
+    # the part the two photos share, sqrt(|covariance|) of their residuals: the sample's
+    # own structure is in both photos at the same pixels, image noise is in each on its own
+    shared: float
+    correlation: float  # the covariance over both residuals' deviations (for the report)
 
     @property
     def explained(self) -> bool:
         """Within the quantisation (:data:`MAX_RESIDUAL`), or off by image noise alone:
-        no structure past :data:`MAX_RESIDUAL` and photos that miss it independently
-        (:data:`MAX_CORRELATION`)."""
+        no structure past :data:`MAX_RESIDUAL`, and no more than :data:`MAX_SHARED`
+        shared by the photos (the sample's own structure, at any noise)."""
         return self.rmse <= MAX_RESIDUAL or (self.structured <= MAX_RESIDUAL
-                                             and abs(self.correlation) <= MAX_CORRELATION)
+                                             and self.shared <= MAX_SHARED)
 
 
 @dataclass(frozen=True)
@@ -167,18 +173,39 @@ class _Pixels:
         for photo, w, position in zip(self.photos, self.weights, positions, strict=True):
             a, b, c = _lobes(self.x, position, r, lamp)
             terms.append((w, a, b - c, photo - c))
-        # per channel (3,): the 2 x 2 normal equations of (d, s)
-        aa = ab = bb = ay = by = 0
+        # per channel (3,): the 2 x 2 normal equations of (d, s), and the cost as their
+        # quadratic form
+        aa = ab = bb = ay = by = yy = 0
         for w, a, spec, y in terms:
             aa, ab, bb = aa + (w * a * a).sum((1, 2)), ab + (w * a * spec).sum((1, 2)), \
                 bb + (w * spec * spec).sum((1, 2))
             ay, by = ay + (w * a * y).sum((1, 2)), by + (w * spec * y).sum((1, 2))
-        det = (aa * bb - ab * ab).clamp_min(1e-30)
-        d = ((bb * ay - ab * by) / det).clamp(0, 1)
-        s = ((aa * by - ab * ay) / det).clamp(0, 1)
-        cost = sum((w * (y - a * d.view(3, 1, 1) - spec * s.view(3, 1, 1)) ** 2).sum()
-                   for w, a, spec, y in terms)
-        return d, s, cost
+            yy = yy + (w * y * y).sum((1, 2))
+        d, s = _box_minimum(aa, ab, bb, ay, by)
+        cost = yy - 2 * (d * ay + s * by) + aa * d * d + 2 * ab * d * s + bb * s * s
+        return d, s, cost.sum()
+
+
+def _box_minimum(aa: Tensor, ab: Tensor, bb: Tensor, ay: Tensor, by: Tensor
+                 ) -> tuple[Tensor, Tensor]:
+    """The minimiser over [0, 1]^2 of aa d^2 + 2 ab d s + bb s^2 - 2 (ay d + by s), per
+    channel ``(3,)`` each: the unconstrained one where it is inside the square, else the
+    best of the four edges' (a convex problem's minimum is on one of them)."""
+    tiny = 1e-30
+    det = (aa * bb - ab * ab).clamp_min(tiny)
+    free = ((bb * ay - ab * by) / det, (aa * by - ab * ay) / det)
+    candidates = [free]
+    for bound in (0.0, 1.0):
+        candidates.append((torch.full_like(aa, bound),
+                           ((by - ab * bound) / bb.clamp_min(tiny)).clamp(0, 1)))
+        candidates.append((((ay - ab * bound) / aa.clamp_min(tiny)).clamp(0, 1),
+                           torch.full_like(aa, bound)))
+    d, s = (torch.stack(v) for v in zip(*candidates, strict=True))  # (5, 3) each
+    value = aa * d * d + 2 * ab * d * s + bb * s * s - 2 * (ay * d + by * s)
+    inside = (free[0] >= 0) & (free[0] <= 1) & (free[1] >= 0) & (free[1] <= 1)
+    value[0] = torch.where(inside, value[0], torch.full_like(value[0], math.inf))
+    best = value.argmin(0, keepdim=True)
+    return d.gather(0, best)[0], s.gather(0, best)[0]
 
 
 def _residual(photos: tuple[Tensor, Tensor], fit: SVBRDF, positions: tuple[Position, Position],
@@ -202,15 +229,16 @@ def _residual(photos: tuple[Tensor, Tensor], fit: SVBRDF, positions: tuple[Posit
             steps[k] += float((e[..., 1:] - e[..., :-1]).pow(2).sum())
             errors.append(e)
         cross += float((errors[0] * errors[1]).sum())
-    n, n_steps = photos[0].numel(), max(photos[0][..., 1:].numel(), 1)  # 1 px wide: no steps
+    n, n_steps = photos[0].numel(), photos[0][..., 1:].numel()
     mean_sq = [v / n for v in sq]
     means = [v / n for v in sums]
     noise = [math.sqrt(v / n_steps / 2) for v in steps]
     var = [max(m2 - m * m, 1e-30) for m2, m in zip(mean_sq, means, strict=True)]
-    correlation = (cross / n - means[0] * means[1]) / math.sqrt(var[0] * var[1])
+    covariance = cross / n - means[0] * means[1]
     structured = max(math.sqrt(max(m2 - nz * nz, 0.0))
                      for m2, nz in zip(mean_sq, noise, strict=True))
-    return Residual(math.sqrt(max(mean_sq)), max(noise), structured, correlation)
+    return Residual(math.sqrt(max(mean_sq)), max(noise), structured,
+                    math.sqrt(abs(covariance)), covariance / math.sqrt(var[0] * var[1]))
 
 
 def _points(h: int, w: int, rows: Tensor, cols: Tensor, device: torch.device) -> Tensor:
@@ -228,7 +256,7 @@ def _pixels(near: Tensor, far: Tensor, threshold: float, exposure_ratio: float) 
     _, h, w = near.shape
     step = max(1, math.ceil(max(h, w) / FIT_SIDE))
     rows, cols = torch.arange(0, h, step), torch.arange(0, w, step)
-    sub = [t[:, rows[:, None], cols[None, :]].double() for t in (near, far)]
+    sub = [t[:, rows[:, None], cols[None, :]].clamp(0, 1).double() for t in (near, far)]
     # the far photo is fitted at the near's exposure, its errors weighed as its own
     # encoded values' are
     weights = tuple(_weights(t) * (t < threshold) / gain ** 2
@@ -299,11 +327,18 @@ def _fit(px: _Pixels, start: tuple[Tensor, Tensor], lamp: float
     return float(r), d, s, (near_p, far_p)
 
 
+def _rank(fit: UniformFit) -> tuple[bool, float]:
+    """Restarts' order: an explained fit first, then the smaller RMSE (NaN last)."""
+    rmse = fit.residual.rmse
+    return not fit.uniform, rmse if math.isfinite(rmse) else math.inf
+
+
 def fit_uniform(near: Tensor, far: Tensor, h_near: float, h_far: float, threshold: float,
                 exposure_ratio: float = 1.0, lamp: float = DEFAULT_LAMP_INTENSITY,
                 pretest: bool = True) -> list[UniformFit | None]:
-    """The best constant material of each capture pair ``(B, 3, H, W)`` (linear, clipped
-    to [0, 1]; ``exposure_ratio`` near exposure / far exposure), one :class:`UniformFit`
+    """The best constant material of each capture pair ``(B, 3, H, W)`` (linear; values
+    past [0, 1] are read clamped; ``exposure_ratio`` near exposure / far exposure), one
+    :class:`UniformFit`
     per image, or ``None`` where a photo is not :func:`radially_uniform` (no fit is run;
     ``pretest=False`` fits every pair, to measure the gate) or the captures are under
     :data:`MIN_SIDE` px on a side.
@@ -333,7 +368,7 @@ def fit_uniform(near: Tensor, far: Tensor, h_near: float, h_far: float, threshol
             residual = _residual((near[i], far[i]), maps, positions, (1.0, 1 / exposure_ratio),
                                  lamp)
             fit = UniformFit(tuple(d.tolist()), r, tuple(s.tolist()), positions, residual)
-            best = fit if best is None or fit.residual.rmse < best.residual.rmse else best
+            best = fit if best is None or _rank(fit) < _rank(best) else best
             if best.uniform:
                 break
         fits.append(best)

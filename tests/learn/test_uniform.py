@@ -13,14 +13,14 @@ from nfp.learn.data import quantize
 from nfp.learn.inference import estimate
 from nfp.learn.model import build_model
 from nfp.learn.uniform import (
-    MAX_CORRELATION,
     MAX_RESIDUAL,
+    MAX_SHARED,
     _lobes,
     _points,
     fit_uniform,
     radially_uniform,
 )
-from nfp.physics.render import colocated, pixel_grid, render, shade
+from nfp.physics.render import colocated, pixel_grid, shade
 from nfp.physics.svbrdf import SVBRDF
 
 H_NEAR, H_FAR, THRESHOLD = 2.414, 10.0, 0.95
@@ -43,11 +43,20 @@ def ringed(size: int) -> SVBRDF:
     return SVBRDF(m.n, d.expand(1, 3, size, size).clone(), m.r, m.s)
 
 
-def test_shade_at_the_pixel_grid_is_render():
+def test_shade_at_the_sample_centre_is_the_closed_form():
+    """CONVENTIONS section 3: below the co-located flash at (0, 0, h) on a flat sample,
+    I = E (d / pi + s / (4 pi alpha^2)) / h^2; and at the pixel grid shade is render."""
+    d, r, s, h = torch.tensor([0.3, 0.2, 0.1]), 0.25, torch.tensor([0.04, 0.5, 0.9]), 3.0
+    x, n = torch.zeros(1, 3, 1, 1), torch.tensor([0.0, 0.0, 1.0]).view(1, 3, 1, 1)
+    got = shade(x, n, d.view(1, 3, 1, 1), torch.full((1, 1, 1, 1), r), s.view(1, 3, 1, 1),
+                (0.0, 0.0, h), (0.0, 0.0, h), 16.0)
+    alpha = r * r
+    fresnel = s + (1 - s) * 2 ** (-5.55473 - 6.98316)  # Schlick's at v.h = 1
+    want = 16.0 * (d / math.pi + fresnel / (4 * math.pi * alpha**2)) / h**2
+    assert torch.allclose(got.flatten(), want, rtol=1e-5)
     m = SVBRDF.constant(d=(0.3, 0.2, 0.1), r=0.25, s=0.5, size=16)
-    x = pixel_grid(16, 16)
-    got = shade(x, m.n, m.d, m.r, m.s, (0.1, 0.2, 3.0), (0.0, -0.1, 2.0))
-    assert torch.allclose(got, render(m, (0.1, 0.2, 3.0), (0.0, -0.1, 2.0)))
+    assert torch.allclose(shade(pixel_grid(16, 16), m.n, m.d, m.r, m.s, (0.1, 0.2, 3.0),
+                                (0.1, 0.2, 3.0)), colocated(m, (0.1, 0.2, 3.0)))
 
 
 def test_the_capture_is_linear_in_the_colours_at_a_given_roughness():
@@ -110,28 +119,76 @@ def test_a_radially_symmetric_sample_that_is_not_constant_is_fitted_and_refused(
     assert fit is not None and not fit.uniform and fit.residual.structured > MAX_RESIDUAL
 
 
-def test_image_noise_is_told_from_a_fine_grain_by_the_two_photos():
-    """Past the quantisation, a residual is noise when it is white and the photos miss the
-    constant independently; a grain of the sample itself is in both at the same pixels."""
+def noisy(clean: torch.Tensor, sigma: float, gen: torch.Generator) -> torch.Tensor:
+    """An 8-bit capture of linear ``clean`` with N(0, sigma^2) noise added."""
+    return quantize((clean + sigma * torch.randn(clean.shape, generator=gen)).clamp(0, 1),
+                    2.2, 8)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.003, 0.004])
+def test_image_noise_is_told_from_a_fine_grain_by_what_the_two_photos_share(sigma):
+    """Past the quantisation, a residual is noise when it is white and the two photos miss
+    the constant independently; a grain of the sample itself is in both at the same pixels,
+    whatever noise is added to the far photo."""
     gen = torch.Generator().manual_seed(0)
     m = SVBRDF.constant(d=0.4, r=0.3, s=0.04, size=64)
     near, far = (colocated(m, (0.0, 0.0, h)) for h in (H_NEAR, H_FAR))
-    noisy_far = quantize((far + 0.004 * torch.randn(far.shape, generator=gen)).clamp(0, 1),
-                         2.2, 8)
-    (fit,) = fit_uniform(quantize(near, 2.2, 8), noisy_far, H_NEAR, H_FAR, THRESHOLD)
+    (fit,) = fit_uniform(quantize(near, 2.2, 8), noisy(far, max(sigma, 0.004), gen), H_NEAR,
+                         H_FAR, THRESHOLD)
     assert fit.residual.rmse > MAX_RESIDUAL and fit.uniform
-    assert abs(fit.residual.correlation) < 0.05
+    assert fit.residual.shared < MAX_SHARED / 4
     assert torch.allclose(torch.tensor(fit.d), torch.tensor(0.4).expand(3), atol=0.005)
     grain = 0.4 * (1 + 0.03 * torch.randn(1, 1, 64, 64, generator=gen))
-    (fit,) = fit_uniform(*photos(SVBRDF(m.n, grain.expand(1, 3, 64, 64).clone(), m.r, m.s)),
-                         H_NEAR, H_FAR, THRESHOLD)
-    assert fit.residual.structured <= MAX_RESIDUAL < fit.residual.rmse
-    assert fit.residual.correlation > MAX_CORRELATION and not fit.uniform
+    grained = SVBRDF(m.n, grain.expand(1, 3, 64, 64).clone(), m.r, m.s)
+    near, far = (colocated(grained, (0.0, 0.0, h)) for h in (H_NEAR, H_FAR))
+    (fit,) = fit_uniform(quantize(near, 2.2, 8), noisy(far, sigma, gen), H_NEAR, H_FAR,
+                         THRESHOLD, pretest=False)
+    assert fit.residual.rmse > MAX_RESIDUAL and fit.residual.structured <= MAX_RESIDUAL
+    assert fit.residual.shared > MAX_SHARED and not fit.uniform
 
 
-def test_a_capture_of_a_few_pixels_is_not_fitted():
-    near, far = photos(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=8))
+def test_colours_outside_the_unit_square_are_the_bounded_optimum():
+    """A colour the unconstrained least squares puts below 0 is held at 0 and the other
+    solved again, not merely clamped (the brute-force optimum over the square)."""
+    from nfp.learn.uniform import _box_minimum
+
+    gen = torch.Generator().manual_seed(1)
+    grid = torch.linspace(0, 1, 401, dtype=torch.float64)
+    d_grid, s_grid = torch.meshgrid(grid, grid, indexing="ij")
+    for _ in range(50):
+        m = torch.randn(2, 2, generator=gen, dtype=torch.float64)
+        q = m @ m.T + 1e-3 * torch.eye(2, dtype=torch.float64)
+        lin = 2 * torch.randn(2, generator=gen, dtype=torch.float64)
+        args = (q[0, 0], q[0, 1], q[1, 1], lin[0], lin[1])
+        d, s = _box_minimum(*(a.view(1) for a in args))
+
+        def value(d, s, args=args):
+            aa, ab, bb, ay, by = args
+            return aa * d * d + 2 * ab * d * s + bb * s * s - 2 * (ay * d + by * s)
+
+        assert 0 <= float(d) <= 1 and 0 <= float(s) <= 1
+        assert float(value(d, s)) <= float(value(d_grid, s_grid).min()) + 1e-9
+
+
+def test_a_near_shot_half_its_height_is_found_by_a_restart(monkeypatch):
+    """From the nominal start the fit of this hand-held pair settles wrong; the restart at
+    0.6 x the near height finds the shots."""
+    import nfp.learn.uniform as uniform
+
+    near_p, far_p = (0.31, -0.06, 1.21), (-0.02, -0.04, 9.12)
+    pair = photos(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=64), near_p, far_p)
+    (fit,) = fit_uniform(*pair, H_NEAR, H_FAR, THRESHOLD)
+    assert fit.uniform and fit.positions[0][2] == pytest.approx(1.21, rel=0.02)
+    monkeypatch.setattr(uniform, "RESTARTS", ())
+    (first,) = fit_uniform(*pair, H_NEAR, H_FAR, THRESHOLD)
+    assert not first.uniform
+
+
+def test_a_capture_under_sixteen_pixels_is_not_fitted():
+    near, far = photos(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=15))
     assert fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD, pretest=False) == [None]
+    near, far = photos(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=16))
+    assert fit_uniform(near, far, H_NEAR, H_FAR, THRESHOLD, pretest=False)[0] is not None
 
 
 def test_a_non_square_capture_is_fitted():
