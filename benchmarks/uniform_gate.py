@@ -200,6 +200,7 @@ def main() -> None:
     if args.json:
         with atomic_write(args.json) as tmp:
             tmp.write_text(json.dumps({"max_radial": MAX_RADIAL, "max_residual": MAX_RESIDUAL,
+                                       "max_shared": MAX_SHARED,
                                        "textured": sets, "constants": rows}, indent=1))
 
 

@@ -218,6 +218,9 @@ def test_estimate_gives_the_constant_only_to_the_photos_it_explains():
         assert torch.allclose(got.svbrdf.maps()[key][0], value[0], atol=1e-6), key
         assert torch.equal(got.svbrdf.maps()[key][1], plain.svbrdf.maps()[key][1]), key
     assert plain.uniform is None
+    # the constant's highlight clips in the near photo; the fill changed nothing there
+    assert plain.recoloured[0].any() and not got.recoloured[0].any()
+    assert torch.equal(got.recoloured[1], plain.recoloured[1])
 
 
 def test_the_gate_benchmark_pictures_a_constant_as_explained():
