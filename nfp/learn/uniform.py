@@ -52,7 +52,7 @@ GAMMA = 2.2  # the photos' encoding the residuals are measured in (CONVENTIONS s
 # of a constant material is off by its quantisation (1/255/sqrt(12) = 0.0011), a hand-held
 # one by its image noise too. Fitted whatever the radial test says, 220 textured
 # validation and held-out pairs were off by 0.023 or more, 0.021 or more of it structure
-# (benchmarks/uniform_gate.py --fit-all).
+# and 0.0058 or more shared by the photos (benchmarks/uniform_gate.py --fit-all).
 MAX_RESIDUAL = 0.006
 # Past it, the pair is still explained when the residual is image noise: no structure past
 # MAX_RESIDUAL, and no more than MAX_SHARED shared by the two photos (a sample's own
