@@ -31,6 +31,11 @@ from nfp.registry import register
 _EXACT_MATCHES = 4_000_000  # descriptor pairs up to which brute-force matching is used
 
 
+PLAIN_KEYPOINTS = 50  # fewer in either photo: a sample with too little texture to match
+PLAIN_HINT = (" (a plain sample has too little texture to match: photograph it with the "
+              "markers, registration=markers, or in a frame, registration=corner_box; "
+              "registration=auto tries both after sift)")
+
 @register("registration", "sift")
 class SiftRegistration:
     """Args:
@@ -89,12 +94,15 @@ class SiftRegistration:
                 break
         far_pts, near_pts, info = best
         kn, kf = info["keypoints"]
+        # a plain sample (one paint, one sheet of metal) has next to nothing to match
+        plain = PLAIN_HINT if min(kn, kf) < PLAIN_KEYPOINTS else ""
         if min(kn, kf) < 2:
             raise RegistrationError("sift", f"too few keypoints (near {kn}, far {kf}): "
-                                    "blank, blurred or badly exposed photo?")
+                                    f"blank, blurred or badly exposed photo?{plain}")
         if info["matches"] < need:
             raise RegistrationError("sift", f"only {info['matches']} matches after the ratio "
-                                    f"test (need >= {need}; keypoints: near {kn}, far {kf})")
+                                    f"test (need >= {need}; keypoints: near {kn}, far {kf})"
+                                    f"{plain}")
         refine = None if self.refine_side is None else partial(refine_ecc, *grays,
                                                                side=self.refine_side)
         return fit_matches("sift", far_pts, near_pts, far_scale=sf, near_scale=sn,

@@ -211,8 +211,22 @@ def test_sift_refuses_blank_and_unrelated_photos(bricks, wood):
         build("sift")(blank, pair.far)
     assert e.value.method == "sift"
     other = make_pair(bricks, 4)
-    with pytest.raises(R.RegistrationError, match=r"^sift: only .*need >= 12"):
+    with pytest.raises(R.RegistrationError, match=r"^sift: only .*need >= 12") as e:
         build("sift")(pair.near, other.far)
+    assert "plain sample" not in str(e.value)
+
+
+def test_sift_says_how_to_register_a_plain_sample():
+    """A uniform sample's photos (its flash highlight alone) give sift nothing to match;
+    the message names the registrations that do not need texture. A textured pair that
+    fails for other reasons does not get the hint."""
+    from nfp.physics.render import capture_pair
+    from nfp.physics.svbrdf import SVBRDF
+
+    near, far = (t[0].permute(1, 2, 0).numpy() for t in
+                 capture_pair(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=256), 2.414, 10.0))
+    with pytest.raises(R.RegistrationError, match=r"plain sample .*registration=markers"):
+        build("sift")(near, far * 8)
 
 
 def test_sift_lowers_the_contrast_threshold_for_faint_textures(wood):
