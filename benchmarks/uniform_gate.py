@@ -28,13 +28,14 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from functools import cache
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from nfp import plugins
-from nfp.app.loading import subset_config
+from nfp.app.loading import compose_config, subset_config
 from nfp.errors import exit_on_error
 from nfp.evaluation.clean_inputs import CONSTANTS
 from nfp.evaluation.testset import dataset
@@ -52,7 +53,12 @@ from nfp.physics.render import DEFAULT_LAMP_INTENSITY, capture_pair, colocated
 from nfp.physics.svbrdf import SVBRDF
 from nfp.registry import build
 
-THRESHOLD = 0.95  # the relation's over-exposure threshold (CONVENTIONS section 4)
+
+@cache
+def threshold() -> float:
+    """The configured relation's over-exposure threshold (CONVENTIONS section 4), which
+    :func:`nfp.learn.inference.estimate` gives the fit."""
+    return float(compose_config([]).relation.threshold)
 
 
 def gate(near: Tensor, far: Tensor, h_near: float, h_far: float, pretest: bool = True
@@ -60,7 +66,7 @@ def gate(near: Tensor, far: Tensor, h_near: float, h_far: float, pretest: bool =
     """The gate's measurements of one pair ``(3, H, W)`` (``pretest=False``: the fit
     whatever the radial test says)."""
     t = time.perf_counter()
-    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, THRESHOLD, pretest=pretest)
+    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, threshold(), pretest=pretest)
     res = None if fit is None else fit.residual
     return {"radial": max(radial_deviation(near), radial_deviation(far)),
             "residual": None if res is None else res.rmse,
@@ -116,7 +122,7 @@ def constants(draws: int, h_near: float, h_far: float) -> list[dict[str, Any]]:
 def picture_row(near: Tensor, far: Tensor, h_near: float, h_far: float) -> Tensor:
     """``(3, H, 6 W)``: each photo ``(3, H, W)`` (the far one x3), the re-rendering of the
     constant fitted to the pair, and 10x their absolute difference, all sRGB."""
-    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, THRESHOLD, pretest=False)
+    (fit,) = fit_uniform(near[None], far[None], h_near, h_far, threshold(), pretest=False)
     _, h, w = near.shape
     maps = fit.svbrdf(h, w)
     panels = []
