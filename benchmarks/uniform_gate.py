@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Iterator
 from functools import cache
 from typing import Any
 
@@ -46,6 +47,7 @@ from nfp.learn.uniform import (
     MAX_RADIAL,
     MAX_RESIDUAL,
     MAX_SHARED,
+    Position,
     fit_uniform,
     radial_deviation,
 )
@@ -91,13 +93,15 @@ def textured(split: str, count: int, overrides: list[str], pretest: bool
     return out
 
 
-def constants(draws: int, h_near: float, h_far: float) -> list[dict[str, Any]]:
-    """:func:`gate` on the constant materials' ideal and hand-held 8-bit captures, with
-    the fit's largest errors."""
+def constant_pairs(draws: int, h_near: float, h_far: float
+                   ) -> Iterator[tuple[tuple[Any, float, float], str, Tensor, Tensor,
+                                       tuple[Position, Position]]]:
+    """Per constant material: its ideal 8-bit capture pair ``(3, 256, 256)`` each, then
+    ``draws`` seeded hand-held ones (CONVENTIONS section 5), with the capture's name and
+    the flash positions it was taken from."""
     noise, gen = build("noise", {"name": "handheld"}), torch.Generator().manual_seed(0)
-    rows = []
-    for d, r, s in CONSTANTS:
-        m = SVBRDF.constant(d=d, r=r, s=s, size=256)
+    for material in CONSTANTS:
+        m = SVBRDF.constant(*material, size=256)
         shots = [("ideal", *capture_pair(m, h_near, h_far, DEFAULT_LAMP_INTENSITY),
                   ((0.0, 0.0, h_near), (0.0, 0.0, h_far)))]
         for k in range(draws):
@@ -106,16 +110,23 @@ def constants(draws: int, h_near: float, h_far: float) -> list[dict[str, Any]]:
                           (tuple(cap.near_position[0].tolist()),
                            tuple(cap.far_position[0].tolist()))))
         for name, near, far, positions in shots:
-            got = gate(*(quantize(t, 2.2, 8)[0] for t in (near, far)), h_near, h_far)
-            fit = got["fit"]
-            if fit is not None:
-                truth = {"d": torch.tensor(d).expand(3), "s": torch.tensor(s).expand(3)}
-                got["error"] = {
-                    **{k: float((torch.tensor(fit[k]) - v).abs().max()) for k, v in truth.items()},
-                    "r": abs(fit["r"] - r),
-                    "height": max(abs(f[2] - p[2]) for f, p in
-                                  zip(fit["positions"], positions, strict=True))}
-            rows.append({"material": [d, r, s], "capture": name, **got})
+            yield material, name, quantize(near, 2.2, 8)[0], quantize(far, 2.2, 8)[0], positions
+
+
+def constants(draws: int, h_near: float, h_far: float) -> list[dict[str, Any]]:
+    """:func:`gate` on :func:`constant_pairs`, with the fit's largest errors."""
+    rows = []
+    for (d, r, s), name, near, far, positions in constant_pairs(draws, h_near, h_far):
+        got = gate(near, far, h_near, h_far)
+        fit = got["fit"]
+        if fit is not None:
+            truth = {"d": torch.tensor(d).expand(3), "s": torch.tensor(s).expand(3)}
+            got["error"] = {
+                **{k: float((torch.tensor(fit[k]) - v).abs().max()) for k, v in truth.items()},
+                "r": abs(fit["r"] - r),
+                "height": max(abs(f[2] - p[2]) for f, p in
+                              zip(fit["positions"], positions, strict=True))}
+        rows.append({"material": [d, r, s], "capture": name, **got})
     return rows
 
 
@@ -135,16 +146,8 @@ def picture_row(near: Tensor, far: Tensor, h_near: float, h_far: float) -> Tenso
 
 def picture(draws: int, count: int, h_near: float, h_far: float) -> Tensor:
     """The rows of :func:`picture_row` (module docstring), ``(3, rows H, 6 W)``."""
-    noise, gen = build("noise", {"name": "handheld"}), torch.Generator().manual_seed(0)
-    rows = []
-    for d, r, s in CONSTANTS:
-        m = SVBRDF.constant(d=d, r=r, s=s, size=256)
-        pairs = [capture_pair(m, h_near, h_far, DEFAULT_LAMP_INTENSITY)]
-        if draws:
-            cap = noise(m, h_near, h_far, DEFAULT_LAMP_INTENSITY, gen)
-            pairs.append((cap.near, cap.far))
-        rows += [picture_row(*(quantize(t, 2.2, 8)[0] for t in pair), h_near, h_far)
-                 for pair in pairs]
+    rows = [picture_row(near, far, h_near, h_far)
+            for _, _, near, far, _ in constant_pairs(draws, h_near, h_far)]
     cfg = subset_config("val", count, "ideal", [])
     ds = dataset(cfg, "val", int(cfg.eval.resolution))
     rows += [picture_row(ds[i]["near"], ds[i]["far"], h_near, h_far) for i in range(len(ds))]

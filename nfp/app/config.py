@@ -172,8 +172,8 @@ class InferConfig:
     # ensemble at that many times the cost; MODEL_CARD.md has what it buys). The default is
     # nfp.learn.inference.DEFAULT_SYMMETRIES (a test checks they agree).
     symmetries: int = 2
-    # uniform: photos a constant material explains get that constant's maps
-    # (nfp.learn.uniform), then as clipped | clipped: where both photos are over-exposed
+    # uniform: as clipped, then photos a constant material explains get that constant's
+    # maps (nfp.learn.uniform) | clipped: where both photos are over-exposed
     # (they hold nothing there), fill the maps from around it | none: keep the network's
     # guess (nfp.learn.fill; default there too)
     fill: str = "uniform"

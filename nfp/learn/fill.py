@@ -41,8 +41,8 @@ log = logging.getLogger(__name__)
 
 FILLS = ("none", "clipped", "uniform")
 # What every entry point does unless told otherwise (``infer.fill``; a test checks they agree).
-# ``uniform`` is ``clipped`` after a capture pair a constant material explains has been given
-# that constant's maps (:mod:`nfp.learn.uniform`).
+# ``uniform`` is ``clipped``, then a capture pair a constant material explains is given that
+# constant's maps (:mod:`nfp.learn.uniform`).
 DEFAULT_FILL = "uniform"
 # px: a grey's clipped disc of radius 13 px is tinted out to about 28 px; 2 and 6 px were
 # within 0.2 % of each other on validation, and only 6 px fills a dark glossy

@@ -218,9 +218,9 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             and the relation map returned are the untransformed run's.
         fill: ``clipped``: the maps where both captures are over-exposed are filled from
             around them, and the diffuse colour where the near one is from around it
-            (:mod:`nfp.learn.fill`); ``uniform``: first, an image whose photos a constant
-            material explains gets that constant's maps (:mod:`nfp.learn.uniform`), then
-            as ``clipped``; ``none``: the network's maps as they are.
+            (:mod:`nfp.learn.fill`); ``uniform``: as ``clipped``, then an image whose
+            photos a constant material explains gets that constant's maps
+            (:mod:`nfp.learn.uniform`); ``none``: the network's maps as they are.
 
     The model is put in eval mode and channels-last memory format (in place); the
     captures are moved to its device.
@@ -247,30 +247,32 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     est = replace(est, symmetries=symmetries)
     if fill == "none":
         return est
+    maps, regions = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
+    est = replace(est, svbrdf=maps, fill=fill, filled=regions.highlight,
+                  recoloured=regions.near)
     if fill == "uniform":
         est = _uniform(est, near, far, h_near, h_far, exposure_ratio, model.relation.threshold)
-    maps, regions = fill_clipped(est.svbrdf, near, far, model.relation.threshold)
-    # a constant's maps are left as they are by the fill: none of its regions changed them
-    kept = torch.tensor([fit is None or not fit.uniform for fit in est.uniform or
-                         [None] * near.shape[0]], device=near.device).view(-1, 1, 1, 1)
-    return replace(est, svbrdf=maps, fill=fill, filled=regions.highlight & kept,
-                   recoloured=regions.near & kept)
+    return est
 
 
 def _uniform(est: Estimate, near: Tensor, far: Tensor, h_near: float, h_far: float,
              exposure_ratio: float, threshold: float) -> Estimate:
-    """``est`` with the maps of each image whose captures ``(B, 3, H, W)`` a constant
-    material explains replaced by that constant (:func:`nfp.learn.uniform.fit_uniform`)."""
+    """The filled ``est`` with the maps of each image whose captures ``(B, 3, H, W)`` a
+    constant material explains replaced by that constant
+    (:func:`nfp.learn.uniform.fit_uniform`), and no region reported filled there."""
     fits = tuple(fit_uniform(near, far, h_near, h_far, threshold, exposure_ratio))
-    if not any(fit is not None and fit.uniform for fit in fits):
+    used = [i for i, fit in enumerate(fits) if fit is not None and fit.uniform]
+    if not used:
         return replace(est, uniform=fits)
     maps = {k: v.clone() for k, v in est.svbrdf.maps().items()}
+    filled, recoloured = est.filled.clone(), est.recoloured.clone()
     _, _, h, w = near.shape
-    for i, fit in enumerate(fits):
-        if fit is not None and fit.uniform:
-            for k, v in fit.svbrdf(h, w, near.dtype, near.device).maps().items():
-                maps[k][i] = v[0]
-    return replace(est, svbrdf=SVBRDF.from_maps(maps), uniform=fits)
+    for i in used:
+        for k, v in fits[i].svbrdf(h, w, near.dtype, near.device).maps().items():
+            maps[k][i] = v[0]
+        filled[i], recoloured[i] = False, False
+    return replace(est, svbrdf=SVBRDF.from_maps(maps), uniform=fits, filled=filled,
+                   recoloured=recoloured)
 
 
 def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,

@@ -62,14 +62,16 @@ MAX_RESIDUAL = 0.006
 # grains to about 1.7 %; the first clause, without noise, to about 2.3 %.
 MAX_SHARED = 0.002
 # Median absolute deviation of an encoded photo from its radial profile about the
-# highlight: at most 0.0035 for the hand-held captures of constant materials the residual
-# lets through; one of 420 textured validation and held-out pairs came under this (0.0051;
-# its fit's residual was 0.063), the others from 0.010 (benchmarks/uniform_gate.py).
+# highlight: up to 0.0071 for the hand-held captures of constant materials the gate takes
+# (their image noise shows in it); one of 420 textured validation and held-out pairs came
+# under this (0.0051; its fit's residual was 0.062), the others from 0.010
+# (benchmarks/uniform_gate.py).
 MAX_RADIAL = 0.008
 RADIAL_SIDE = 512  # px: the pixel subset the radial test reads (its cost at 4096 px)
 # The fit's size: on the constant materials' ideal and hand-held captures, 96 px, 60 steps
 # and 32 candidates found the same materials as these (errors within 0.001), in 1.04 s
-# rather than 0.67 s a pair; 25 steps left one fit 0.12 off.
+# rather than 0.67 s a pair; 25 steps left one fit 0.12 off (measured before the colours
+# were bounded).
 FIT_SIDE = 64  # px: the pixel subset the material and the flash positions are fitted on
 ROUGHNESS_GRID = 24  # log-spaced starting roughness candidates in [ROUGHNESS_FLOOR, 1]
 LBFGS_STEPS = 40

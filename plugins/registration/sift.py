@@ -29,12 +29,11 @@ from nfp.errors import ConfigError
 from nfp.registry import register
 
 _EXACT_MATCHES = 4_000_000  # descriptor pairs up to which brute-force matching is used
-
-
 PLAIN_KEYPOINTS = 50  # fewer in either photo: a sample with too little texture to match
 PLAIN_HINT = (" (a plain sample has too little texture to match: photograph it with the "
               "markers, registration=markers, or in a frame, registration=corner_box; "
               "registration=auto tries both after sift)")
+
 
 @register("registration", "sift")
 class SiftRegistration:

@@ -218,8 +218,8 @@ def test_sift_refuses_blank_and_unrelated_photos(bricks, wood):
 
 def test_sift_says_how_to_register_a_plain_sample():
     """A uniform sample's photos (its flash highlight alone) give sift nothing to match;
-    the message names the registrations that do not need texture. A textured pair that
-    fails for other reasons does not get the hint."""
+    the message names the registrations that do not need texture (a textured pair that
+    fails for another reason does not get it: the test above)."""
     from nfp.physics.render import capture_pair
     from nfp.physics.svbrdf import SVBRDF
 

@@ -163,8 +163,8 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
                  **{f"{k}_fraction": 0.0 if v is None else float(v.float().mean())
                     for k, v in (("filled", est.filled), ("recoloured", est.recoloured))},
                  # infer.fill=uniform: the constant fitted to the photos (used: its maps
-                 # are the output), or None where the photos are not radially uniform
-                 # (or under 16 px)
+                 # are the output), or None where no fit ran (the photos are not radially
+                 # uniform, or too small)
                  "uniform": None if not est.uniform or est.uniform[0] is None
                  else est.uniform[0].to_json()},
         "refine": refined,
