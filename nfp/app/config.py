@@ -178,6 +178,11 @@ class InferConfig:
     # guess (nfp.learn.fill; default there too)
     fill: str = "uniform"
     strict: bool = False  # refuse photos declared at other capture distances than the model's
+    # Where the shots' heights come from: auto: measured from the EXIF focal lengths and
+    # the registration (nfp.capture.heights) where both photos have a 35-mm equivalent
+    # focal length, else capture.near/far | measured: an error where they cannot be |
+    # declared: capture.near/far
+    heights: str = "auto"
     # Exporter plugins run after the maps are written (their configs: exporters.<name>).
     exporters: list[str] = field(default_factory=lambda: ["gltf", "viewer"])
     denoiser_weights: str | None = None  # a released checkpoint's denoiser file

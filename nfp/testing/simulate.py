@@ -11,6 +11,7 @@ a brightness drift, sensor noise and JPEG compression. Used by the end-to-end te
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,14 +32,19 @@ class SimulatedPair:
     far: np.ndarray
     H: np.ndarray  # (3, 3) far pixels -> near pixels
     far_gain: float  # far exposure / near exposure
+    focal_35mm: tuple[int, int] | None = None  # EXIF 35-mm equivalents (near, far)
 
     def save(self, folder: Path, quality: int = 95) -> tuple[Path, Path]:
-        """``near.jpg`` and ``far.jpg`` with EXIF exposure (1/100 s near, ISO 100, f/2)."""
+        """``near.jpg`` and ``far.jpg`` with EXIF exposure (1/100 s near, ISO 100, f/2) and
+        the focal lengths, if any."""
         paths = []
-        for name, img, t in (("near", self.near, 0.01), ("far", self.far, 0.01 * self.far_gain)):
+        for i, (name, img, t) in enumerate((("near", self.near, 0.01),
+                                            ("far", self.far, 0.01 * self.far_gain))):
             exif = Image.Exif()
             sub = exif.get_ifd(0x8769)
             sub[33434], sub[33437], sub[34855] = t, 2.0, 100  # time, f-number, ISO
+            if self.focal_35mm:
+                sub[41989] = self.focal_35mm[i]
             path = folder / f"{name}.jpg"
             Image.fromarray(img).save(path, exif=exif.tobytes(), quality=quality)
             paths.append(path)
@@ -49,17 +55,23 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
                     lamp_intensity: float = 16.0, noise: float = 0.01, jpeg_quality: int = 92,
                     far_gain: float = 8.0,
                     near_position: tuple[float, float, float] | None = None,
-                    far_position: tuple[float, float, float] | None = None) -> SimulatedPair:
+                    far_position: tuple[float, float, float] | None = None,
+                    zoom: float | None = None) -> SimulatedPair:
     """Photos of ``m`` ``(1, C, N, N)``: near at (0, 0, h_N), far at (0, 0, h_F) (or the
     given hand-held positions), the far one re-framed on a table by
-    :func:`nfp.testing.synthetic.random_view` and both finished by
-    :func:`nfp.testing.synthetic.photo_finish` (noise, 8-bit JPEG)."""
+    :func:`nfp.testing.synthetic.random_view` (or, with ``zoom``, by :func:`camera_view`)
+    and both finished by :func:`nfp.testing.synthetic.photo_finish` (noise, 8-bit JPEG)."""
     rng = np.random.default_rng(seed)
     size = m.resolution[0]
+    positions = (near_position or (0.0, 0.0, h_near), far_position or (0.0, 0.0, h_far))
     linear = [colocated(m, pos, lamp_intensity)[0].permute(1, 2, 0).numpy()
-              for pos in (near_position or (0.0, 0.0, h_near),
-                          far_position or (0.0, 0.0, h_far))]
-    H, (fh, fw) = random_view(rng, (size, size))  # far -> near
+              for pos in positions]
+    focal = None
+    if zoom is None:
+        H, (fh, fw) = random_view(rng, (size, size))  # far -> near
+    else:
+        H, focal = camera_view(rng, size, positions[0][2], positions[1][2], zoom)
+        fh = fw = size
     to_far = np.linalg.inv(H)
     # Auto-exposure (with some drift) brightens the far sample; the lit table is not dim.
     far_sample = linear[1] * np.float32(far_gain * rng.uniform(0.8, 1.2))
@@ -70,4 +82,34 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
     photos = [photo_finish(img, rng, gain=1.0, noise=noise, jpeg_quality=jpeg_quality)
               for img in (linear[0], far)]
     encoded = [np.round(np.clip(x, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8) for x in photos]
-    return SimulatedPair(encoded[0], encoded[1], H, far_gain)
+    return SimulatedPair(encoded[0], encoded[1], H, far_gain, focal)
+
+
+def camera_view(rng: np.random.Generator, size: int, z_near: float, z_far: float,
+                zoom: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """The far -> near homography ``(3, 3)`` of a far photo ``size`` px square taken from
+    ``z_far`` with ``zoom`` times the near shot's focal length, and the EXIF 35-mm
+    equivalents (integers, as EXIF stores them) of the near and the far shot.
+
+    The near photo is the sample square, so its focal length is ``z_near * size / 2`` px;
+    the far photo shows the sample ``zoom * z_near / z_far`` times as large, centred and
+    rotated by up to 10 degrees.
+
+    Raises:
+        ValueError: the sample would not fit in the far photo.
+    """
+    scale = zoom * z_near / z_far
+    if not 0 < scale <= 0.7:
+        raise ValueError(f"the far photo shows the sample {scale:.2f}x its near size: "
+                         "choose a zoom that keeps it under 0.7x")
+    to_35mm = math.hypot(36.0, 24.0) / math.hypot(size, size)
+    f_near = round(z_near * size / 2 * to_35mm)
+    f_far = round(f_near * zoom)
+    a = math.radians(rng.uniform(-10.0, 10.0))
+    c = (size - 1) / 2
+    # near pixel = c + R (far pixel - c) / s', with s' the scale the rounded focals give
+    s = scale * (f_far / f_near) / zoom
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]) / s
+    H = np.eye(3)
+    H[:2, :2], H[:2, 2] = rot, c - rot @ np.array([c, c])
+    return H, (f_near, f_far)

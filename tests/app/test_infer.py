@@ -93,6 +93,30 @@ def test_infer_writes_every_output(bundle, pair, tmp_path):
     assert read_image(out / "diffuse.png").shape == (256, 256, 3)
 
 
+def test_the_shots_heights_are_measured_where_the_photos_tell_them(bundle, pair, tmp_path):
+    # A far shot from 8 (the model's is 10), framed by a camera with 2x zoom and EXIF
+    # focal lengths: the heights come from the photos, and the far photo is scaled to the
+    # model's far height by them. The simulated pair without focal lengths keeps the
+    # declared heights and says why.
+    sim = handheld_photos(material(), 2.414, 8.0, seed=3, zoom=2.0)
+    near, far = sim.save(tmp_path)
+    args = [f"checkpoint={bundle}", "infer.exporters=[]"]
+    report = infer(tmp_path / "measured", f"input.near={near}", f"input.far={far}", *args)
+    cap = report["capture"]
+    assert cap["heights"]["source"].startswith("EXIF")
+    assert cap["near"] == pytest.approx(2.414, rel=0.03)
+    assert cap["far"] == pytest.approx(8.0, rel=0.03)
+    assert report["far_gain"] == pytest.approx(cap["exposure_ratio"] * (cap["far"] / 10) ** 2)
+    declared = infer(tmp_path / "declared", f"input.near={near}", f"input.far={far}", *args,
+                     "infer.heights=declared")["capture"]
+    assert (declared["near"], declared["far"]) == (2.414, 10.0)
+    plain_near, plain_far, _ = pair
+    plain = infer(tmp_path / "plain", f"input.near={plain_near}", f"input.far={plain_far}",
+                  *args)["capture"]
+    assert (plain["near"], plain["far"]) == (2.414, 10.0)
+    assert "no EXIF 35-mm equivalent focal length" in plain["heights"]["source"]
+
+
 def test_tiled_inference_at_a_higher_resolution(bundle, pair, tmp_path):
     near, far, _ = pair
     out = tmp_path / "big"

@@ -66,3 +66,22 @@ def test_the_far_height_oracle_needs_the_shots_positions(script):
     near = far = torch.full((1, 3, 8, 8), 0.2)
     with pytest.raises(NfpError, match="positions"):
         script.KnownFarHeight(load_model("default"))(Scene(0, near, far, 2.414, 10.0, 16.0))
+
+
+def test_a_measured_far_height_is_the_true_one_times_a_seeded_error(script):
+    from nfp.app.loading import load_model
+    from nfp.errors import NfpError
+    from nfp.evaluation.protocol import Scene
+
+    model = load_model("default")
+    near = far = torch.full((1, 3, 8, 8), 0.2)
+    positions = torch.tensor([[0.0, 0.0, 2.0], [0.1, 0.0, 11.0]])
+    scenes = [Scene(i, near, far, 2.414, 10.0, 16.0, positions=positions) for i in (0, 1)]
+    exact = script.KnownFarHeight(model)
+    assert exact.distances(scenes[0]) == (2.414, pytest.approx(11.0))
+    noisy = script.KnownFarHeight(model, 0.05)
+    told = [noisy.distances(s)[1] for s in scenes]
+    assert told == [script.KnownFarHeight(model, 0.05).distances(s)[1] for s in scenes]
+    assert told[0] != told[1] and all(abs(t / 11.0 - 1) < 0.25 for t in told)
+    with pytest.raises(NfpError, match=">= 0"):
+        script.KnownFarHeight(model, -0.1)

@@ -15,6 +15,7 @@ import logging
 import platform
 import time
 import traceback
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from tqdm import tqdm
 from nfp import __version__, registry
 from nfp.app.loading import load_checkpoint
 from nfp.capture import quality as qc
+from nfp.capture.heights import capture_heights
 from nfp.capture.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.capture.quality import quality_config
 from nfp.errors import ConfigError, InputError, NfpError
@@ -127,7 +129,9 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     pair = align(near, far, registrar, resolution, q)
     timings["register_s"] = time.perf_counter() - t
     ratio, ratio_source = exposure_ratio(near, far, float(cfg.capture.exposure_ratio))
-    h_n, h_f = float(cfg.capture.near), float(cfg.capture.far)
+    (h_n, h_f), heights = capture_heights(
+        str(cfg.infer.heights), near, far, pair.registration.H, pair.square,
+        (float(cfg.capture.near), float(cfg.capture.far)))
     order = qc.near_far_order(pair.near[0].permute(1, 2, 0).numpy(),
                               pair.far[0].permute(1, 2, 0).numpy(), h_n, h_f, q)
     qc.raise_on_errors([order], f"{near_path} / {far_path}")
@@ -141,8 +145,8 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     # No valid mask: the material square lies wholly inside the registered far photo.
     est, refined = refinement.refined_estimate(refinement.build(cfg.refiner), model,
                                                pair.near.to(device), pair.far.to(device),
-                                               refinement.CaptureFacts.from_config(cfg, ratio),
-                                               est)
+                                               replace(refinement.CaptureFacts.from_config(
+                                                   cfg, ratio), h_near=h_n, h_far=h_f), est)
     timings["refine_s"] = time.perf_counter() - t
     expected = (h_f / h_n) ** 2 * ratio
     kl = measured_kl(pair.near, pair.far, est.relation.k_theta.cpu(), q.clip_level)
@@ -150,7 +154,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     report = {
         "inputs": {"near": _photo_facts(near), "far": _photo_facts(far)},
         **pair.report(),
-        "capture": {"near": h_n, "far": h_f, "exposure_ratio": ratio,
+        "capture": {"near": h_n, "far": h_f, "heights": heights, "exposure_ratio": ratio,
                     "exposure_ratio_source": ratio_source, "resolution": resolution},
         "quality": {"summary": qc.summary(checks), "checks": [c.to_json() for c in checks]},
         # the far photo's scale on its way to the network (exposure ratio, far height)

@@ -1,0 +1,129 @@
+"""Each shot's height, measured from the photos: EXIF focal lengths and the registration.
+
+Heights are in half sides of the material square (CONVENTIONS section 1). A pinhole
+camera looking down from height z sees that half side as ``f_px / z`` pixels, and the
+material square is cut from the near photo, ``side`` pixels wide, so
+
+    z_N = 2 f_N / side,        z_F = z_N * m * f_F / f_N,
+
+where ``f_N``, ``f_F`` are the focal lengths in pixels of the two photos (from the EXIF
+35-mm equivalent focal length, defined across the frame's diagonal; it includes a
+phone's zoom) and ``m`` is the local scale of the far -> near homography at the square's
+centre (near pixels per far pixel: a far shot from twice as high shows the sample half
+as large).
+
+Why it matters: the network reads the far photo's level, and a far shot from 11 rather
+than 10 is (10/11)^2 as bright. On the held-out files with hand-held shots, telling the
+model each far height brings roughness from 1.235x to 1.10x its ideal figure; told with
+a 5 % error, 1.14x (``benchmarks/handheld_gap.py --far-error``, MODEL_CARD.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from nfp.errors import InputError, check_choice
+from nfp.io.photos import Photo
+
+HEIGHT_MODES = ("declared", "measured", "auto")
+# The diagonal of the 36 x 24 mm frame a 35-mm equivalent focal length refers to.
+FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
+# Measured heights outside these bounds are taken as a failed measurement (a cropped
+# photo whose EXIF still describes the whole frame, a wrong focal length): the near shot
+# must frame the square from a plausible distance, the far shot must be the farther.
+NEAR_RANGE = (0.5, 20.0)
+MIN_FAR_OVER_NEAR = 1.2
+
+
+@dataclass(frozen=True)
+class MeasuredHeights:
+    """Heights measured from a registered pair, and what they came from.
+
+    Attributes:
+        near, far: z_N, z_F in half sides of the material square.
+        focal_px: ``(f_N, f_F)`` focal lengths in pixels of each photo.
+        scale: the homography's local scale m at the square's centre.
+    """
+
+    near: float
+    far: float
+    focal_px: tuple[float, float]
+    scale: float
+
+    def to_json(self) -> dict[str, float | list[float]]:
+        return {**asdict(self), "focal_px": list(self.focal_px)}
+
+
+def focal_px(photo: Photo) -> float | None:
+    """The photo's focal length in pixels from its EXIF 35-mm equivalent, or ``None``."""
+    f35 = photo.exif.get("focal_35mm")
+    if not f35:
+        return None
+    w, h = photo.size
+    return float(f35) * math.hypot(w, h) / FULL_FRAME_DIAGONAL_MM
+
+
+def homography_scale(H: np.ndarray, near_point: tuple[float, float]) -> float:
+    """sqrt |det J| of the far -> near homography ``H`` ``(3, 3)`` at the far point that
+    maps to ``near_point`` ``(x, y)`` (near pixels): near pixels per far pixel there."""
+    H = np.asarray(H, dtype=np.float64)
+    far = np.linalg.solve(H, np.array([near_point[0], near_point[1], 1.0]))
+    x = far / far[2]
+    w = float(H[2] @ x)
+    mapped = (H[:2] @ x) / w
+    jac = (H[:2, :2] - np.outer(mapped, H[2, :2])) / w
+    return math.sqrt(abs(float(np.linalg.det(jac))))
+
+
+def measure_heights(near: Photo, far: Photo, H: np.ndarray,
+                    square: tuple[int, int, int]) -> tuple[MeasuredHeights | None, str]:
+    """The shots' heights of a registered pair, or ``None`` and why not.
+
+    Args:
+        near, far: the photos (their EXIF and pixel sizes).
+        H: far -> near homography ``(3, 3)`` in full-resolution pixels.
+        square: ``(x0, y0, side)`` of the material square in near-photo pixels.
+    """
+    f_n, f_f = focal_px(near), focal_px(far)
+    if f_n is None or f_f is None:
+        missing = [p.path.name for p, f in ((near, f_n), (far, f_f)) if f is None]
+        return None, f"no EXIF 35-mm equivalent focal length in {' and '.join(missing)}"
+    x0, y0, side = square
+    m = homography_scale(H, (x0 + (side - 1) / 2, y0 + (side - 1) / 2))
+    z_n = 2 * f_n / side
+    z_f = z_n * m * f_f / f_n
+    if not NEAR_RANGE[0] <= z_n <= NEAR_RANGE[1]:
+        return None, (f"the measured near height {z_n:.2f} is outside {list(NEAR_RANGE)} "
+                      "half sides (a cropped photo, or a wrong EXIF focal length?)")
+    if z_f < MIN_FAR_OVER_NEAR * z_n:
+        return None, (f"the measured far height {z_f:.2f} is not above {MIN_FAR_OVER_NEAR:g}x "
+                      f"the near one ({z_n:.2f}): were the shots taken as near and far?")
+    return MeasuredHeights(z_n, z_f, (f_n, f_f), m), "EXIF focal lengths and the registration"
+
+
+def capture_heights(mode: str, near: Photo, far: Photo, H: np.ndarray,
+                    square: tuple[int, int, int], declared: tuple[float, float]
+                    ) -> tuple[tuple[float, float], dict[str, object]]:
+    """The heights ``(h_N, h_F)`` to run a pair with, and the report's record of them.
+
+    ``declared``: the configured ``capture.near``, ``capture.far``; ``measured``: those of
+    :func:`measure_heights`, and an error where they cannot be measured; ``auto``:
+    measured where they can be, else declared.
+
+    Raises:
+        InputError: ``measured`` and the photos do not tell the heights.
+    """
+    check_choice("infer.heights", mode, HEIGHT_MODES)
+    record: dict[str, object] = {"mode": mode, "declared": list(declared), "measured": None}
+    if mode == "declared":
+        return declared, {**record, "source": "declared (capture.near, capture.far)"}
+    found, why = measure_heights(near, far, H, square)
+    if found is None:
+        if mode == "measured":
+            raise InputError(near.path, f"cannot measure the shots' heights: {why} "
+                             "(infer.heights=auto falls back to capture.near/far)")
+        return declared, {**record, "source": f"declared (capture.near, capture.far): {why}"}
+    return (found.near, found.far), {**record, "measured": found.to_json(), "source": why}

@@ -1,0 +1,113 @@
+"""``nfp.capture.heights``: the shots' heights from EXIF focal lengths and the registration."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nfp.capture.heights import (
+    capture_heights,
+    focal_px,
+    homography_scale,
+    measure_heights,
+)
+from nfp.errors import ConfigError, InputError
+from nfp.io.photos import Photo
+from nfp.testing.simulate import camera_view
+
+
+def photo(name: str, side: int = 256, **exif: float) -> Photo:
+    return Photo(Path(name), np.zeros((side, side, 3), np.float32), dict(exif))
+
+
+def test_focal_length_in_pixels_from_the_35mm_equivalent():
+    # A 35-mm equivalent is across the 36 x 24 mm frame's diagonal (43.27 mm): a photo
+    # whose diagonal is 4327 px at 43.27 mm equivalent has a focal length of 4327 px.
+    p = Photo(Path("p.jpg"), np.zeros((2400, 3600, 3), np.float32),
+              {"focal_35mm": math.hypot(36, 24)})
+    assert focal_px(p) == pytest.approx(math.hypot(3600, 2400))
+    assert focal_px(photo("none.jpg")) is None
+
+
+def test_homography_scale_of_a_similarity_and_of_a_perspective_map():
+    a = math.radians(25)
+    sim = np.array([[2 * math.cos(a), -2 * math.sin(a), 40.0],
+                    [2 * math.sin(a), 2 * math.cos(a), -7.0], [0.0, 0.0, 1.0]])
+    assert homography_scale(sim, (100.0, 80.0)) == pytest.approx(2.0)
+    H = np.array([[1.3, 0.1, 5.0], [-0.05, 1.1, 3.0], [4e-4, -2e-4, 1.0]])
+    point, eps = np.array([120.0, 90.0]), 1e-3
+
+    def to_far(p: np.ndarray) -> np.ndarray:
+        v = np.linalg.solve(H, np.r_[p, 1.0])
+        return v[:2] / v[2]
+
+    # the area a small near square came from: its inverse is the near/far area ratio
+    far = [to_far(point + d) for d in ((0, 0), (eps, 0), (0, eps))]
+    (ax, ay), (bx, by) = far[1] - far[0], far[2] - far[0]
+    area = abs(ax * by - ay * bx)
+    assert homography_scale(H, tuple(point)) == pytest.approx(math.sqrt(eps**2 / area),
+                                                              rel=1e-5)
+
+
+@pytest.mark.parametrize("z_far, zoom", [(10.0, 2.5), (8.0, 1.0), (12.0, 3.4)])
+def test_heights_of_a_camera_framed_pair(z_far, zoom):
+    # The simulator's camera framing with the integer focal lengths EXIF stores: the
+    # measured heights are the true ones up to that rounding (about 1 % here).
+    H, (f_near, f_far) = camera_view(np.random.default_rng(0), 256, 2.414, z_far, zoom)
+    near, far = photo("near.jpg", focal_35mm=f_near), photo("far.jpg", focal_35mm=f_far)
+    found, why = measure_heights(near, far, H, (0, 0, 256))
+    assert found is not None, why
+    assert found.near == pytest.approx(2.414, rel=0.015)
+    assert found.far == pytest.approx(z_far, rel=0.015)
+    assert found.far / found.near == pytest.approx(z_far / 2.414, rel=1e-6)
+    assert found.scale == pytest.approx(z_far / 2.414 * f_near / f_far, rel=1e-6)
+
+
+def test_a_smaller_material_square_is_a_higher_near_shot():
+    # The heights are in half sides of the square cut from the near photo: half as wide,
+    # twice as high.
+    H, (f_near, f_far) = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
+    near, far = photo("near.jpg", focal_35mm=f_near), photo("far.jpg", focal_35mm=f_far)
+    whole, _ = measure_heights(near, far, H, (0, 0, 256))
+    half, _ = measure_heights(near, far, H, (64, 64, 128))
+    assert half.near == pytest.approx(2 * whole.near)
+    assert half.far / half.near == pytest.approx(whole.far / whole.near, rel=1e-9)
+
+
+def test_what_cannot_be_measured_says_why():
+    H = np.diag([4.0, 4.0, 1.0])
+    found, why = measure_heights(photo("n.jpg", focal_35mm=37), photo("f.jpg"), H, (0, 0, 256))
+    assert found is None and "f.jpg" in why and "n.jpg" not in why
+    # a far shot no farther than the near one
+    found, why = measure_heights(photo("n.jpg", focal_35mm=37), photo("f.jpg", focal_35mm=37),
+                                 np.eye(3), (0, 0, 256))
+    assert found is None and "not above" in why
+    # a focal length that puts the near shot implausibly far (a cropped photo)
+    found, why = measure_heights(photo("n.jpg", focal_35mm=900),
+                                 photo("f.jpg", focal_35mm=900), H, (0, 0, 256))
+    assert found is None and "outside" in why
+
+
+def test_modes_declared_auto_measured():
+    H, (f_near, f_far) = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
+    near, far = photo("near.jpg", focal_35mm=f_near), photo("far.jpg", focal_35mm=f_far)
+    bare = photo("near.jpg")
+    declared = (4.0, 12.0)
+    heights, rec = capture_heights("declared", near, far, H, (0, 0, 256), declared)
+    assert heights == declared and rec["measured"] is None
+    heights, rec = capture_heights("auto", near, far, H, (0, 0, 256), declared)
+    assert heights[1] == pytest.approx(10.0, rel=0.015) and rec["measured"]["far"] == heights[1]
+    heights, rec = capture_heights("auto", bare, far, H, (0, 0, 256), declared)
+    assert heights == declared and "near.jpg" in rec["source"]
+    with pytest.raises(InputError, match=r"near\.jpg.*infer\.heights=auto"):
+        capture_heights("measured", bare, far, H, (0, 0, 256), declared)
+    with pytest.raises(ConfigError, match=r"infer\.heights"):
+        capture_heights("exif", near, far, H, (0, 0, 256), declared)
+
+
+def test_the_simulator_refuses_a_far_framing_that_does_not_fit():
+    with pytest.raises(ValueError, match="zoom"):
+        camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 4.0)
