@@ -104,26 +104,41 @@ def measure_heights(near: Photo, far: Photo, H: np.ndarray,
     return MeasuredHeights(z_n, z_f, (f_n, f_f), m), "EXIF focal lengths and the registration"
 
 
+@dataclass(frozen=True)
+class ShotHeights:
+    """The heights a pair is run with (``near``, ``far``) and where they came from."""
+
+    near: float
+    far: float
+    mode: str  # infer.heights
+    declared: tuple[float, float]  # capture.near, capture.far
+    measured: MeasuredHeights | None
+    source: str
+
+    def to_json(self) -> dict[str, object]:
+        return {"mode": self.mode, "declared": list(self.declared),
+                "measured": None if self.measured is None else self.measured.to_json(),
+                "source": self.source}
+
+
 def capture_heights(mode: str, near: Photo, far: Photo, H: np.ndarray,
                     square: tuple[int, int, int], declared: tuple[float, float]
-                    ) -> tuple[tuple[float, float], dict[str, object]]:
-    """The heights ``(h_N, h_F)`` to run a pair with, and the report's record of them.
-
-    ``declared``: the configured ``capture.near``, ``capture.far``; ``measured``: those of
-    :func:`measure_heights`, and an error where they cannot be measured; ``auto``:
-    measured where they can be, else declared.
+                    ) -> ShotHeights:
+    """The heights to run a pair with: ``declared``, the configured ``capture.near``,
+    ``capture.far``; ``measured``, those of :func:`measure_heights`, and an error where
+    they cannot be measured; ``auto``, measured where they can be, else declared.
 
     Raises:
         InputError: ``measured`` and the photos do not tell the heights.
     """
     check_choice("infer.heights", mode, HEIGHT_MODES)
-    record: dict[str, object] = {"mode": mode, "declared": list(declared), "measured": None}
+    configured = "declared (capture.near, capture.far)"
     if mode == "declared":
-        return declared, {**record, "source": "declared (capture.near, capture.far)"}
+        return ShotHeights(*declared, mode, declared, None, configured)
     found, why = measure_heights(near, far, H, square)
     if found is None:
         if mode == "measured":
             raise InputError(near.path, f"cannot measure the shots' heights: {why} "
                              "(infer.heights=auto falls back to capture.near/far)")
-        return declared, {**record, "source": f"declared (capture.near, capture.far): {why}"}
-    return (found.near, found.far), {**record, "measured": found.to_json(), "source": why}
+        return ShotHeights(*declared, mode, declared, None, f"{configured}: {why}")
+    return ShotHeights(found.near, found.far, mode, declared, found, why)

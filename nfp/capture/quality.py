@@ -46,6 +46,7 @@ class QualityConfig:
     dark_error: float = 0.004  # 99th-percentile encoded level below this: a black photo
     highlight_offset: float = 0.25  # flash highlight farther than this from the centre
     kl_tolerance: float = 2.0  # measured K_L off the expected one by more than this factor
+    height_tolerance: float = 1.3  # a measured shot height off the model's by more than this
     blur_warn: float = 0.05  # sharpness (Laplacian over gradient energy, ~1/blur px at 512 px)
     min_inliers: int = 20  # registration inliers below this
     similarity_error: float = 0.15  # structure correlation of the registered pair below this
@@ -182,6 +183,29 @@ def kl_consistency(measured: float, expected: float, q: QualityConfig) -> Check:
                      f"off the expected {expected:.2f}: check the capture distances "
                      "(capture.near / capture.far) and the exposure ratio")
     return Check("kl", "ok", measured, expected, "ok")
+
+
+def shot_heights(measured: tuple[float, float] | None, trained: tuple[float, float],
+                 q: QualityConfig) -> Check:
+    """Each shot's measured height (``nfp.capture.heights``; ``None``: not measured)
+    against the one the model was trained for: a warning beyond ``q.height_tolerance``.
+    The far photo is scaled to the model's far height, but a highlight covers another
+    share of the sample from elsewhere, and the network has not seen that."""
+    if measured is None:
+        return Check("shot_heights", "ok", None, q.height_tolerance,
+                     "not measured (infer.heights, EXIF focal lengths)")
+    worst = ""
+    factor = 1.0
+    for name, got, want in zip(("near", "far"), measured, trained, strict=True):
+        off = max(got / want, want / got)
+        if off > factor:
+            factor = off
+            worst = (f"the {name} shot was taken from {got:.2f} half sides of the sample, the "
+                     f"model's from {want:g} ({off:.2f}x): hold the phone "
+                     f"{'higher' if got < want else 'lower'} for it (task=plan says where)")
+    if factor > q.height_tolerance:
+        return Check("shot_heights", "warn", factor, q.height_tolerance, worst)
+    return Check("shot_heights", "ok", factor, q.height_tolerance, "ok")
 
 
 def sharpness(name: str, linear: np.ndarray, q: QualityConfig) -> Check:

@@ -107,6 +107,8 @@ def test_the_shots_heights_are_measured_where_the_photos_tell_them(bundle, pair,
     assert cap["near"] == pytest.approx(2.414, rel=0.03)
     assert cap["far"] == pytest.approx(8.0, rel=0.03)
     assert report["far_gain"] == pytest.approx(cap["exposure_ratio"] * (cap["far"] / 10) ** 2)
+    check = next(c for c in report["quality"]["checks"] if c["name"] == "shot_heights")
+    assert check["level"] == "ok" and check["value"] == pytest.approx(10 / cap["far"])
     declared = infer(tmp_path / "declared", f"input.near={near}", f"input.far={far}", *args,
                      "infer.heights=declared")["capture"]
     assert (declared["near"], declared["far"]) == (2.414, 10.0)

@@ -96,12 +96,13 @@ def test_modes_declared_auto_measured():
     near, far = photo("near.jpg", focal_35mm=f_near), photo("far.jpg", focal_35mm=f_far)
     bare = photo("near.jpg")
     declared = (4.0, 12.0)
-    heights, rec = capture_heights("declared", near, far, H, (0, 0, 256), declared)
-    assert heights == declared and rec["measured"] is None
-    heights, rec = capture_heights("auto", near, far, H, (0, 0, 256), declared)
-    assert heights[1] == pytest.approx(10.0, rel=0.015) and rec["measured"]["far"] == heights[1]
-    heights, rec = capture_heights("auto", bare, far, H, (0, 0, 256), declared)
-    assert heights == declared and "near.jpg" in rec["source"]
+    got = capture_heights("declared", near, far, H, (0, 0, 256), declared)
+    assert (got.near, got.far) == declared and got.measured is None
+    got = capture_heights("auto", near, far, H, (0, 0, 256), declared)
+    assert got.far == pytest.approx(10.0, rel=0.015) and got.measured.far == got.far
+    assert got.to_json()["measured"]["far"] == got.far and got.to_json()["declared"] == [4, 12]
+    got = capture_heights("auto", bare, far, H, (0, 0, 256), declared)
+    assert (got.near, got.far) == declared and "near.jpg" in got.source
     with pytest.raises(InputError, match=r"near\.jpg.*infer\.heights=auto"):
         capture_heights("measured", bare, far, H, (0, 0, 256), declared)
     with pytest.raises(ConfigError, match=r"infer\.heights"):
@@ -111,3 +112,16 @@ def test_modes_declared_auto_measured():
 def test_the_simulator_refuses_a_far_framing_that_does_not_fit():
     with pytest.raises(ValueError, match="zoom"):
         camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 4.0)
+
+
+def test_a_shot_far_from_the_models_height_is_warned_about():
+    from nfp.capture.quality import QualityConfig, shot_heights
+
+    q = QualityConfig()
+    assert shot_heights(None, (2.414, 10.0), q).level == "ok"
+    assert shot_heights((2.5, 9.0), (2.414, 10.0), q).level == "ok"
+    low = shot_heights((2.5, 6.0), (2.414, 10.0), q)
+    assert low.level == "warn" and "far shot" in low.message and "higher" in low.message
+    assert low.value == pytest.approx(10 / 6)
+    high = shot_heights((4.0, 10.5), (2.414, 10.0), q)
+    assert high.level == "warn" and "near shot" in high.message and "lower" in high.message

@@ -129,9 +129,9 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     pair = align(near, far, registrar, resolution, q)
     timings["register_s"] = time.perf_counter() - t
     ratio, ratio_source = exposure_ratio(near, far, float(cfg.capture.exposure_ratio))
-    (h_n, h_f), heights = capture_heights(
-        str(cfg.infer.heights), near, far, pair.registration.H, pair.square,
-        (float(cfg.capture.near), float(cfg.capture.far)))
+    heights = capture_heights(str(cfg.infer.heights), near, far, pair.registration.H,
+                              pair.square, (float(cfg.capture.near), float(cfg.capture.far)))
+    h_n, h_f = heights.near, heights.far
     order = qc.near_far_order(pair.near[0].permute(1, 2, 0).numpy(),
                               pair.far[0].permute(1, 2, 0).numpy(), h_n, h_f, q)
     qc.raise_on_errors([order], f"{near_path} / {far_path}")
@@ -150,11 +150,14 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     timings["refine_s"] = time.perf_counter() - t
     expected = (h_f / h_n) ** 2 * ratio
     kl = measured_kl(pair.near, pair.far, est.relation.k_theta.cpu(), q.clip_level)
-    checks += [*pair.checks, order, qc.kl_consistency(kl, expected, q)]
+    measured = None if heights.measured is None else (h_n, h_f)
+    checks += [*pair.checks, order, qc.kl_consistency(kl, expected, q),
+               qc.shot_heights(measured, (float(model.capture["near"]),
+                                          float(model.capture["far"])), q)]
     report = {
         "inputs": {"near": _photo_facts(near), "far": _photo_facts(far)},
         **pair.report(),
-        "capture": {"near": h_n, "far": h_f, "heights": heights, "exposure_ratio": ratio,
+        "capture": {"near": h_n, "far": h_f, "heights": heights.to_json(), "exposure_ratio": ratio,
                     "exposure_ratio_source": ratio_source, "resolution": resolution},
         "quality": {"summary": qc.summary(checks), "checks": [c.to_json() for c in checks]},
         # the far photo's scale on its way to the network (exposure ratio, far height)
