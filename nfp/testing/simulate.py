@@ -56,11 +56,13 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
                     far_gain: float = 8.0,
                     near_position: tuple[float, float, float] | None = None,
                     far_position: tuple[float, float, float] | None = None,
-                    zoom: float | None = None) -> SimulatedPair:
+                    zoom: float | None = None, exposure_drift: float = 0.2) -> SimulatedPair:
     """Photos of ``m`` ``(1, C, N, N)``: near at (0, 0, h_N), far at (0, 0, h_F) (or the
     given hand-held positions), the far one re-framed on a table by
     :func:`nfp.testing.synthetic.random_view` (or, with ``zoom``, by :func:`camera_view`)
-    and both finished by :func:`nfp.testing.synthetic.photo_finish` (noise, 8-bit JPEG)."""
+    and both finished by :func:`nfp.testing.synthetic.photo_finish` (noise, 8-bit JPEG).
+    The far exposure differs from the one EXIF records by a factor uniform in
+    ``1 +- exposure_drift``."""
     rng = np.random.default_rng(seed)
     size = m.resolution[0]
     positions = (near_position or (0.0, 0.0, h_near), far_position or (0.0, 0.0, h_far))
@@ -70,11 +72,12 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
     if zoom is None:
         H, (fh, fw) = random_view(rng, (size, size))  # far -> near
     else:
-        H, focal = camera_view(rng, size, positions[0][2], positions[1][2], zoom)
-        fh = fw = size
+        H, focal, fh = camera_view(rng, size, positions[0][2], positions[1][2], zoom)
+        fw = fh
     to_far = np.linalg.inv(H)
     # Auto-exposure (with some drift) brightens the far sample; the lit table is not dim.
-    far_sample = linear[1] * np.float32(far_gain * rng.uniform(0.8, 1.2))
+    drift = rng.uniform(1 - exposure_drift, 1 + exposure_drift)
+    far_sample = linear[1] * np.float32(far_gain * drift)
     warped = cv2.warpPerspective(far_sample, to_far, (fw, fh), flags=cv2.INTER_LINEAR)
     inside = cv2.warpPerspective(np.ones((size, size), np.float32), to_far, (fw, fh),
                                  flags=cv2.INTER_LINEAR)[..., None]
@@ -86,30 +89,33 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
 
 
 def camera_view(rng: np.random.Generator, size: int, z_near: float, z_far: float,
-                zoom: float) -> tuple[np.ndarray, tuple[int, int]]:
-    """The far -> near homography ``(3, 3)`` of a far photo ``size`` px square taken from
-    ``z_far`` with ``zoom`` times the near shot's focal length, and the EXIF 35-mm
-    equivalents (integers, as EXIF stores them) of the near and the far shot.
+                zoom: float) -> tuple[np.ndarray, tuple[int, int], int]:
+    """The far -> near homography ``(3, 3)`` of a square far photo taken from ``z_far``
+    with ``zoom`` times the near shot's focal length, the EXIF 35-mm equivalents
+    (integers, as EXIF stores them) of the near and the far shot, and the far photo's side.
 
-    The near photo is the sample square, so its focal length is ``z_near * size / 2`` px;
-    the far photo shows the sample ``zoom * z_near / z_far`` times as large, centred and
-    rotated by up to 10 degrees.
+    The near photo is the sample square, ``size`` px, so its focal length is
+    ``z_near * size / 2`` px. The sample fills ``zoom * z_near / z_far`` of the far
+    photo's side, centred and rotated by up to 10 degrees, and the far photo has as many
+    pixels across the sample as the near one (a phone's photos are much larger than the
+    sample's working resolution).
 
     Raises:
         ValueError: the sample would not fit in the far photo.
     """
-    scale = zoom * z_near / z_far
-    if not 0 < scale <= 0.7:
-        raise ValueError(f"the far photo shows the sample {scale:.2f}x its near size: "
-                         "choose a zoom that keeps it under 0.7x")
-    to_35mm = math.hypot(36.0, 24.0) / math.hypot(size, size)
-    f_near = round(z_near * size / 2 * to_35mm)
+    share = zoom * z_near / z_far
+    if not 0 < share <= 0.7:
+        raise ValueError(f"the sample would fill {share:.2f} of the far photo: choose a zoom "
+                         "that keeps it under 0.7")
+    far_size = math.ceil(size / share)
+    f_near = round(z_near * size / 2 * math.hypot(36.0, 24.0) / math.hypot(size, size))
     f_far = round(f_near * zoom)
+    # far px per near px: the sample's half side is f_px / z in each photo, with the
+    # focal lengths EXIF records (rounded) and each photo's own diagonal
+    s = (f_far / f_near) * (far_size / size) * z_near / z_far
     a = math.radians(rng.uniform(-10.0, 10.0))
-    c = (size - 1) / 2
-    # near pixel = c + R (far pixel - c) / s', with s' the scale the rounded focals give
-    s = scale * (f_far / f_near) / zoom
     rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]) / s
     H = np.eye(3)
-    H[:2, :2], H[:2, 2] = rot, c - rot @ np.array([c, c])
-    return H, (f_near, f_far)
+    H[:2, :2] = rot
+    H[:2, 2] = (size - 1) / 2 - rot @ np.full(2, (far_size - 1) / 2)
+    return H, (f_near, f_far), far_size

@@ -56,21 +56,24 @@ def test_homography_scale_of_a_similarity_and_of_a_perspective_map():
 def test_heights_of_a_camera_framed_pair(z_far, zoom):
     # The simulator's camera framing with the integer focal lengths EXIF stores: the
     # measured heights are the true ones up to that rounding (about 1 % here).
-    H, (f_near, f_far) = camera_view(np.random.default_rng(0), 256, 2.414, z_far, zoom)
-    near, far = photo("near.jpg", focal_35mm=f_near), photo("far.jpg", focal_35mm=f_far)
+    H, (f_near, f_far), side = camera_view(np.random.default_rng(0), 256, 2.414, z_far, zoom)
+    near = photo("near.jpg", focal_35mm=f_near)
+    far = photo("far.jpg", side, focal_35mm=f_far)
     found, why = measure_heights(near, far, H, (0, 0, 256))
     assert found is not None, why
     assert found.near == pytest.approx(2.414, rel=0.015)
     assert found.far == pytest.approx(z_far, rel=0.015)
     assert found.far / found.near == pytest.approx(z_far / 2.414, rel=1e-6)
-    assert found.scale == pytest.approx(z_far / 2.414 * f_near / f_far, rel=1e-6)
+    # the sample spans about as many pixels in both photos
+    assert found.scale == pytest.approx(1.0, rel=0.03)
 
 
 def test_a_smaller_material_square_is_a_higher_near_shot():
     # The heights are in half sides of the square cut from the near photo: half as wide,
     # twice as high.
-    H, (f_near, f_far) = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
-    near, far = photo("near.jpg", focal_35mm=f_near), photo("far.jpg", focal_35mm=f_far)
+    H, (f_near, f_far), side = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
+    near = photo("near.jpg", focal_35mm=f_near)
+    far = photo("far.jpg", side, focal_35mm=f_far)
     whole, _ = measure_heights(near, far, H, (0, 0, 256))
     half, _ = measure_heights(near, far, H, (64, 64, 128))
     assert half.near == pytest.approx(2 * whole.near)
@@ -92,8 +95,9 @@ def test_what_cannot_be_measured_says_why():
 
 
 def test_modes_declared_auto_measured():
-    H, (f_near, f_far) = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
-    near, far = photo("near.jpg", focal_35mm=f_near), photo("far.jpg", focal_35mm=f_far)
+    H, (f_near, f_far), side = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
+    near = photo("near.jpg", focal_35mm=f_near)
+    far = photo("far.jpg", side, focal_35mm=f_far)
     bare = photo("near.jpg")
     declared = (4.0, 12.0)
     got = capture_heights("declared", near, far, H, (0, 0, 256), declared)
