@@ -170,6 +170,17 @@ def test_register_task_writes_the_homography(pair, tmp_path):
     assert corner_error(np.array(data["H"]), H_true, (256, 256)) < 1.0
     assert read_image(out / "far_registered.png").shape == (256, 256, 3)
     assert (out / "overlay.png").is_file()
+    assert data["heights"] is None and "focal length" in data["heights_note"]
+
+
+def test_register_task_reports_the_shot_heights_it_measures(tmp_path, capsys):
+    sim = handheld_photos(material(), 2.414, 8.0, seed=3, zoom=2.0)
+    near, far = sim.save(tmp_path)
+    out = tmp_path / "reg"
+    app.run(compose_config(["task=register", f"input.near={near}", f"input.far={far}"]), out)
+    heights = json.loads((out / "homography.json").read_text())["heights"]
+    assert heights["far"] == pytest.approx(8.0, rel=0.03)
+    assert "shot heights: near 2.4" in capsys.readouterr().out
 
 
 def bad_case(case: str, near: Path, far: Path, tmp: Path) -> tuple[Path, Path, str]:
