@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
+from nfp.capture.heights import FULL_FRAME_DIAGONAL_MM
 from nfp.physics.render import colocated
 from nfp.physics.svbrdf import SVBRDF
 from nfp.testing.synthetic import photo_finish, random_view, table_texture
@@ -108,7 +109,7 @@ def camera_view(rng: np.random.Generator, size: int, z_near: float, z_far: float
         raise ValueError(f"the sample would fill {share:.2f} of the far photo: choose a zoom "
                          "that keeps it under 0.7")
     far_size = math.ceil(size / share)
-    f_near = round(z_near * size / 2 * math.hypot(36.0, 24.0) / math.hypot(size, size))
+    f_near = round(z_near * size / 2 * FULL_FRAME_DIAGONAL_MM / math.hypot(size, size))
     f_far = round(f_near * zoom)
     # far px per near px: the sample's half side is f_px / z in each photo, with the
     # focal lengths EXIF records (rounded) and each photo's own diagonal
