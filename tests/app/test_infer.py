@@ -19,7 +19,7 @@ import nfp.io.outputs as staged_outputs
 from nfp import registry
 from nfp.app import runner as app
 from nfp.app.loading import compose_config, load_checkpoint
-from nfp.app.tasks.infer import CORE_OUTPUTS
+from nfp.app.tasks.infer import CORE_OUTPUTS, check_distances
 from nfp.capture.registration import corner_error
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import read_image, write_exr, write_png
@@ -135,6 +135,13 @@ def test_distances_other_than_the_models_warn_or_refuse(bundle, pair, tmp_path):
     assert any("trained for h_N=2.414" in n for n in report["notes"])
     with pytest.raises(ConfigError, match=r"infer\.strict"):
         infer(tmp_path / "strict", *args, "infer.strict=true")
+    # measured heights do not use the declared ones: no warning, nothing to refuse; with
+    # auto they are the fallback, and the warning says so
+    model = load_checkpoint(compose_config([f"checkpoint={bundle}"]))
+    measured = compose_config(["task=infer", "capture=real", "infer.heights=measured",
+                               "infer.strict=true"])
+    assert check_distances(model, measured) == []
+    assert "infer.heights=auto" in report["notes"][0]
 
 
 def test_batch_skips_done_items_and_isolates_failures(bundle, pair, tmp_path):

@@ -58,11 +58,15 @@ def check_distances(model: MaterialModel, cfg: DictConfig) -> list[str]:
     """Warnings when the photos' capture distances differ from the model's training."""
     trained = {k: float(model.capture[k]) for k in ("near", "far")}
     given = {k: float(cfg.capture[k]) for k in ("near", "far")}
-    if all(abs(trained[k] - given[k]) < 1e-6 for k in trained):
-        return []
+    if str(cfg.infer.heights) == "measured" or all(abs(trained[k] - given[k]) < 1e-6
+                                                   for k in trained):
+        return []  # measured: the declared distances are not used (shot_heights checks)
     msg = (f"the model was trained for h_N={trained['near']:g}, h_F={trained['far']:g} but "
            f"the photos are declared at h_N={given['near']:g}, h_F={given['far']:g} "
            "(capture.near / capture.far); expect worse maps, or retrain for these distances")
+    if str(cfg.infer.heights) == "auto":
+        msg += (" (with infer.heights=auto they apply only to pairs whose photos do not "
+                "give the heights: the shot_heights check compares the measured ones)")
     if cfg.infer.strict:
         raise ConfigError(msg + " [infer.strict=true]")
     log.warning(msg)
