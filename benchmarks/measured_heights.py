@@ -53,7 +53,8 @@ from nfp.learn.data import dataset
 from nfp.learn.inference import estimate
 from nfp.testing.simulate import handheld_photos
 
-MODES = ("auto", "declared")
+# auto / declared: infer.heights; far: the measured far height with the declared near one
+MODES = ("auto", "far", "declared")
 CRITERION = 1.15  # issue 12: hand-held within 15 % of ideal
 
 
@@ -63,11 +64,11 @@ def known(H: Any) -> Any:
 
 
 def run(checkpoint: str, count: int, frame: float, drift: float, overrides: list[str],
-        true_homography: bool = True) -> list[dict[str, Any]]:
+        true_homography: bool = True, split: str = "test") -> list[dict[str, Any]]:
     """One row per material, input kind and heights mode: figures, heights, failures."""
     model = load_model(checkpoint)
-    cfg = subset_config("test", count, "handheld", overrides)
-    ds = dataset(cfg, "test", int(cfg.eval.resolution))
+    cfg = subset_config(split, count, "handheld", overrides)
+    ds = dataset(cfg, split, int(cfg.eval.resolution))
     metrics = [registry.build("metric", node)
                for node in OmegaConf.to_container(cfg.metrics, resolve=True).values()]
     registrar, q = registry.build("registration", cfg.registration), quality_config(cfg)
@@ -99,11 +100,11 @@ def run(checkpoint: str, count: int, frame: float, drift: float, overrides: list
                     rows += [{**base, "mode": m, "error": str(e)} for m in MODES]
                     continue
                 for mode in MODES:
-                    h = capture_heights(mode, near, far, pair.registration.H, pair.square,
-                                        nominal)
-                    est = estimate(model, pair.near, pair.far, h.near, h.far, ratio).svbrdf
-                    row = {**base, "mode": mode, "used": [h.near, h.far],
-                           "source": h.source}
+                    h = capture_heights("auto" if mode == "far" else mode, near, far,
+                                        pair.registration.H, pair.square, nominal)
+                    used = (nominal[0] if mode == "far" else h.near, h.far)
+                    est = estimate(model, pair.near, pair.far, *used, ratio).svbrdf
+                    row = {**base, "mode": mode, "used": list(used), "source": h.source}
                     for metric in metrics:
                         row.update(metric(est, gt, i))
                     rows.append(row)
@@ -149,6 +150,7 @@ def table(cells: dict[str, dict[str, float]]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", default="default", help="a bundle name or folder")
+    ap.add_argument("--split", choices=("test", "val"), default="test")
     ap.add_argument("--count", type=int, default=10, help="materials (the first COUNT)")
     ap.add_argument("--frame", type=float, default=0.6,
                     help="the share of the far photo's side the sample fills")
@@ -165,14 +167,14 @@ def main() -> None:
         raise NfpError(f"--frame must be in (0, 0.7], got {args.frame}")
     torch.set_num_threads(args.threads)
     rows = run(args.checkpoint, args.count, args.frame, args.drift, args.set,
-               args.registrar == "true")
+               args.registrar == "true", args.split)
     for r in rows:
         if "error" in r and r["mode"] == MODES[0]:
             print(f"measured_heights: {r['material']} ({r['inputs']}): {r['error']}")
     cells = summary(rows)
     if not cells:
         raise NfpError("every pair failed")
-    print(f"{args.checkpoint}, simulated phone pairs of the first {args.count} test "
+    print(f"{args.checkpoint}, simulated phone pairs of the first {args.count} {args.split} "
           f"materials ({' '.join(args.set) or 'the configured set'}); the sample fills "
           f"{args.frame:g} of the far photo, far exposure drift +-{args.drift:g}, registered "
           f"by {'the true homography' if args.registrar == 'true' else 'the plugin'}; "

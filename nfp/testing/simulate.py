@@ -89,31 +89,41 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
     return SimulatedPair(encoded[0], encoded[1], H, far_gain, focal)
 
 
+# The largest share of the far photo's side the camera-framed sample may fill (the rest
+# is table, and a rotated sample must stay inside the frame).
+MAX_FAR_SHARE = 0.7
+
+
 def camera_view(rng: np.random.Generator, size: int, z_near: float, z_far: float,
                 zoom: float) -> tuple[np.ndarray, tuple[int, int], int]:
-    """The far -> near homography ``(3, 3)`` of a square far photo taken from ``z_far``
-    with ``zoom`` times the near shot's focal length, the EXIF 35-mm equivalents
-    (integers, as EXIF stores them) of the near and the far shot, and the far photo's side.
+    """The far -> near homography ``(3, 3)`` of a square far photo taken by a pinhole
+    camera at ``z_far`` with ``zoom`` times the near shot's focal length, the EXIF 35-mm
+    equivalents (integers, as EXIF stores them) of the near and the far shot, and the far
+    photo's side.
 
-    The near photo is the sample square, ``size`` px, so its focal length is
-    ``z_near * size / 2`` px. The sample fills ``zoom * z_near / z_far`` of the far
-    photo's side, centred and rotated by up to 10 degrees, and the far photo has as many
-    pixels across the sample as the near one (a phone's photos are much larger than the
-    sample's working resolution).
+    The near photo is the sample square, ``size`` px: its camera's focal length is
+    ``z_near * size / 2`` px, which its EXIF records rounded. The far camera's focal length
+    is the one its EXIF records, so a measured far height is exact and a measured near
+    height carries the near focal length's rounding. The sample fills about
+    ``zoom * z_near / z_far`` of the far photo's side, centred and rotated by up to 10
+    degrees, at about the near photo's pixels across it (a phone's photos are much larger
+    than the working resolution).
 
     Raises:
         ValueError: the sample would not fit in the far photo.
     """
     share = zoom * z_near / z_far
-    if not 0 < share <= 0.7:
+    if not 0 < share <= MAX_FAR_SHARE:
         raise ValueError(f"the sample would fill {share:.2f} of the far photo: choose a zoom "
-                         "that keeps it under 0.7")
+                         f"that keeps it under {MAX_FAR_SHARE}")
     far_size = math.ceil(size / share)
-    f_near = round(z_near * size / 2 * FULL_FRAME_DIAGONAL_MM / math.hypot(size, size))
+    to_mm = FULL_FRAME_DIAGONAL_MM / math.hypot(size, size)
+    f_near = round(z_near * size / 2 * to_mm)
     f_far = round(f_near * zoom)
-    # far px per near px: the sample's half side is f_px / z in each photo, with the
-    # focal lengths EXIF records (rounded) and each photo's own diagonal
-    s = (f_far / f_near) * (far_size / size) * z_near / z_far
+    # far px per near px: the sample's half side is f_px / z in the far photo and size / 2
+    # in the near one
+    f_far_px = f_far * math.hypot(far_size, far_size) / FULL_FRAME_DIAGONAL_MM
+    s = f_far_px / z_far / (size / 2)
     a = math.radians(rng.uniform(-10.0, 10.0))
     rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]) / s
     H = np.eye(3)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -54,18 +55,57 @@ def test_homography_scale_of_a_similarity_and_of_a_perspective_map():
 
 @pytest.mark.parametrize("z_far, zoom", [(10.0, 2.5), (8.0, 1.0), (12.0, 3.4)])
 def test_heights_of_a_camera_framed_pair(z_far, zoom):
-    # The simulator's camera framing with the integer focal lengths EXIF stores: the
-    # measured heights are the true ones up to that rounding (about 1 % here).
+    # The simulator's camera framing with the integer focal lengths EXIF stores.
     H, (f_near, f_far), side = camera_view(np.random.default_rng(0), 256, 2.414, z_far, zoom)
     near = photo("near.jpg", focal_35mm=f_near)
     far = photo("far.jpg", side, focal_35mm=f_far)
     found, why = measure_heights(near, far, H, (0, 0, 256))
     assert found is not None, why
+    # the far camera's focal length is the one its EXIF records: its height comes back
+    # exactly; the near one carries the rounding of the near focal length
+    assert found.far == pytest.approx(z_far, rel=1e-9)
     assert found.near == pytest.approx(2.414, rel=0.015)
-    assert found.far == pytest.approx(z_far, rel=0.015)
-    assert found.far / found.near == pytest.approx(z_far / 2.414, rel=1e-6)
     # the sample spans about as many pixels in both photos
-    assert found.scale == pytest.approx(1.0, rel=0.03)
+    assert found.scale == pytest.approx(1.0, rel=0.05)
+
+
+def project(corners: np.ndarray, camera: np.ndarray, f_px: float, roll_deg: float,
+            shape: tuple[int, int]) -> np.ndarray:
+    """Pixels ``(N, 2)`` of points ``(N, 2)`` of the plane z = 0 seen by a pinhole camera
+    at ``camera`` ``(3,)`` looking straight down, rolled, its axis at the image centre."""
+    h, w = shape
+    a = math.radians(roll_deg)
+    rel = corners - camera[:2]
+    rot = rel @ np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
+    # image x right, image y down: the plane's y axis points up the image
+    return np.c_[(w - 1) / 2 + f_px * rot[:, 0] / camera[2],
+                 (h - 1) / 2 - f_px * rot[:, 1] / camera[2]]
+
+
+def test_heights_of_an_independent_pinhole_model():
+    # Two cameras built from their poses, not from the simulator: a 4:3 near photo whose
+    # short side frames the square, and a portrait far photo of other pixel dimensions
+    # from 3x the focal length, offset sideways and rolled. The homography comes from the
+    # square's projected corners.
+    corners = np.array([[-1.0, 1.0], [1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
+    z_n, z_f = 2.2, 9.3
+    near_shape, far_shape = (3000, 4000), (4032, 3024)
+    f_n = z_n * (near_shape[0] - 1) / 2
+    f_f = 3 * f_n * math.hypot(*far_shape) / math.hypot(*near_shape)  # 3x the 35-mm focal
+    near_px = project(corners, np.array([0.0, 0.0, z_n]), f_n, 0.0, near_shape)
+    far_px = project(corners, np.array([0.15, -0.1, z_f]), f_f, 17.0, far_shape)
+    H = cv2.getPerspectiveTransform(far_px.astype(np.float32), near_px.astype(np.float32))
+    diag_mm = math.hypot(36, 24)
+    near = Photo(Path("n.jpg"), np.zeros((*near_shape, 3), np.float32),
+                 {"focal_35mm": f_n * diag_mm / math.hypot(*near_shape)})
+    far = Photo(Path("f.jpg"), np.zeros((*far_shape, 3), np.float32),
+                {"focal_35mm": f_f * diag_mm / math.hypot(*far_shape)})
+    side = round(float(near_px[1, 0] - near_px[0, 0]))  # the square's side in near pixels
+    x0 = round(float(near_px[0, 0]))
+    found, why = measure_heights(near, far, H, (x0, 0, side))
+    assert found is not None, why
+    assert found.near == pytest.approx(z_n, rel=2e-3)
+    assert found.far == pytest.approx(z_f, rel=2e-3)
 
 
 def test_a_smaller_material_square_is_a_higher_near_shot():
