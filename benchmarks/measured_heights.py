@@ -40,7 +40,7 @@ from tqdm import tqdm
 
 from nfp import registry
 from nfp.app.loading import load_model, subset_config
-from nfp.capture.heights import capture_heights
+from nfp.app.tasks.infer import pair_heights
 from nfp.capture.pairs import align
 from nfp.capture.quality import quality_config
 from nfp.capture.registration import Registration
@@ -100,8 +100,8 @@ def run(checkpoint: str, count: int, frame: float, drift: float, overrides: list
                     rows += [{**base, "mode": m, "error": str(e)} for m in MODES]
                     continue
                 for mode in MODES:
-                    h = capture_heights("auto" if mode == "far" else mode, near, far,
-                                        pair.registration.H, pair.square, nominal)
+                    cfg.infer.heights = "auto" if mode == "far" else mode
+                    h = pair_heights(cfg, near, far, pair, ratio, q)
                     used = (nominal[0] if mode == "far" else h.near, h.far)
                     est = estimate(model, pair.near, pair.far, *used, ratio).svbrdf
                     row = {**base, "mode": mode, "used": list(used), "source": h.source}

@@ -28,7 +28,7 @@ import numpy as np
 from nfp.errors import InputError, check_choice
 from nfp.io.photos import Photo
 
-HEIGHT_MODES = ("declared", "measured", "auto")
+SHOT_HEIGHT_MODES = ("declared", "measured", "auto")  # infer.heights
 # The diagonal of the 36 x 24 mm frame a 35-mm equivalent focal length refers to.
 FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
 # Measured heights outside these bounds are taken as a failed measurement (a cropped
@@ -92,6 +92,8 @@ def measure_heights(near: Photo, far: Photo, H: np.ndarray,
         missing = [p.path.name for p, f in ((near, f_n), (far, f_f)) if f is None]
         return None, f"no EXIF 35-mm equivalent focal length in {' and '.join(missing)}"
     x0, y0, side = square
+    if side < 1:
+        return None, "no material square to measure"
     m = homography_scale(H, (x0 + (side - 1) / 2, y0 + (side - 1) / 2))
     z_n = 2 * f_n / side
     z_f = z_n * m * f_f / f_n
@@ -121,21 +123,41 @@ class ShotHeights:
                 "source": self.source}
 
 
+def kl_factor(kl: float, heights: tuple[float, float], exposure_ratio: float) -> float:
+    """How far (a factor >= 1) a pair's centre ratio K_L is from the (z_F / z_N)^2 x
+    exposure ratio that ``heights`` imply (CONVENTIONS section 4); NaN when ``kl`` is."""
+    factor = max(kl, 1e-12) / ((heights[1] / heights[0]) ** 2 * exposure_ratio)
+    return max(factor, 1 / factor)
+
+
 def capture_heights(mode: str, near: Photo, far: Photo, H: np.ndarray,
-                    square: tuple[int, int, int], declared: tuple[float, float]
-                    ) -> ShotHeights:
+                    square: tuple[int, int, int], declared: tuple[float, float],
+                    kl: float = math.nan, exposure_ratio: float = 1.0,
+                    kl_tolerance: float = 2.0) -> ShotHeights:
     """The heights to run a pair with: ``declared``, the configured ``capture.near``,
     ``capture.far``; ``measured``, those of :func:`measure_heights`, and an error where
     they cannot be measured; ``auto``, measured where they can be, else declared.
 
+    The pair's centre ratio ``kl`` (NaN: not measurable) cross-checks a measurement: one
+    that misses it by more than ``kl_tolerance`` where the declared heights do not (a
+    cropped photo, a focal length recorded without its digital zoom) counts as failed.
+    Where both miss it, the ratio is the unreliable one (a highlight in the centre).
+
     Raises:
         InputError: ``measured`` and the photos do not tell the heights.
     """
-    check_choice("infer.heights", mode, HEIGHT_MODES)
+    check_choice("infer.heights", mode, SHOT_HEIGHT_MODES)
     configured = "declared (capture.near, capture.far)"
     if mode == "declared":
         return ShotHeights(*declared, mode, declared, None, configured)
     found, why = measure_heights(near, far, H, square)
+    if found is not None:
+        off = kl_factor(kl, (found.near, found.far), exposure_ratio)
+        if off > kl_tolerance and kl_factor(kl, declared, exposure_ratio) <= kl_tolerance:
+            why = (f"the measured heights {found.near:.2f} and {found.far:.2f} miss the photos' "
+                   f"centre brightness ratio K_L={kl:.2f} by {off:.1f}x, the declared ones do "
+                   "not (a cropped photo, or a focal length recorded without its zoom?)")
+            found = None
     if found is None:
         if mode == "measured":
             raise InputError(near.path, f"cannot measure the shots' heights: {why} "

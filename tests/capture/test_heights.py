@@ -169,3 +169,27 @@ def test_a_shot_far_from_the_models_height_is_warned_about():
     assert low.value == pytest.approx(10 / 6)
     high = shot_heights((4.0, 10.5), (2.414, 10.0), q)
     assert high.level == "warn" and "near shot" in high.message and "lower" in high.message
+
+
+def test_a_measurement_the_photos_centre_ratio_contradicts_is_not_used():
+    # A far photo whose EXIF focal length leaves out a 2x zoom: its height comes out
+    # halved, (z_F / z_N)^2 a quarter of the pair's centre ratio, which the declared
+    # heights match. A centre ratio that neither matches (a highlight in the centre)
+    # leaves the measurement alone, and so does an unmeasurable one.
+    H, (f_near, f_far), side = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
+    near = photo("near.jpg", focal_35mm=f_near)
+    far = photo("far.jpg", side, focal_35mm=f_far / 2)
+    declared = (2.414, 10.0)
+    kl = (10.0 / 2.414) ** 2 / 8  # the true heights, a far shot exposed 8x longer
+    got = capture_heights("auto", near, far, H, (0, 0, 256), declared, kl, 1 / 8)
+    assert got.measured is None and (got.near, got.far) == declared
+    assert "K_L=2.15" in got.source and "zoom" in got.source
+    with pytest.raises(InputError, match="K_L"):
+        capture_heights("measured", near, far, H, (0, 0, 256), declared, kl, 1 / 8)
+    for unreliable in (0.01, math.nan):
+        got = capture_heights("auto", near, far, H, (0, 0, 256), declared, unreliable, 1 / 8)
+        assert got.far == pytest.approx(5.0, rel=1e-6)
+    # the right focal length agrees with the ratio
+    far = photo("far.jpg", side, focal_35mm=f_far)
+    got = capture_heights("auto", near, far, H, (0, 0, 256), declared, kl, 1 / 8)
+    assert got.far == pytest.approx(10.0, rel=1e-9)

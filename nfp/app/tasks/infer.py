@@ -26,7 +26,7 @@ from tqdm import tqdm
 from nfp import __version__, registry
 from nfp.app.loading import load_checkpoint
 from nfp.capture import quality as qc
-from nfp.capture.heights import capture_heights
+from nfp.capture.heights import ShotHeights, capture_heights
 from nfp.capture.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.capture.quality import quality_config
 from nfp.errors import ConfigError, InputError, NfpError
@@ -116,6 +116,17 @@ def working_resolution(cfg: DictConfig) -> int:
     return res
 
 
+def pair_heights(cfg: DictConfig, near: Photo, far: Photo, pair: AlignedPair, ratio: float,
+                 q: qc.QualityConfig) -> ShotHeights:
+    """The heights ``infer.heights`` gives a registered pair (:func:`capture_heights`),
+    cross-checked by its K_L over the centre, where K_theta is 1 to 1e-3 at any heights."""
+    centre_kl = measured_kl(pair.near, pair.far, torch.ones_like(pair.near[:, :1]),
+                            q.clip_level)
+    return capture_heights(str(cfg.infer.heights), near, far, pair.registration.H,
+                           pair.square, (float(cfg.capture.near), float(cfg.capture.far)),
+                           centre_kl, ratio, q.kl_tolerance)
+
+
 def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialModel,
                registrar: Any, cfg: DictConfig, notes: list[str],
                whole: bool = False) -> dict[str, Any]:
@@ -133,8 +144,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     pair = align(near, far, registrar, resolution, q)
     timings["register_s"] = time.perf_counter() - t
     ratio, ratio_source = exposure_ratio(near, far, float(cfg.capture.exposure_ratio))
-    heights = capture_heights(str(cfg.infer.heights), near, far, pair.registration.H,
-                              pair.square, (float(cfg.capture.near), float(cfg.capture.far)))
+    heights = pair_heights(cfg, near, far, pair, ratio, q)
     h_n, h_f = heights.near, heights.far
     order = qc.near_far_order(pair.near[0].permute(1, 2, 0).numpy(),
                               pair.far[0].permute(1, 2, 0).numpy(), h_n, h_f, q)
