@@ -39,6 +39,7 @@ from nfp.app.loading import load_model, subset_config
 from nfp.errors import NfpError, exit_on_error
 from nfp.evaluation.protocol import ModelMethod, Scene
 from nfp.evaluation.selection import FIGURES
+from nfp.evaluation.selection import HANDHELD_CRITERION as CRITERION
 from nfp.evaluation.testset import evaluate
 from nfp.io import atomic_write
 from nfp.learn.model import MaterialModel
@@ -57,7 +58,7 @@ class KnownFarHeight(ModelMethod):
     def distances(self, scene: Scene) -> tuple[float, float]:
         if scene.positions is None:
             raise NfpError("far_height needs the shots' positions (synthetic scenes only)")
-        draw = torch.randn((), generator=torch.Generator().manual_seed(self.seed * 100003
+        draw = torch.randn((), generator=torch.Generator().manual_seed(self.seed * 1_000_003
                                                                        + scene.index))
         return scene.h_near, float(scene.positions[1, 2]) * math.exp(self.error * float(draw))
 
@@ -72,7 +73,6 @@ FACTORS: dict[str, tuple[str, tuple[str, ...], type[ModelMethod]]] = {
     "handheld": ("handheld", (), ModelMethod),
     "far_height": ("handheld", (), KnownFarHeight),
 }
-CRITERION = 1.15  # issue 12: hand-held within 15 % of ideal
 
 
 def gap(checkpoint: str, factors: list[str], split: str, count: int,

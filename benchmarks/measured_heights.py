@@ -4,12 +4,18 @@ For each of the first ``--count`` materials of a test set, its hand-held shot po
 (the draws ``task=eval`` uses, CONVENTIONS section 5) become two phone photos
 (:func:`nfp.testing.simulate.handheld_photos`: 8-bit JPEG, sensor noise, a far photo
 framed by a pinhole camera zoomed so the sample fills ``--frame`` of it, the EXIF
-exposure and 35-mm equivalent focal lengths). Each pair goes through ``task=infer``'s
-steps (decode, registration, the material square, the heights, the estimate) with
-``infer.heights=auto`` (measured) and ``declared`` (the nominal 2.414 and 10), and the
-maps are scored against the truth with ``task=eval``'s metrics. Ideal positions are
-the reference. Prints the figures, their ratios to the ideal ones, and the heights'
-errors; ``--json`` keeps every pair.
+exposure and 35-mm equivalent focal lengths). Each pair goes through the steps of
+``task=infer`` that make the maps (decode, registration, the material square, the
+heights of :func:`nfp.app.tasks.infer.pair_heights`, ``estimate()`` with its default
+symmetries and fill; not the photo checks or a refiner) with ``infer.heights=auto``
+(measured), ``declared`` (the nominal 2.414 and 10), and ``far`` (the measured far height
+with the declared near one, for comparison). The maps are scored against the truth with
+``task=eval``'s metrics; ideal positions are the reference. Prints the figures, their
+ratios to the ideal ones, and the heights' errors; ``--json`` keeps every pair. The
+simulated far camera's focal length is the one its EXIF records, so a measured far
+height is exact here and a measured near one carries the rounding of the near focal
+length to whole millimetres: the errors printed are the simulation's, not an accuracy
+figure for real photos.
 
     python benchmarks/measured_heights.py [--count 10] [--frame 0.6] [--drift 0]
         [--registrar true|config] [--checkpoint default] [--threads 1] [--json OUT.json]
@@ -31,9 +37,11 @@ import argparse
 import json
 import statistics
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
@@ -47,18 +55,18 @@ from nfp.capture.registration import Registration
 from nfp.errors import NfpError, exit_on_error
 from nfp.evaluation.protocol import as_material
 from nfp.evaluation.selection import FIGURES
+from nfp.evaluation.selection import HANDHELD_CRITERION as CRITERION
 from nfp.io import atomic_write
 from nfp.io.photos import exposure_ratio, load_photo
 from nfp.learn.data import dataset
 from nfp.learn.inference import estimate
-from nfp.testing.simulate import handheld_photos
+from nfp.testing.simulate import MAX_FAR_SHARE, handheld_photos
 
 # auto / declared: infer.heights; far: the measured far height with the declared near one
 MODES = ("auto", "far", "declared")
-CRITERION = 1.15  # issue 12: hand-held within 15 % of ideal
 
 
-def known(H: Any) -> Any:
+def known(H: np.ndarray) -> Callable[[np.ndarray, np.ndarray], Registration]:
     """A registrar that returns the homography ``H`` ``(3, 3)`` (far -> near pixels)."""
     return lambda near, far: Registration(H, "true", 10**6, 0.0)
 
@@ -131,8 +139,8 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
 
 def table(cells: dict[str, dict[str, float]]) -> str:
     """Markdown: figures per inputs/mode, hand-held ones with their ratio to ideal."""
-    lines = ["| inputs / heights | " + " | ".join(FIGURES) + " | far height error | near |",
-             "|---" * (len(FIGURES) + 3) + "|"]
+    lines = ["| inputs / heights | " + " | ".join(FIGURES)
+             + " | far height error | near | materials |", "|---" * (len(FIGURES) + 4) + "|"]
     for key, cell in cells.items():
         ideal = cells.get(f"ideal/{key.split('/')[1]}")
         parts = []
@@ -143,7 +151,7 @@ def table(cells: dict[str, dict[str, float]]) -> str:
                 text += f" ({f'**{r:.3f}**' if r > CRITERION else f'{r:.3f}'})"
             parts.append(text)
         lines.append(f"| {key} | " + " | ".join(parts)
-                     + f" | {cell['far_error']:.1%} | {cell['near_error']:.1%} |")
+                     + f" | {cell['far_error']:.1%} | {cell['near_error']:.1%} | {cell['count']} |")
     return "\n".join(lines)
 
 
@@ -163,8 +171,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--json", help="write every pair's figures here")
     args = ap.parse_args()
-    if not 0 < args.frame <= 0.7:
-        raise NfpError(f"--frame must be in (0, 0.7], got {args.frame}")
+    if not 0 < args.frame <= MAX_FAR_SHARE:
+        raise NfpError(f"--frame must be in (0, {MAX_FAR_SHARE}], got {args.frame}")
     torch.set_num_threads(args.threads)
     rows = run(args.checkpoint, args.count, args.frame, args.drift, args.set,
                args.registrar == "true", args.split)

@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 FIGURES = ("N", "D", "R", "S", "render_rmse")  # what the rule weighs, per validation set
+HANDHELD_CRITERION = 1.15  # issue 12: each hand-held figure within 15 % of its ideal one
 MAX_WORSE = 0.03  # no figure more than 3 % worse than the baseline's
 
 # validation set (an input kind, a file of scores) -> candidate -> figure -> mean value
