@@ -7,10 +7,13 @@ material square is cut from the near photo, ``side`` pixels wide, so
     z_N = 2 f_N / side,        z_F = z_N * m * f_F / f_N,
 
 where ``f_N``, ``f_F`` are the focal lengths in pixels of the two photos (from the EXIF
-35-mm equivalent focal length, defined across the frame's diagonal; it includes a
-phone's zoom) and ``m`` is the local scale of the far -> near homography at the square's
-centre (near pixels per far pixel: a far shot from twice as high shows the sample half
-as large).
+35-mm equivalent focal length, taken across the frame's diagonal; most phones include a
+digital zoom in it, not all) and ``m`` is the local scale of the far -> near homography at
+the square's centre (near pixels per far pixel: a far shot from twice as high shows the
+sample half as large). So z_F = 2 m f_F / side: the far height does not depend on the near
+photo's focal length. A crop after shooting keeps the EXIF of the whole frame; the pair's
+centre ratio K_L, (z_F / z_N)^2 times the exposure ratio, catches large errors of that
+kind (:func:`capture_heights`).
 
 Why it matters: the network reads the far photo's level, and a far shot from 11 rather
 than 10 is (10/11)^2 as bright. On the held-out files with hand-held shots, telling the
