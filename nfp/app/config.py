@@ -177,7 +177,9 @@ class InferConfig:
     # (they hold nothing there), fill the maps from around it | none: keep the network's
     # guess (nfp.learn.fill; default there too)
     fill: str = "uniform"
-    strict: bool = False  # refuse photos declared at other capture distances than the model's
+    # refuse photos declared (or, infer.heights, measured) at other capture distances
+    # than the model's
+    strict: bool = False
     # Where the shots' heights come from: auto: measured from the EXIF focal lengths and
     # the registration (nfp.capture.heights) where both photos have a 35-mm equivalent
     # focal length, else capture.near/far | measured: an error where they cannot be |

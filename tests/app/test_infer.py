@@ -117,6 +117,20 @@ def test_the_shots_heights_are_measured_where_the_photos_tell_them(bundle, pair,
                   *args)["capture"]
     assert (plain["near"], plain["far"]) == (2.414, 10.0)
     assert "no EXIF 35-mm equivalent focal length" in plain["heights"]["source"]
+    # a far shot from 6: a warning, and with infer.strict a refusal naming the photo
+    low = tmp_path / "low"
+    low.mkdir()
+    low_near, low_far = handheld_photos(material(), 2.414, 6.0, seed=3, zoom=1.5).save(low)
+    warned = infer(tmp_path / "low_out", f"input.near={low_near}", f"input.far={low_far}",
+                   *args)
+    check = next(c for c in warned["quality"]["checks"] if c["name"] == "shot_heights")
+    assert check["level"] == "warn" and "far shot" in check["message"]
+    with pytest.raises(InputError, match=r"near\.jpg.*far shot.*infer\.strict"):
+        infer(tmp_path / "strict_out", f"input.near={low_near}", f"input.far={low_far}",
+              *args, "infer.strict=true")
+    with pytest.raises(ConfigError, match=r"infer\.heights"):
+        infer(tmp_path / "typo", f"input.near={low_near}", f"input.far={low_far}", *args,
+              "infer.heights=exif")
 
 
 def test_tiled_inference_at_a_higher_resolution(bundle, pair, tmp_path):

@@ -26,10 +26,10 @@ from tqdm import tqdm
 from nfp import __version__, registry
 from nfp.app.loading import load_checkpoint
 from nfp.capture import quality as qc
-from nfp.capture.heights import ShotHeights, capture_heights
+from nfp.capture.heights import SHOT_HEIGHT_MODES, ShotHeights, capture_heights
 from nfp.capture.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.capture.quality import quality_config
-from nfp.errors import ConfigError, InputError, NfpError
+from nfp.errors import ConfigError, InputError, NfpError, check_choice
 from nfp.io import IMAGE_EXTENSIONS, atomic_write, save_maps_folder, write_png
 from nfp.io.export import run_exporters
 from nfp.io.outputs import StagedOutputs, refuse_existing
@@ -146,6 +146,10 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     ratio, ratio_source = exposure_ratio(near, far, float(cfg.capture.exposure_ratio))
     heights = pair_heights(cfg, near, far, pair, ratio, q)
     h_n, h_f = heights.near, heights.far
+    shot = qc.shot_heights(None if heights.measured is None else (h_n, h_f),
+                           (float(model.capture["near"]), float(model.capture["far"])), q)
+    if cfg.infer.strict and shot.level != "ok":
+        raise InputError(near_path, f"{shot.message} [infer.strict=true]")
     order = qc.near_far_order(pair.near[0].permute(1, 2, 0).numpy(),
                               pair.far[0].permute(1, 2, 0).numpy(), h_n, h_f, q)
     qc.raise_on_errors([order], f"{near_path} / {far_path}")
@@ -164,10 +168,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     timings["refine_s"] = time.perf_counter() - t
     expected = (h_f / h_n) ** 2 * ratio
     kl = measured_kl(pair.near, pair.far, est.relation.k_theta.cpu(), q.clip_level)
-    measured = None if heights.measured is None else (h_n, h_f)
-    checks += [*pair.checks, order, qc.kl_consistency(kl, expected, q),
-               qc.shot_heights(measured, (float(model.capture["near"]),
-                                          float(model.capture["far"])), q)]
+    checks += [*pair.checks, order, qc.kl_consistency(kl, expected, q), shot]
     report = {
         "inputs": {"near": _photo_facts(near), "far": _photo_facts(far)},
         **pair.report(),
@@ -296,6 +297,7 @@ def infer_preflight(cfg: DictConfig, out_dir: Path) -> None:
     an earlier result (a batch re-run into its folder resumes instead)."""
     single = single_pair(cfg)
     working_resolution(cfg)
+    check_choice("infer.heights", cfg.infer.heights, SHOT_HEIGHT_MODES)
     if single:
         refuse_existing(out_dir, (REPORT, *CORE_OUTPUTS))
         return
