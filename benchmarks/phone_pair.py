@@ -8,7 +8,8 @@ real-capture path (``task=infer``) at any size without a camera.
 ``--zoom Z`` frames the far photo by a pinhole camera with Z times the near focal length
 (:func:`nfp.testing.simulate.camera_view`) and writes both EXIF focal lengths, so that
 ``task=infer`` measures the shots' heights (``report.json`` -> ``capture.heights``);
-without it the far photo is a random hand-held view and the declared heights are used.
+without it the far photo is a random hand-held view and the declared heights are used
+(declare a ``--far`` other than 10 with ``capture.far=...``).
 """
 
 from __future__ import annotations

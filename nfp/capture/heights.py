@@ -142,9 +142,12 @@ def capture_heights(mode: str, near: Photo, far: Photo, H: np.ndarray,
     they cannot be measured; ``auto``, measured where they can be, else declared.
 
     The pair's centre ratio ``kl`` (NaN: not measurable) cross-checks a measurement: one
-    that misses it by more than ``kl_tolerance`` where the declared heights do not (a
-    cropped photo, a focal length recorded without its digital zoom) counts as failed.
-    Where both miss it, the ratio is the unreliable one (a highlight in the centre).
+    that misses it by more than ``kl_tolerance`` squared (the heights' ratio more than
+    ``kl_tolerance`` off: a cropped photo, a focal length recorded without its digital
+    zoom) where the declared heights miss it by at most ``kl_tolerance`` counts as failed.
+    The margin is wide because the ratio itself is biased by the shots' sideways offsets
+    on glossy samples (a highlight under one flash but not the other): simulated hand-held
+    pairs of the held-out and validation files read 0.36-1.16x the true ratio.
 
     Raises:
         InputError: ``measured`` and the photos do not tell the heights.
@@ -156,7 +159,8 @@ def capture_heights(mode: str, near: Photo, far: Photo, H: np.ndarray,
     found, why = measure_heights(near, far, H, square)
     if found is not None:
         off = kl_factor(kl, (found.near, found.far), exposure_ratio)
-        if off > kl_tolerance and kl_factor(kl, declared, exposure_ratio) <= kl_tolerance:
+        if (off > kl_tolerance**2
+                and kl_factor(kl, declared, exposure_ratio) <= kl_tolerance):
             why = (f"the measured heights {found.near:.2f} and {found.far:.2f} miss the photos' "
                    f"centre brightness ratio K_L={kl:.2f} by {off:.1f}x, the declared ones do "
                    "not (a cropped photo, or a focal length recorded without its zoom?)")

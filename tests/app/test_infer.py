@@ -19,7 +19,7 @@ import nfp.io.outputs as staged_outputs
 from nfp import registry
 from nfp.app import runner as app
 from nfp.app.loading import compose_config, load_checkpoint
-from nfp.app.tasks.infer import CORE_OUTPUTS, check_distances
+from nfp.app.tasks.infer import CORE_OUTPUTS, check_distances, infer_preflight
 from nfp.capture.registration import corner_error
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import read_image, write_exr, write_png
@@ -128,9 +128,11 @@ def test_the_shots_heights_are_measured_where_the_photos_tell_them(bundle, pair,
     with pytest.raises(InputError, match=r"near\.jpg.*far shot.*infer\.strict"):
         infer(tmp_path / "strict_out", f"input.near={low_near}", f"input.far={low_far}",
               *args, "infer.strict=true")
+    # a typo is refused before the run starts (no model, no registration)
+    typo = compose_config(["task=infer", f"input.near={low_near}", f"input.far={low_far}",
+                           "infer.heights=exif"])
     with pytest.raises(ConfigError, match=r"infer\.heights"):
-        infer(tmp_path / "typo", f"input.near={low_near}", f"input.far={low_far}", *args,
-              "infer.heights=exif")
+        infer_preflight(typo, tmp_path / "typo")
 
 
 def test_tiled_inference_at_a_higher_resolution(bundle, pair, tmp_path):

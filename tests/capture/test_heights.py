@@ -172,13 +172,14 @@ def test_a_shot_far_from_the_models_height_is_warned_about():
 
 
 def test_a_measurement_the_photos_centre_ratio_contradicts_is_not_used():
-    # A far photo whose EXIF focal length leaves out a 2x zoom: its height comes out
-    # halved, (z_F / z_N)^2 a quarter of the pair's centre ratio, which the declared
-    # heights match. A centre ratio that neither matches (a highlight in the centre)
-    # leaves the measurement alone, and so does an unmeasurable one.
+    # A far photo whose EXIF focal length leaves out a 2.5x zoom: its height comes out
+    # 2.5x too low, (z_F / z_N)^2 6.25x below the pair's centre ratio, which the declared
+    # heights match. A centre ratio that neither matches, or none, leaves the measurement
+    # alone; so does one off the right heights by the 0.39x that the sideways offsets
+    # give a glossy simulated pair.
     H, (f_near, f_far), side = camera_view(np.random.default_rng(0), 256, 2.414, 10.0, 2.5)
     near = photo("near.jpg", focal_35mm=f_near)
-    far = photo("far.jpg", side, focal_35mm=f_far / 2)
+    far = photo("far.jpg", side, focal_35mm=f_far / 2.5)
     declared = (2.414, 10.0)
     kl = (10.0 / 2.414) ** 2 / 8  # the true heights, a far shot exposed 8x longer
     got = capture_heights("auto", near, far, H, (0, 0, 256), declared, kl, 1 / 8)
@@ -188,8 +189,10 @@ def test_a_measurement_the_photos_centre_ratio_contradicts_is_not_used():
         capture_heights("measured", near, far, H, (0, 0, 256), declared, kl, 1 / 8)
     for unreliable in (0.01, math.nan):
         got = capture_heights("auto", near, far, H, (0, 0, 256), declared, unreliable, 1 / 8)
-        assert got.far == pytest.approx(5.0, rel=1e-6)
-    # the right focal length agrees with the ratio
+        assert got.far == pytest.approx(4.0, rel=1e-6)
+    # (declared heights that the 0.39x ratio fits within the tolerance: a margin of the
+    # tolerance alone would discard the right measurement here)
     far = photo("far.jpg", side, focal_35mm=f_far)
-    got = capture_heights("auto", near, far, H, (0, 0, 256), declared, kl, 1 / 8)
-    assert got.far == pytest.approx(10.0, rel=1e-9)
+    for ratio in (kl, 0.39 * kl):
+        got = capture_heights("auto", near, far, H, (0, 0, 256), (2.414, 7.0), ratio, 1 / 8)
+        assert got.far == pytest.approx(10.0, rel=1e-9)

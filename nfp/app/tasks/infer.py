@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import platform
 import time
 import traceback
@@ -119,9 +120,14 @@ def working_resolution(cfg: DictConfig) -> int:
 def pair_heights(cfg: DictConfig, near: Photo, far: Photo, pair: AlignedPair, ratio: float,
                  q: qc.QualityConfig) -> ShotHeights:
     """The heights ``infer.heights`` gives a registered pair (:func:`capture_heights`),
-    cross-checked by its K_L over the centre, where K_theta is 1 to 1e-3 at any heights."""
-    centre_kl = measured_kl(pair.near, pair.far, torch.ones_like(pair.near[:, :1]),
-                            q.clip_level)
+    cross-checked by its K_L over the 256 pixels nearest the centre, with K_theta taken as
+    1 there (at 256 px it is 0.999 for a near height of 2.4, 0.997 for 1.2; at 64 px 0.99
+    and 0.96: far inside the cross-check's margin)."""
+    if str(cfg.infer.heights) == "declared":  # nothing to cross-check
+        centre_kl = math.nan
+    else:
+        centre_kl = measured_kl(pair.near, pair.far, torch.ones_like(pair.near[:, :1]),
+                                q.clip_level)
     return capture_heights(str(cfg.infer.heights), near, far, pair.registration.H,
                            pair.square, (float(cfg.capture.near), float(cfg.capture.far)),
                            centre_kl, ratio, q.kl_tolerance)
