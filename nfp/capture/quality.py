@@ -230,23 +230,42 @@ def registration_inliers(inliers: int, q: QualityConfig) -> Check:
 
 def similarity(near: np.ndarray, far_registered: np.ndarray, valid: np.ndarray,
                q: QualityConfig) -> Check:
-    """Correlation of the band-passed structure of the registered pair: the same material
-    correlates even under different lighting; different materials do not."""
+    """How much structure the registered pair ``(H, W, 3)`` shares: the same material
+    shares it under any lighting, different materials do not.
+
+    Two correlations over ``valid``, the larger counts: of the band-passed log luminance,
+    its sign ignored, and of its gradient magnitude. Relief lit from the side in the near
+    shot and from the front in the far one can invert the first (simulated bumpy metals:
+    -0.22); the edges stay where they are.
+    """
+    def log_gray(img: np.ndarray) -> np.ndarray:
+        return np.log(_gray(img, 1.0) + 1e-3)  # log: lighting becomes an additive trend
+
     def band(img: np.ndarray) -> np.ndarray:
-        g = np.log(_gray(img, 1.0) + 1e-3)  # log: lighting becomes an additive trend
+        g = log_gray(img)
         return cv2.GaussianBlur(g, (0, 0), 1.0) - cv2.GaussianBlur(g, (0, 0), 8.0)
-    a, b = band(near), band(far_registered)
+
+    def edges(img: np.ndarray) -> np.ndarray:
+        g = cv2.GaussianBlur(log_gray(img), (0, 0), 1.0)
+        mag = np.hypot(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+        return mag - cv2.GaussianBlur(mag, (0, 0), 8.0)
+
+    a = band(near)
     m = cv2.resize(valid.astype(np.float32), a.shape[::-1], interpolation=cv2.INTER_AREA) > 0.99
     if m.sum() < 100:
         return Check("same_material", "error", 0.0, q.similarity_error,
                      "the registered far photo hardly overlaps the near photo")
-    a, b = a[m] - a[m].mean(), b[m] - b[m].mean()
-    corr = float((a * b).sum() / max(math.sqrt(float((a**2).sum() * (b**2).sum())), 1e-12))
-    if corr < q.similarity_error:
-        return Check("same_material", "error", corr, q.similarity_error,
+
+    def corr(x: np.ndarray, y: np.ndarray) -> float:
+        x, y = x[m] - x[m].mean(), y[m] - y[m].mean()
+        return float((x * y).sum() / max(math.sqrt(float((x**2).sum() * (y**2).sum())), 1e-12))
+
+    score = max(abs(corr(a, band(far_registered))), corr(edges(near), edges(far_registered)))
+    if score < q.similarity_error:
+        return Check("same_material", "error", score, q.similarity_error,
                      f"the near and far photos do not seem to show the same material "
-                     f"(structure correlation {corr:.2f} after registration): re-shoot the pair")
-    return Check("same_material", "ok", corr, q.similarity_error, "ok")
+                     f"(structure correlation {score:.2f} after registration): re-shoot the pair")
+    return Check("same_material", "ok", score, q.similarity_error, "ok")
 
 
 def raise_on_errors(checks: list[Check], context: str) -> None:

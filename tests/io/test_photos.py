@@ -134,6 +134,27 @@ def test_similarity_tells_materials_apart():
     assert qc.similarity(a, other, valid, Q).level == "error"
 
 
+def test_similarity_holds_for_relief_lit_from_elsewhere():
+    # Procedural validation material 7 under the near flash (beside most of its bumps)
+    # and the far one (above them): its band-passed structure anti-correlates (-0.25),
+    # its edges do not move. Material 6's far photo is still refused.
+    from nfp.app.loading import subset_config
+    from nfp.evaluation.protocol import as_material
+    from nfp.learn.data import dataset
+    from nfp.physics.render import colocated
+
+    ds = dataset(subset_config("val", 8, "ideal", []), "val", 256)
+
+    def shot(i: int, h: float, gain: float) -> np.ndarray:
+        img = colocated(as_material(ds[i]["maps"]), (0.0, 0.0, h))[0] * gain
+        return img.clamp(0, 1).permute(1, 2, 0).numpy()
+
+    near, valid = shot(7, 2.414, 1.0), np.ones((256, 256), bool)
+    same = qc.similarity(near, shot(7, 10.0, 8.0), valid, Q)
+    assert same.level == "ok" and same.value > 0.25
+    assert qc.similarity(near, shot(6, 10.0, 8.0), valid, Q).level == "error"
+
+
 def test_kl_check_against_expected():
     assert qc.kl_consistency(17.0, 17.2, Q).level == "ok"
     assert qc.kl_consistency(5.0, 17.2, Q).level == "warn"
