@@ -38,7 +38,7 @@ import torch
 from nfp.app.loading import load_model, subset_config
 from nfp.errors import NfpError, exit_on_error
 from nfp.evaluation.protocol import ModelMethod, Scene
-from nfp.evaluation.selection import FIGURES
+from nfp.evaluation.selection import FIGURES, ratio_cells
 from nfp.evaluation.selection import HANDHELD_CRITERION as CRITERION
 from nfp.evaluation.testset import evaluate
 from nfp.io import atomic_write
@@ -107,13 +107,7 @@ def table(scores: dict[str, dict[str, float]]) -> str:
     ideal = scores.get("ideal")
     lines = ["| inputs | " + " | ".join(FIGURES) + " |", "|---" * (len(FIGURES) + 1) + "|"]
     for name, row in scores.items():
-        cells = []
-        for k in FIGURES:
-            cell = f"{row[k]:.4f}"
-            if ideal is not None and name != "ideal":
-                r = row[k] / ideal[k]
-                cell += f" ({f'**{r:.3f}**' if r > CRITERION else f'{r:.3f}'})"
-            cells.append(cell)
+        cells = ratio_cells(row, None if name == "ideal" else ideal)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -49,12 +49,12 @@ from tqdm import tqdm
 from nfp import registry
 from nfp.app.loading import load_model, subset_config
 from nfp.app.tasks.infer import pair_heights
-from nfp.capture.pairs import align
+from nfp.capture.pairs import align, measured_kl
 from nfp.capture.quality import quality_config
 from nfp.capture.registration import Registration
 from nfp.errors import NfpError, exit_on_error
 from nfp.evaluation.protocol import as_material
-from nfp.evaluation.selection import FIGURES
+from nfp.evaluation.selection import FIGURES, ratio_cells
 from nfp.evaluation.selection import HANDHELD_CRITERION as CRITERION
 from nfp.io import atomic_write
 from nfp.io.photos import exposure_ratio, load_photo
@@ -104,12 +104,13 @@ def run(checkpoint: str, count: int, frame: float, drift: float, overrides: list
                     pair = align(near, far, known(sim.H) if true_homography else registrar,
                                  int(cfg.capture.resolution), q)
                     ratio, _ = exposure_ratio(near, far)
+                    kl = measured_kl(pair.near, pair.far, clip_level=q.clip_level)
                 except NfpError as e:  # one failing pair does not lose the others
                     rows += [{**base, "mode": m, "error": str(e)} for m in MODES]
                     continue
                 for mode in MODES:
                     cfg.infer.heights = "auto" if mode == "far" else mode
-                    h = pair_heights(cfg, near, far, pair, ratio, q)
+                    h = pair_heights(cfg, near, far, pair, ratio, kl, q)
                     used = (nominal[0] if mode == "far" else h.near, h.far)
                     est = estimate(model, pair.near, pair.far, *used, ratio).svbrdf
                     row = {**base, "mode": mode, "used": list(used), "source": h.source}
@@ -143,13 +144,7 @@ def table(cells: dict[str, dict[str, float]]) -> str:
              + " | far height error | near | materials |", "|---" * (len(FIGURES) + 4) + "|"]
     for key, cell in cells.items():
         ideal = cells.get(f"ideal/{key.split('/')[1]}")
-        parts = []
-        for k in FIGURES:
-            text = f"{cell[k]:.4f}"
-            if key.startswith("handheld") and ideal:
-                r = cell[k] / ideal[k]
-                text += f" ({f'**{r:.3f}**' if r > CRITERION else f'{r:.3f}'})"
-            parts.append(text)
+        parts = ratio_cells(cell, ideal if key.startswith("handheld") else None)
         lines.append(f"| {key} | " + " | ".join(parts)
                      + f" | {cell['far_error']:.1%} | {cell['near_error']:.1%} | {cell['count']} |")
     return "\n".join(lines)

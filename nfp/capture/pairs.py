@@ -135,8 +135,8 @@ def align(near: Photo, far: Photo, registrar: Any, resolution: int,
     return AlignedPair(near_t, far_t, reg, warped, square, checks)
 
 
-def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor, clip_level: float = 0.98,
-                count: int = 256) -> float:
+def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor | None = None,
+                clip_level: float = 0.98, count: int = 256) -> float:
     """K_L from the pair itself: the median of I_N / (K_theta^3 I_F) over the ``count``
     pixels nearest the centre (CONVENTIONS section 4).
 
@@ -148,7 +148,9 @@ def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor, clip_level: float = 
 
     Args:
         near, far: registered linear photos ``(1, 3, H, W)``.
-        k_theta: cos_N / cos_F ``(1, 1, H, W)``.
+        k_theta: cos_N / cos_F ``(1, 1, H, W)``; ``None``: 1, which needs no heights. Over
+            the 256 pixels nearest the centre K_theta^3 is 0.999 at 256 px for a near
+            height of 2.4 and 0.997 for 1.2 (at 64 px, 0.99 and 0.96).
     """
     n, f = near[0].mean(0), far[0].mean(0)
     ok = (near[0].amax(0) < clip_level) & (far[0].amax(0) < clip_level) & (f > 0.002)
@@ -158,7 +160,8 @@ def measured_kl(near: Tensor, far: Tensor, k_theta: Tensor, clip_level: float = 
     nearest = (ys[:, None] ** 2 + xs[None, :] ** 2).flatten().argsort()[: min(count, h * w)]
     if not bool(ok.flatten()[nearest].all()):
         return float("nan")
-    ratio = n / (f * k_theta[0, 0] ** 3).clamp_min(1e-6)
+    gain = f if k_theta is None else f * k_theta[0, 0] ** 3
+    ratio = n / gain.clamp_min(1e-6)
     return float(ratio.flatten()[nearest].median())
 
 

@@ -12,6 +12,21 @@ FIGURES = ("N", "D", "R", "S", "render_rmse")  # what the rule weighs, per valid
 HANDHELD_CRITERION = 1.15  # issue 12: each hand-held figure within 15 % of its ideal one
 MAX_WORSE = 0.03  # no figure more than 3 % worse than the baseline's
 
+
+
+def ratio_cells(row: Mapping[str, float], ideal: Mapping[str, float] | None) -> list[str]:
+    """Markdown cells of ``row``'s :data:`FIGURES`, each with its ratio to ``ideal`` in
+    brackets (bold over :data:`HANDHELD_CRITERION`); ``None``: the figures alone."""
+    cells = []
+    for k in FIGURES:
+        cell = f"{row[k]:.4f}"
+        if ideal is not None:
+            r = row[k] / ideal[k]
+            cell += f" ({f'**{r:.3f}**' if r > HANDHELD_CRITERION else f'{r:.3f}'})"
+        cells.append(cell)
+    return cells
+
+
 # validation set (an input kind, a file of scores) -> candidate -> figure -> mean value
 Scores = Mapping[str, Mapping[str, Mapping[str, float]]]
 

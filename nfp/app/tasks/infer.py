@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import platform
 import time
 import traceback
@@ -118,19 +117,12 @@ def working_resolution(cfg: DictConfig) -> int:
 
 
 def pair_heights(cfg: DictConfig, near: Photo, far: Photo, pair: AlignedPair, ratio: float,
-                 q: qc.QualityConfig) -> ShotHeights:
+                 kl: float, q: qc.QualityConfig) -> ShotHeights:
     """The heights ``infer.heights`` gives a registered pair (:func:`capture_heights`),
-    cross-checked by its K_L over the 256 pixels nearest the centre, with K_theta taken as
-    1 there (at 256 px it is 0.999 for a near height of 2.4, 0.997 for 1.2; at 64 px 0.99
-    and 0.96: far inside the cross-check's margin)."""
-    if str(cfg.infer.heights) == "declared":  # nothing to cross-check
-        centre_kl = math.nan
-    else:
-        centre_kl = measured_kl(pair.near, pair.far, torch.ones_like(pair.near[:, :1]),
-                                q.clip_level)
+    cross-checked by its centre ratio ``kl`` (:func:`measured_kl` with K_theta 1)."""
     return capture_heights(str(cfg.infer.heights), near, far, pair.registration.H,
                            pair.square, (float(cfg.capture.near), float(cfg.capture.far)),
-                           centre_kl, ratio, q.kl_tolerance)
+                           kl, ratio, q.kl_tolerance)
 
 
 def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialModel,
@@ -150,7 +142,10 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     pair = align(near, far, registrar, resolution, q)
     timings["register_s"] = time.perf_counter() - t
     ratio, ratio_source = exposure_ratio(near, far, float(cfg.capture.exposure_ratio))
-    heights = pair_heights(cfg, near, far, pair, ratio, q)
+    # K_L once, over the centre, where K_theta is 1 at any heights (measured_kl): the
+    # heights' cross-check and the K_L quality check
+    kl = measured_kl(pair.near, pair.far, clip_level=q.clip_level)
+    heights = pair_heights(cfg, near, far, pair, ratio, kl, q)
     h_n, h_f = heights.near, heights.far
     shot = qc.shot_heights(None if heights.measured is None else (h_n, h_f),
                            (float(model.capture["near"]), float(model.capture["far"])), q)
@@ -173,7 +168,6 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
                                                    cfg, ratio), h_near=h_n, h_far=h_f), est)
     timings["refine_s"] = time.perf_counter() - t
     expected = (h_f / h_n) ** 2 * ratio
-    kl = measured_kl(pair.near, pair.far, est.relation.k_theta.cpu(), q.clip_level)
     checks += [*pair.checks, order, qc.kl_consistency(kl, expected, q), shot]
     report = {
         "inputs": {"near": _photo_facts(near), "far": _photo_facts(far)},
