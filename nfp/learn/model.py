@@ -20,6 +20,7 @@ from nfp import plugins, registry
 from nfp._resources import MODELS_DIR
 from nfp.errors import ConfigError, InputError
 from nfp.io import atomic_write
+from nfp.io.records import write_json
 from nfp.learn.fill import DEFAULT_FILL
 from nfp.learn.inference import DEFAULT_SYMMETRIES, estimate
 from nfp.learn.nets.interfaces import PredictorInputs
@@ -143,8 +144,7 @@ def save_bundle(model: MaterialModel, folder: str | Path, extra: dict[str, Any] 
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     with atomic_write(folder / WEIGHTS_FILE) as tmp:
         save_file(state, str(tmp))
-    with atomic_write(folder / CONFIG_FILE) as tmp:
-        tmp.write_text(json.dumps({**model.config, **(extra or {})}, indent=2))
+    write_json(folder / CONFIG_FILE, {**model.config, **(extra or {})})
     return folder
 
 

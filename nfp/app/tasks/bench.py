@@ -42,6 +42,7 @@ from nfp.evaluation.benchmarking import (
 )
 from nfp.evaluation.protocol import Scene, as_material
 from nfp.io.outputs import StagedOutputs
+from nfp.io.records import json_text
 from nfp.learn import refinement
 from nfp.learn.allocator import keep_freed_memory
 from nfp.learn.data import dataset
@@ -610,6 +611,6 @@ def bench_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
               "sections": {k: s.to_json() for k, s in sections.items()},
               "targets": targets}
     with StagedOutputs(out_dir) as out:
-        out.path(JSON_FILE).write_text(json.dumps(record, indent=2))
+        out.path(JSON_FILE).write_text(json_text(record))
         out.path(MD_FILE).write_text(md)
     return record

@@ -10,7 +10,6 @@ OUT gets the estimated maps, ``preview.png`` (ground truth against estimate),
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -20,10 +19,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from nfp import registry
 from nfp.app.loading import load_checkpoint
-from nfp.io import atomic_write, save_maps_folder, write_png
+from nfp.io import save_maps_folder, write_png
 from nfp.io.export import run_exporters
 from nfp.io.maps import material_from_config
 from nfp.io.outputs import StagedOutputs
+from nfp.io.records import write_json
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn import refinement
 from nfp.learn.data import quantize
@@ -76,8 +76,7 @@ def demo_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
         record = {"material": what, "checkpoint": str(cfg.checkpoint or "default model"),
                   "metrics": metrics, "refine": refined,
                   "wall_time_s": round(time.perf_counter() - start, 2)}
-        with atomic_write(out.path("metrics.json")) as tmp:
-            tmp.write_text(json.dumps(record, indent=2))
+        write_json(out.path("metrics.json"), record)
     shown = " ".join(f"{k}={metrics[k]:.4f}" for k in HEADLINE if metrics.get(k) is not None)
     print(f"nfp demo: estimated the maps of {what} from a simulated hand-held near/far capture "
           f"in {record['wall_time_s']:.1f} s")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +12,7 @@ from nfp.evaluation.protocol import markdown_table
 from nfp.evaluation.testset import evaluate
 from nfp.io import write_png
 from nfp.io.outputs import StagedOutputs
+from nfp.io.records import json_text
 from nfp.io.viz import contact_sheet
 from nfp.registry import register
 
@@ -42,7 +42,7 @@ def eval_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     table = markdown_table(["method", "materials", *keys],
                            [[label, record["count"], *(record["mean"][k] for k in keys)]])
     with StagedOutputs(out_dir) as out:
-        out.path("metrics.json").write_text(json.dumps(record, indent=2))
+        out.path("metrics.json").write_text(json_text(record))
         out.path("table.md").write_text(f"{table}\n### Per material\n\n"
                                         f"{per_material_table(record)}")
         if grid:

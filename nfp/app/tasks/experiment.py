@@ -29,6 +29,7 @@ from nfp.evaluation.plots import bar_chart
 from nfp.evaluation.protocol import markdown_table
 from nfp.evaluation.testset import evaluate, metric_keys
 from nfp.io import atomic_write
+from nfp.io.records import write_json
 from nfp.registry import register
 
 log = logging.getLogger("nfp.experiment")
@@ -94,8 +95,7 @@ def experiment_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
             continue
         log.info("variant %s: %s", name, " ".join(overrides) or "(defaults)")
         record = run_variant(cfg, name, list(overrides), vdir, shared)
-        with atomic_write(done) as tmp:
-            tmp.write_text(json.dumps(record, indent=2))
+        write_json(done, record)
         results[name] = record
     names = list(results)
     keys = metric_keys([results[n]["mean"] for n in names])

@@ -30,10 +30,11 @@ from nfp.capture.heights import SHOT_HEIGHT_MODES, ShotHeights, capture_heights
 from nfp.capture.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.capture.quality import quality_config
 from nfp.errors import ConfigError, InputError, NfpError, check_choice
-from nfp.io import IMAGE_EXTENSIONS, atomic_write, save_maps_folder, write_png
+from nfp.io import IMAGE_EXTENSIONS, save_maps_folder, write_png
 from nfp.io.export import run_exporters
 from nfp.io.outputs import StagedOutputs, refuse_existing
 from nfp.io.photos import Photo, exposure_ratio, load_photo
+from nfp.io.records import write_json
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn import refinement
 from nfp.learn.inference import Estimate, estimate
@@ -201,8 +202,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
         write_outputs(out, est.svbrdf, pair, est, cfg, report)
         report["timings"] = {**timings, "write_s": time.perf_counter() - t,
                              "total_s": time.perf_counter() - t0}
-        with atomic_write(out.path(REPORT)) as tmp:
-            tmp.write_text(json.dumps(report, indent=2))
+        write_json(out.path(REPORT), report)
     for c in checks:
         if c.level == "warn":
             log.warning("%s: %s", near_path.parent.name or near_path.name, c.message)
@@ -274,8 +274,7 @@ def infer_batch(root: Path, out_dir: Path, model: MaterialModel, registrar: Any,
         except Exception as e:  # a bug must not lose the other pairs either
             summary["failed"][item.name] = f"internal error: {e!r}"
             log.error("%s failed with an internal error:\n%s", item.name, traceback.format_exc())
-    with atomic_write(out_dir / "summary.json") as tmp:
-        tmp.write_text(json.dumps(summary, indent=2))
+    write_json(out_dir / "summary.json", summary)
     return summary
 
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from omegaconf import DictConfig
 
-from nfp.io import atomic_write
+from nfp.io.records import write_json
 from nfp.registry import all_entries, register
 
 
@@ -20,6 +19,5 @@ def plugins_task(cfg: DictConfig, out_dir: Path) -> list[dict[str, str]]:
     print(f"{'kind':<{widths[0]}}  {'name':<{widths[1]}}  source")
     for r in rows:
         print(f"{r['kind']:<{widths[0]}}  {r['name']:<{widths[1]}}  {r['source']}")
-    with atomic_write(out_dir / "plugins.json") as tmp:
-        tmp.write_text(json.dumps(rows, indent=2))
+    write_json(out_dir / "plugins.json", rows)
     return rows

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -14,9 +13,10 @@ from nfp.capture.pairs import material_square, overlay, size_checks
 from nfp.capture.quality import quality_config
 from nfp.capture.registration import RegistrationError, warp_to_near
 from nfp.errors import ConfigError, InputError
-from nfp.io import atomic_write, write_png
+from nfp.io import write_png
 from nfp.io.outputs import StagedOutputs
 from nfp.io.photos import load_photo
+from nfp.io.records import write_json
 from nfp.registry import register
 
 
@@ -43,8 +43,7 @@ def register_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     with StagedOutputs(out_dir) as out:
         write_png(out.path("far_registered.png"), warped.clip(0, 1) ** (1 / gamma), bits=16)
         write_png(out.path("overlay.png"), overlay(near.linear, warped, gamma), bits=8)
-        with atomic_write(out.path("homography.json")) as tmp:
-            tmp.write_text(json.dumps(result, indent=2))
+        write_json(out.path("homography.json"), result)
     print(f"nfp register: {reg.method}, {reg.inliers} inliers, reprojection RMSE "
           f"{reg.rmse_px:.2f} px, the far photo covers {result['coverage']:.0%} of the near one")
     print(f"  shot heights: near {heights.near:.2f}, far {heights.far:.2f} half sides of the "

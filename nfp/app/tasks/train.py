@@ -28,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from nfp import registry
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import atomic_write
+from nfp.io.records import write_json
 from nfp.learn.allocator import keep_freed_memory
 from nfp.learn.data import NfpDataModule
 from nfp.learn.model import (
@@ -390,8 +391,7 @@ def train_task(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     if stage == "predictor" and not cfg.train.init.denoiser:
         without_untrained_denoiser(model)
     save_bundle(model, out_dir / "bundle", extra={"training": facts})
-    with atomic_write(out_dir / "train_summary.json") as tmp:
-        tmp.write_text(json.dumps(facts, indent=2))
+    write_json(out_dir / "train_summary.json", facts)
     log.info("trained %s for %d steps in %.0f s; bundle: %s", stage, trainer.global_step, wall,
              out_dir / "bundle")
     print(f"nfp train: stage={stage} steps={trainer.global_step} "
