@@ -149,8 +149,18 @@ def test_distances_other_than_the_models_warn_or_refuse(bundle, pair, tmp_path):
             "capture=real", "infer.exporters=[]"]
     report = infer(tmp_path / "warn", *args)
     assert any("trained for h_N=2.414" in n for n in report["notes"])
-    with pytest.raises(ConfigError, match=r"infer\.strict"):
-        infer(tmp_path / "strict", *args, "infer.strict=true")
+    with pytest.raises(ConfigError, match=r"infer\.strict"):  # declared: before any pair
+        infer(tmp_path / "strict", *args, "infer.heights=declared", "infer.strict=true")
+    # auto: a pair whose photos do not give the heights falls back to the declared ones,
+    # and is refused; one whose photos give them is not
+    with pytest.raises(InputError, match=r"near\.jpg.*trained for h_N=2\.414.*infer\.strict"):
+        infer(tmp_path / "strict_auto", *args, "infer.strict=true")
+    framed = tmp_path / "framed"
+    framed.mkdir()
+    f_near, f_far = handheld_photos(material(), 2.414, 10.0, seed=3, zoom=2.0).save(framed)
+    kept = infer(tmp_path / "strict_measured", f"input.near={f_near}", f"input.far={f_far}",
+                 *args[2:], "infer.strict=true")
+    assert kept["capture"]["heights"]["source"].startswith("EXIF")
     # measured heights do not use the declared ones: no warning, nothing to refuse; with
     # auto they are the fallback, and the warning says so
     model = load_checkpoint(compose_config([f"checkpoint={bundle}"]))

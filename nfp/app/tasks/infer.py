@@ -55,20 +55,29 @@ MIN_RESOLUTION = 32
 RELIGHT = torch.tensor([[1.6, 1.2, 1.8], [-1.8, 0.4, 1.6], [0.2, -1.4, 2.2]])
 
 
-def check_distances(model: MaterialModel, cfg: DictConfig) -> list[str]:
-    """Warnings when the photos' capture distances differ from the model's training."""
+def declared_mismatch(model: MaterialModel, cfg: DictConfig) -> str | None:
+    """What is wrong with the declared capture distances for this model, or ``None``."""
     trained = {k: float(model.capture[k]) for k in ("near", "far")}
     given = {k: float(cfg.capture[k]) for k in ("near", "far")}
-    if str(cfg.infer.heights) == "measured" or all(abs(trained[k] - given[k]) < 1e-6
-                                                   for k in trained):
+    if all(abs(trained[k] - given[k]) < 1e-6 for k in trained):
+        return None
+    return (f"the model was trained for h_N={trained['near']:g}, h_F={trained['far']:g} but "
+            f"the photos are declared at h_N={given['near']:g}, h_F={given['far']:g} "
+            "(capture.near / capture.far); expect worse maps, or retrain for these distances")
+
+
+def check_distances(model: MaterialModel, cfg: DictConfig) -> list[str]:
+    """Warnings when the photos' declared capture distances differ from the model's
+    training. ``infer.strict`` makes that an error here, except with ``infer.heights=auto``:
+    there only a pair that falls back to the declared distances is refused
+    (:func:`infer_pair`)."""
+    msg = declared_mismatch(model, cfg)
+    if msg is None or str(cfg.infer.heights) == "measured":
         return []  # measured: the declared distances are not used (shot_heights checks)
-    msg = (f"the model was trained for h_N={trained['near']:g}, h_F={trained['far']:g} but "
-           f"the photos are declared at h_N={given['near']:g}, h_F={given['far']:g} "
-           "(capture.near / capture.far); expect worse maps, or retrain for these distances")
     if str(cfg.infer.heights) == "auto":
         msg += (" (with infer.heights=auto they apply only to pairs whose photos do not "
                 "give the heights: the shot_heights check compares the measured ones)")
-    if cfg.infer.strict:
+    elif cfg.infer.strict:
         raise ConfigError(msg + " [infer.strict=true]")
     log.warning(msg)
     return [msg]
@@ -150,8 +159,11 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     h_n, h_f = heights.near, heights.far
     shot = qc.shot_heights(None if heights.measured is None else (h_n, h_f),
                            (float(model.capture["near"]), float(model.capture["far"])), q)
-    if cfg.infer.strict and shot.level != "ok":
-        raise InputError(near_path, f"{shot.message} [infer.strict=true]")
+    if cfg.infer.strict:
+        wrong = shot.message if shot.level != "ok" else (
+            None if heights.measured is not None else declared_mismatch(model, cfg))
+        if wrong:  # auto's fallback to off-model declared distances is refused here
+            raise InputError(near_path, f"{wrong} [infer.strict=true]")
     order = qc.near_far_order(pair.near[0].permute(1, 2, 0).numpy(),
                               pair.far[0].permute(1, 2, 0).numpy(), h_n, h_f, q)
     qc.raise_on_errors([order], f"{near_path} / {far_path}")
