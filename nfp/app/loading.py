@@ -214,8 +214,7 @@ def refine(model: MaterialModel, near: Tensor, far: Tensor, est: Estimate | None
     """
     if facts is None:
         c = model.capture
-        facts = CaptureFacts(float(c["near"]), float(c["far"]),
-                             float(c.get("exposure_ratio", 1.0)))
+        facts = CaptureFacts(float(c["near"]), float(c["far"]), model.exposure_ratio)
     if est is None:
         est = estimate(model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio)
     return build(configured(name, **params))(model, near, far, facts, est)

@@ -79,7 +79,7 @@ class ModelMethod:
         return scene.h_near, scene.h_far
 
     def __call__(self, scene: Scene) -> SVBRDF:
-        ratio = float(self.model.capture.get("exposure_ratio", 1.0))
+        ratio = self.model.exposure_ratio
         est = estimate(self.model, scene.near, scene.far, *self.distances(scene), ratio,
                        symmetries=self.symmetries, fill=self.fill)
         return est.svbrdf.to("cpu")

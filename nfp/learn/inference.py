@@ -301,7 +301,7 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
                    h_far: float, exposure_ratio: float, tile: int, overlap: int) -> Estimate:
     """:func:`estimate` of one orientation of checked captures on the model's device."""
     _, _, h, w = near.shape
-    trained_ratio = float(model.capture.get("exposure_ratio", 1.0))
+    trained_ratio = model.exposure_ratio
     trained_far = float(model.capture.get("far", h_far))
     # A far-field photo taken from another height than the model's far shot is, to first
     # order, the one taken there times (trained h_F / h_F)^2: it is brought there and

@@ -65,6 +65,12 @@ class MaterialModel(nn.Module):
         self.denoiser, self.predictor, self.relation = denoiser, predictor, relation
         self.capture, self.config = dict(capture), config
 
+    @property
+    def exposure_ratio(self) -> float:
+        """The near / far exposure ratio of the captures the model was trained with (1 for
+        bundles that predate the setting): the one place it is read."""
+        return float(self.capture.get("exposure_ratio", 1.0))
+
     def forward(self, near: Tensor, far: Tensor, raw_near: Tensor | None = None,
                 raw_far: Tensor | None = None, denoise: bool = True,
                 crop: Tensor | None = None) -> ModelOutput:
@@ -81,7 +87,7 @@ class MaterialModel(nn.Module):
         raw_near = near if raw_near is None else raw_near
         raw_far = far if raw_far is None else raw_far
         h_n, h_f = self.capture["near"], self.capture["far"]
-        ratio = self.capture.get("exposure_ratio", 1.0)
+        ratio = self.exposure_ratio
         k_l = self.relation.measure_kl(raw_near, raw_far, h_n, h_f, ratio, crop)
         if denoise:
             near, far = self.denoiser(near, far)
@@ -104,8 +110,7 @@ class MaterialModel(nn.Module):
         try:
             c = self.capture
             return estimate(self, near, far, float(c["near"]), float(c["far"]),
-                            float(c.get("exposure_ratio", 1.0)),
-                            symmetries=symmetries, fill=fill).svbrdf
+                            self.exposure_ratio, symmetries=symmetries, fill=fill).svbrdf
         finally:
             self.train(was_training)
 

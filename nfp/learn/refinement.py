@@ -346,7 +346,7 @@ class Refiner(ABC):
     def targets(self, model: MaterialModel, near: Tensor, far: Tensor, facts: CaptureFacts,
                 est: Estimate) -> Targets:
         return capture_targets(near, far, est, facts,
-                               float(model.capture.get("exposure_ratio", 1.0)), self.target,
+                               model.exposure_ratio, self.target,
                                self.saturation)
 
     def offsets(self, facts: CaptureFacts) -> Tensor | None:

@@ -84,7 +84,7 @@ class NetworkRefiner(Refiner):
         opt = torch.optim.Adam([{"params": params}, *self.position_groups(moved)], lr=self.lr)
         full = self.targets(model, near, far, facts, est)
         x0 = est.svbrdf.to_network()
-        far_gain = facts.exposure_ratio / float(model.capture.get("exposure_ratio", 1.0))
+        far_gain = facts.exposure_ratio / model.exposure_ratio
         inputs = near.clamp(0, 1), (far * far_gain).clamp(0, 1)
         _, _, height, width = near.shape
         win = min(self.max_size, height, width)
