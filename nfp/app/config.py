@@ -177,6 +177,12 @@ class InferConfig:
     # (they hold nothing there), fill the maps from around it | none: keep the network's
     # guess (nfp.learn.fill; default there too)
     fill: str = "uniform"
+    # Above the model's training resolution (256 px), where the maps' detail comes from
+    # (nfp.learn.detail): guided: the whole sample at 256 and 512 px, the normal and
+    # diffuse maps then following the near photo's edges | band: without the edges |
+    # upsample: 256 px only | tiles: the network on full-resolution tiles (its levels
+    # drift tile to tile: 1.8-3.5x the diffuse, roughness and specular error at 1024 px)
+    detail: str = "guided"
     # refuse photos declared (or, infer.heights, measured) at other capture distances
     # than the model's
     strict: bool = False

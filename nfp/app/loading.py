@@ -21,6 +21,7 @@ from nfp._resources import CONF_DIR
 from nfp.app.config import register_configs
 from nfp.errors import ConfigError, InputError, check_choice
 from nfp.evaluation.protocol import Method, ModelMethod, RefinedMethod, warn_capture_mismatch
+from nfp.learn.detail import DEFAULT_DETAIL, DETAILS
 from nfp.learn.fill import DEFAULT_FILL, FILLS
 from nfp.learn.inference import DEFAULT_SYMMETRIES, SYMMETRIES, Estimate, estimate
 from nfp.learn.model import (
@@ -233,16 +234,20 @@ def build_method(cfg: DictConfig) -> tuple[Method, str]:
         model = load_checkpoint(cfg)
         warn_capture_mismatch(cfg, model.capture, str(cfg.checkpoint))
         symmetries, fill = int(cfg.infer.symmetries), str(cfg.infer.fill)
+        detail = str(cfg.infer.detail)
         # checked here, not per material: a bad value must stop the run, not fail each scene
         check_choice("infer.symmetries", symmetries, tuple(SYMMETRIES))
         check_choice("infer.fill", fill, FILLS)
+        check_choice("infer.detail", detail, DETAILS)
         label = str(cfg.checkpoint) + (f" x{symmetries} symmetries"
                                        if symmetries != DEFAULT_SYMMETRIES else "") + (
-            f" fill={fill}" if fill != DEFAULT_FILL else "")
+            f" fill={fill}" if fill != DEFAULT_FILL else "") + (
+            f" detail={detail}" if detail != DEFAULT_DETAIL else "")
         if refiner.name == "none":
-            return ModelMethod(model, symmetries, fill), label
+            return ModelMethod(model, symmetries, fill, detail), label
         return (RefinedMethod(model, refiner, CaptureFacts.from_config(cfg),
-                              int(cfg.infer.tile), int(cfg.infer.overlap), symmetries, fill),
+                              int(cfg.infer.tile), int(cfg.infer.overlap), symmetries, fill,
+                              detail),
                 f"{label} + refiner={refiner.name}")
     raise ConfigError("task=eval needs checkpoint=BUNDLE or baseline=NAME "
                       f"(baselines: {', '.join(registry.registry('baseline').names())})")

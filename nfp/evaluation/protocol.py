@@ -19,6 +19,7 @@ from omegaconf import DictConfig
 from torch import Tensor
 
 from nfp.io.viz import Tile
+from nfp.learn.detail import DEFAULT_DETAIL
 from nfp.learn.fill import DEFAULT_FILL
 from nfp.learn.inference import DEFAULT_SYMMETRIES, OVERLAP, TILE, estimate
 from nfp.learn.model import MaterialModel
@@ -68,11 +69,14 @@ class ModelMethod:
     """A trained :class:`MaterialModel` as an evaluation method: :func:`estimate` of the
     scene's captures at the scene's distances (``task=eval`` warns where they are not those
     the model was trained for) and the model's exposure ratio, averaged over
-    ``symmetries`` symmetries of the square, with ``fill`` (:mod:`nfp.learn.fill`)."""
+    ``symmetries`` symmetries of the square, with ``fill`` (:mod:`nfp.learn.fill`) and,
+    for scenes larger than the model's training resolution, ``detail``
+    (:mod:`nfp.learn.detail`)."""
 
     def __init__(self, model: MaterialModel, symmetries: int = DEFAULT_SYMMETRIES,
-                 fill: str = DEFAULT_FILL) -> None:
+                 fill: str = DEFAULT_FILL, detail: str = DEFAULT_DETAIL) -> None:
         self.model, self.symmetries, self.fill = model.eval(), symmetries, fill
+        self.detail = detail
 
     def distances(self, scene: Scene) -> tuple[float, float]:
         """The near and far distances the model is told."""
@@ -81,7 +85,7 @@ class ModelMethod:
     def __call__(self, scene: Scene) -> SVBRDF:
         ratio = self.model.exposure_ratio
         est = estimate(self.model, scene.near, scene.far, *self.distances(scene), ratio,
-                       symmetries=self.symmetries, fill=self.fill)
+                       symmetries=self.symmetries, fill=self.fill, detail=self.detail)
         return est.svbrdf.to("cpu")
 
     @torch.no_grad()
@@ -98,13 +102,15 @@ class RefinedMethod(ModelMethod):
 
     Args:
         facts: the capture facts of the test set (distances and lamp come from each scene).
-        tile, overlap, symmetries, fill: tiling, symmetry ensemble and fill of the estimate.
+        tile, overlap, symmetries, fill, detail: tiling, symmetry ensemble, fill and
+            detail of the estimate.
     """
 
     def __init__(self, model: MaterialModel, refiner: Refiner, facts: CaptureFacts,
                  tile: int = TILE, overlap: int = OVERLAP,
-                 symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL) -> None:
-        super().__init__(model, symmetries, fill)
+                 symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL,
+                 detail: str = DEFAULT_DETAIL) -> None:
+        super().__init__(model, symmetries, fill, detail)
         self.refiner, self.facts, self.tile, self.overlap = refiner, facts, tile, overlap
         self.last_report: dict[str, Any] = {}
 
@@ -114,7 +120,7 @@ class RefinedMethod(ModelMethod):
         facts = replace(self.facts, h_near=scene.h_near, h_far=scene.h_far,
                         lamp_intensity=scene.lamp_intensity)
         est = estimate(self.model, near, far, facts.h_near, facts.h_far, facts.exposure_ratio,
-                       self.tile, self.overlap, self.symmetries, self.fill)
+                       self.tile, self.overlap, self.symmetries, self.fill, self.detail)
         out = self.refiner(self.model, near, far, facts, est)
         self.last_report = out.report
         return out.svbrdf.to("cpu")

@@ -6,6 +6,10 @@ the overlap), so no seams show and peak memory is set by the tile, not the image
 relation map, K_L and the K_theta geometry are computed once on the full-resolution
 images: every tile sees the lighting geometry of where it sits on the sample.
 
+Captures larger than the model's training resolution get their maps from the whole
+sample resampled to it and to twice it (``detail``, :mod:`nfp.learn.detail`): tiles of
+the full-resolution captures each see a part of the sample and guess its levels anew.
+
 ``symmetries`` > 1 averages the maps over symmetries of the square (a test-time
 ensemble): the flash and the camera sit above the sample's centre, so a mirrored or turned
 pair of photos is the photos of the mirrored or turned sample, whose maps are turned back
@@ -24,6 +28,16 @@ from torch import Tensor
 
 from nfp.errors import ConfigError, InputError, check_choice
 from nfp.learn.data import flip_x, rot90
+from nfp.learn.detail import (
+    DEFAULT_DETAIL,
+    DETAILS,
+    GUIDE_RADIUS,
+    follow_edges,
+    level_shapes,
+    luminance_guide,
+    resample,
+    upsampled,
+)
 from nfp.learn.fill import DEFAULT_FILL, FILLS, fill_clipped
 from nfp.learn.nets.interfaces import PredictorInputs
 from nfp.learn.uniform import UniformFit, fit_uniform
@@ -198,7 +212,8 @@ def untransform_maps(m: SVBRDF, mirror: bool, k: int) -> SVBRDF:
 @torch.no_grad()
 def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
              exposure_ratio: float = 1.0, tile: int = TILE, overlap: int = OVERLAP,
-             symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL) -> Estimate:
+             symmetries: int = DEFAULT_SYMMETRIES, fill: str = DEFAULT_FILL,
+             detail: str = DEFAULT_DETAIL) -> Estimate:
     """Maps of registered captures ``(B, 3, H, W)`` (linear, clipped to [0, 1] here): the
     one forward path of inference (:meth:`MaterialModel.predict`, every task, the API).
 
@@ -221,6 +236,11 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
             (:mod:`nfp.learn.fill`); ``uniform``: as ``clipped``, then an image whose
             photos a constant material explains gets that constant's maps
             (:mod:`nfp.learn.uniform`); ``none``: the network's maps as they are.
+        detail: how captures larger than the model's training resolution get their maps
+            (:mod:`nfp.learn.detail`): ``guided`` (the default), ``band``, ``upsample``
+            (the network on the whole sample at its training resolution, and for the
+            first two at twice it) or ``tiles`` (the network on full-resolution tiles).
+            The denoised images and the relation map returned are at full resolution.
 
     The model is put in eval mode and channels-last memory format (in place); the
     captures are moved to its device.
@@ -228,22 +248,25 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     Raises:
         InputError: captures :func:`check_captures` refuses.
         ConfigError: distances :func:`nfp.physics.render.validate_capture` refuses, or
-            ``symmetries`` not one of 1, 2, 4, 8, or ``fill`` not one of :data:`FILLS`.
+            ``symmetries`` not one of 1, 2, 4, 8, ``fill`` not one of :data:`FILLS`, or
+            ``detail`` not one of :data:`~nfp.learn.detail.DETAILS`.
     """
     validate_capture(h_near, h_far, ("h_near", "h_far"))
     check_choice("infer.symmetries", symmetries, tuple(SYMMETRIES))
     check_choice("infer.fill", fill, FILLS)
+    check_choice("infer.detail", detail, DETAILS)
     device = next(model.parameters(), torch.empty(0)).device
     near, far = (t.to(device) for t in check_captures(near, far))
     model.eval()
     # oneDNN convolutions (depthwise 3x3 above all) run faster in channels-last memory
     # format: task=bench at 256 px on CPU, model=small 0.232 -> 0.163 s, model=paper 1.67 -> 1.22 s.
     model.to(memory_format=torch.channels_last)
-    (_, _), *others = SYMMETRIES[symmetries]  # the first is the identity
-    if not others:
-        est = _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
+    args = (h_near, h_far, exposure_ratio, tile, overlap, symmetries)
+    _, _, h, w = near.shape
+    if detail == "tiles" or max(h, w) <= model.resolution:
+        est = _oriented(model, near, far, *args)
     else:
-        est = _ensemble(model, near, far, h_near, h_far, exposure_ratio, tile, overlap, others)
+        est = _detailed(model, near, far, detail, *args)
     est = replace(est, symmetries=symmetries)
     if fill == "none":
         return est
@@ -253,6 +276,35 @@ def estimate(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_f
     if fill == "uniform":
         est = _uniform(est, near, far, h_near, h_far, exposure_ratio, model.relation.threshold)
     return est
+
+
+def _oriented(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
+              exposure_ratio: float, tile: int, overlap: int, symmetries: int) -> Estimate:
+    """The network's estimate of checked captures at their own resolution (tiled above
+    ``tile``), averaged over ``symmetries`` symmetries of the square."""
+    (_, _), *others = SYMMETRIES[symmetries]  # the first is the identity
+    if not others:
+        return _estimate_once(model, near, far, h_near, h_far, exposure_ratio, tile, overlap)
+    return _ensemble(model, near, far, h_near, h_far, exposure_ratio, tile, overlap, others)
+
+
+def _detailed(model: MaterialModel, near: Tensor, far: Tensor, detail: str, h_near: float,
+              h_far: float, exposure_ratio: float, tile: int, overlap: int,
+              symmetries: int) -> Estimate:
+    """:func:`estimate` of captures larger than the model's training resolution, by
+    ``detail`` (:mod:`nfp.learn.detail`): the maps from the whole sample's pyramid levels,
+    the denoised images and the relation map at full resolution."""
+    _, _, h, w = near.shape
+    shapes = level_shapes(h, w, model.resolution, detail)
+    maps = upsampled([_oriented(model, resample(near, shape), resample(far, shape), h_near,
+                                h_far, exposure_ratio, tile, overlap, symmetries).svbrdf
+                      for shape in shapes], (h, w))
+    if detail == "guided":  # the window: GUIDE_RADIUS px of the finest level
+        maps = follow_edges(maps, luminance_guide(near),
+                            round(GUIDE_RADIUS * max(h, w) / max(shapes[-1])))
+    dn, df, rel, far_gain = _inputs(model, near, far, h_near, h_far, exposure_ratio, tile,
+                                    overlap)
+    return Estimate(maps, dn, df, rel, far_gain=far_gain)
 
 
 def _uniform(est: Estimate, near: Tensor, far: Tensor, h_near: float, h_far: float,
@@ -297,9 +349,12 @@ def _ensemble(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_
     return replace(first, svbrdf=SVBRDF(normalize(n), d, r, s))
 
 
-def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: float,
-                   h_far: float, exposure_ratio: float, tile: int, overlap: int) -> Estimate:
-    """:func:`estimate` of one orientation of checked captures on the model's device."""
+def _inputs(model: MaterialModel, near: Tensor, far: Tensor, h_near: float, h_far: float,
+            exposure_ratio: float, tile: int, overlap: int
+            ) -> tuple[Tensor, Tensor, RelationResult, float]:
+    """The predictor's inputs of one orientation of checked captures on the model's device:
+    the denoised near and far images ``(B, 3, H, W)`` (tiled), the relation and the gain
+    the far capture was scaled by."""
     _, _, h, w = near.shape
     trained_ratio = model.exposure_ratio
     trained_far = float(model.capture.get("far", h_far))
@@ -313,14 +368,11 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
     far_gain = exposure_ratio / trained_ratio * (h_far / trained_far) ** 2
     h_far = trained_far
 
-    # Inputs are clamped tile by tile: a clamped full-size copy would cost 400 MB at 4096 px.
-    def raw(image: Tensor, rows: slice, cols: slice, gain: float = 1.0) -> Tensor:
-        return scaled(image[..., rows, cols], gain)
-
     def denoise(rows: slice, cols: slice) -> Tensor:
-        return torch.cat(model.denoiser(raw(near, rows, cols), raw(far, rows, cols, far_gain)),
-                         1)
+        return torch.cat(model.denoiser(scaled(near[..., rows, cols], 1.0),
+                                        scaled(far[..., rows, cols], far_gain)), 1)
 
+    # Inputs are clamped tile by tile: a clamped full-size copy would cost 400 MB at 4096 px.
     both = tiled(denoise, h, w, tile, overlap).clamp_(0, 1)
     dn, df = both[:, :3], both[:, 3:]
     rgb_max = None
@@ -330,10 +382,21 @@ def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: floa
     rel = model.relation(dn, df, h_near, h_far, trained_ratio,
                          k_l=centre_kl(model, near, far, far_gain, h_near, h_far, trained_ratio),
                          raw=rgb_max)
+    return dn, df, rel, far_gain
+
+
+def _estimate_once(model: MaterialModel, near: Tensor, far: Tensor, h_near: float,
+                   h_far: float, exposure_ratio: float, tile: int, overlap: int) -> Estimate:
+    """:func:`estimate` of one orientation of checked captures on the model's device."""
+    _, _, h, w = near.shape
+    dn, df, rel, far_gain = _inputs(model, near, far, h_near, h_far, exposure_ratio, tile,
+                                    overlap)
 
     def predict(rows: slice, cols: slice) -> Tensor:
-        part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols], raw(near, rows, cols),
-                               raw(far, rows, cols, far_gain), crop_relation(rel, rows, cols))
+        part = PredictorInputs(dn[..., rows, cols], df[..., rows, cols],
+                               scaled(near[..., rows, cols], 1.0),
+                               scaled(far[..., rows, cols], far_gain),
+                               crop_relation(rel, rows, cols))
         return model.predictor(part)
 
     out = tiled(predict, h, w, tile, overlap)

@@ -71,6 +71,13 @@ class MaterialModel(nn.Module):
         bundles that predate the setting): the one place it is read."""
         return float(self.capture.get("exposure_ratio", 1.0))
 
+    @property
+    def resolution(self) -> int:
+        """The sample's side in px the model was trained on (its whole-sample view: maps
+        at larger sizes get their detail by ``infer.detail``); 256 for bundles that
+        predate the setting."""
+        return int(self.capture.get("resolution", 256))
+
     def forward(self, near: Tensor, far: Tensor, raw_near: Tensor | None = None,
                 raw_far: Tensor | None = None, denoise: bool = True,
                 crop: Tensor | None = None) -> ModelOutput:
@@ -98,10 +105,10 @@ class MaterialModel(nn.Module):
     def predict(self, near: Tensor, far: Tensor, symmetries: int = DEFAULT_SYMMETRIES,
                 fill: str = DEFAULT_FILL) -> SVBRDF:
         """Maps of linear ``(B, 3, H, W)`` captures taken as the model was trained (its
-        ``capture`` distances and exposure ratio): :func:`nfp.learn.inference.estimate`,
-        tiled above its tile size, averaged over ``symmetries`` (1, 2, 4, 8) symmetries of
-        the square, with ``fill`` (:mod:`nfp.learn.fill`); the training mode is restored
-        afterwards.
+        ``capture`` distances and exposure ratio): :func:`nfp.learn.inference.estimate`
+        with its defaults (above the training resolution, ``infer.detail``'s), averaged
+        over ``symmetries`` (1, 2, 4, 8) symmetries of the square, with ``fill``
+        (:mod:`nfp.learn.fill`); the training mode is restored afterwards.
 
         Raises:
             InputError: inputs :func:`nfp.learn.inference.check_captures` refuses.

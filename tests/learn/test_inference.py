@@ -277,11 +277,12 @@ def test_predict_is_estimate_with_the_models_own_capture(small_model):
         torch.testing.assert_close(a, f, atol=1e-5, rtol=1e-5)
     big_near, big_far = torch.rand(1, 3, 320, 300, generator=gen), torch.rand(1, 3, 320, 300,
                                                                               generator=gen)
-    tiled_maps = small_model.predict(big_near, big_far).d
-    assert torch.equal(tiled_maps, estimate(small_model, big_near, big_far, c["near"], c["far"],
-                                            tile=TILE, overlap=OVERLAP).svbrdf.d)
-    whole = estimate(small_model, big_near, big_far, c["near"], c["far"], tile=320).svbrdf.d
-    assert (tiled_maps - whole).abs().max() > 1e-4  # 320 px > TILE: predict ran on tiles
+    # above the training resolution too: estimate's defaults (infer.detail, tiles)
+    big = small_model.predict(big_near, big_far).d
+    assert torch.equal(big, estimate(small_model, big_near, big_far, c["near"], c["far"],
+                                     tile=TILE, overlap=OVERLAP, detail="guided").svbrdf.d)
+    assert (big - estimate(small_model, big_near, big_far, c["near"], c["far"],
+                           detail="tiles").svbrdf.d).abs().max() > 1e-4
 
 
 @pytest.mark.parametrize("mirror, k", [(False, 1), (True, 0), (True, 3), (False, 2)])

@@ -46,6 +46,7 @@ from nfp.io.records import json_text
 from nfp.learn import refinement
 from nfp.learn.allocator import keep_freed_memory
 from nfp.learn.data import dataset
+from nfp.learn.detail import DEFAULT_DETAIL
 from nfp.learn.inference import DEFAULT_SYMMETRIES, estimate, tile_starts
 from nfp.learn.model import CONFIG_FILE, DEFAULT_MODEL, MaterialModel, resolve_device
 from nfp.learn.nets.interfaces import PredictorInputs
@@ -94,15 +95,17 @@ def random_pair(size: int, seed: int, device: torch.device) -> tuple[torch.Tenso
 
 def inference_job(model: str, size: int, tile: int, overlap: int, h_near: float, h_far: float,
                   overrides: list[str], seed: int, device: str,
-                  symmetries: int = DEFAULT_SYMMETRIES) -> Callable[[], Any]:
+                  symmetries: int = DEFAULT_SYMMETRIES,
+                  detail: str = DEFAULT_DETAIL) -> Callable[[], Any]:
     """Child set-up of one inference configuration: the model and the inputs; the workload
-    is :func:`nfp.learn.inference.estimate` (denoise, relation, predict; tiled above ``tile``)."""
+    is :func:`nfp.learn.inference.estimate` (denoise, relation, predict; above the
+    model's training resolution by ``detail``, tiled above ``tile``)."""
     dev = torch.device(device)
     torch.manual_seed(seed)
     net = bench_model(model, overrides, dev)
     near, far = random_pair(size, seed, dev)
     return lambda: estimate(net, near, far, h_near, h_far, tile=tile, overlap=overlap,
-                            symmetries=symmetries)
+                            symmetries=symmetries, detail=detail)
 
 
 # ---- the run -----------------------------------------------------------------------
@@ -157,8 +160,10 @@ class Bench:
                                                                   self.device),
                          lambda t: f"{t.median_s:.4g} s")
 
-    def inference(self, section: str, model: str, size: int) -> dict[str, Any]:
-        """Time and memory of ``estimate`` on ``size`` px in a fresh process, as a row.
+    def inference(self, section: str, model: str, size: int, detail: str | None = None
+                  ) -> dict[str, Any]:
+        """Time and memory of ``estimate`` on ``size`` px in a fresh process, as a row
+        (``detail``: ``infer.detail`` unless given).
 
         Identical configurations (same repeats and warm-up) are measured once per run.
         """
@@ -166,6 +171,7 @@ class Bench:
         params = {"model": model, "size": size, "tile": int(self.cfg.infer.tile),
                   "overlap": int(self.cfg.infer.overlap),
                   "symmetries": int(self.cfg.infer.symmetries),
+                  "detail": detail or str(self.cfg.infer.detail),
                   "h_near": float(self.cfg.capture.near), "h_far": float(self.cfg.capture.far),
                   "overrides": self.overrides, "seed": int(self.cfg.seed)}
         key = json.dumps([params, repeats, warmup])
@@ -217,7 +223,8 @@ def inference_section(b: Bench) -> Section:
     return Section("Inference (end to end)", [
         ("model", "model"), ("weights", "weights"), ("px", "size"), ("s (median)", "median_s"),
         ("Mpx/s", "mpx_per_s"), *MEMORY_COLUMNS], rows, [
-        f"`estimate()`: denoise + relation + predict, tile {b.cfg.infer.tile}, overlap "
+        f"`estimate()`: denoise + relation + predict, `infer.detail={b.cfg.infer.detail}` "
+        f"above the model's training resolution, tile {b.cfg.infer.tile}, overlap "
         f"{b.cfg.infer.overlap}, random inputs; each configuration in a fresh process. "
         "Peak RSS is the child's VmHWM (`ru_maxrss_kib` in bench.json includes the "
         "parent's RSS at spawn)."])
@@ -228,7 +235,7 @@ def tiled_section(b: Bench) -> Section:
     tile, overlap = int(b.cfg.infer.tile), int(b.cfg.infer.overlap)
     rows = []
     for size in sorted(int(s) for s in b.opts.tiled.sizes):
-        row = b.inference("tiled", "small", size)
+        row = b.inference("tiled", "small", size, detail="tiles")
         row["tiles"] = len(tile_starts(size, tile, overlap)) ** 2
         if row["status"] == "ok":
             row["s_per_mpx"] = row["median_s"] / (size * size / 1e6)
@@ -239,8 +246,9 @@ def tiled_section(b: Bench) -> Section:
     return Section("Tiled inference (model=small)", [
         ("px", "size"), ("tiles", "tiles"), ("s (median)", "median_s"), ("s/Mpx", "s_per_mpx"),
         ("vs linear %", "deviation_pct"), *MEMORY_COLUMNS], rows,
-        [f"Tile {tile}, overlap {overlap}; 'vs linear' compares s/Mpx with the smallest "
-         "size. Sizes the inference section measured with the same settings are reused."])
+        [f"`infer.detail=tiles`, tile {tile}, overlap {overlap}; 'vs linear' compares s/Mpx "
+         "with the smallest size. Sizes the inference section measured with the same "
+         "settings are reused."])
 
 
 def renderer_section(b: Bench) -> Section:

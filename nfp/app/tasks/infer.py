@@ -37,6 +37,8 @@ from nfp.io.photos import Photo, exposure_ratio, load_photo
 from nfp.io.records import write_json
 from nfp.io.viz import contact_sheet, robust_normalize
 from nfp.learn import refinement
+from nfp.learn.detail import DETAILS
+from nfp.learn.fill import FILLS
 from nfp.learn.inference import Estimate, estimate
 from nfp.learn.model import MaterialModel, checkpoint_path
 from nfp.physics.metrics import RenderConfigs, rerender
@@ -171,7 +173,7 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     t = time.perf_counter()
     est = estimate(model, pair.near.to(device), pair.far.to(device), h_n, h_f, ratio,
                    int(cfg.infer.tile), int(cfg.infer.overlap), int(cfg.infer.symmetries),
-                   str(cfg.infer.fill))
+                   str(cfg.infer.fill), str(cfg.infer.detail))
     timings["estimate_s"] = time.perf_counter() - t
     t = time.perf_counter()
     # No valid mask: the material square lies wholly inside the registered far photo.
@@ -192,6 +194,9 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
         "far_gain": est.far_gain,
         "k_l_used": float(est.relation.k_l[0]),
         "h_near_used": float(est.relation.h_near[0]),  # relation.heights=kl: the K_L height
+        # above the model's training resolution: where the maps' detail came from
+        "detail": {"mode": str(cfg.infer.detail), "trained_resolution": model.resolution,
+                   "used": resolution > model.resolution},
         # the shares of the sample whose maps infer.fill=clipped filled (both photos clip)
         # and whose diffuse colour it took from around (the near one clips)
         "fill": {"mode": str(cfg.infer.fill),
@@ -309,6 +314,8 @@ def infer_preflight(cfg: DictConfig, out_dir: Path) -> None:
     single = single_pair(cfg)
     working_resolution(cfg)
     check_choice("infer.heights", cfg.infer.heights, SHOT_HEIGHT_MODES)
+    check_choice("infer.detail", cfg.infer.detail, DETAILS)
+    check_choice("infer.fill", cfg.infer.fill, FILLS)
     if single:
         refuse_existing(out_dir, (REPORT, *CORE_OUTPUTS))
         return
