@@ -61,7 +61,7 @@ def test_edge_following_sharpens_the_maps_along_the_photos_edges():
     assert edge_step(out.n[:, :1]) > 2 * edge_step(maps.n[:, :1])
     torch.testing.assert_close(out.n.norm(dim=1), torch.ones(1, 64, 64))
     assert torch.equal(out.r, maps.r) and torch.equal(out.s, maps.s)  # not filtered
-    assert 0 <= float(out.d.min()) and float(out.d.max()) <= 1
+    assert float(out.d.min()) >= 0 and float(out.d.max()) <= 1
 
 
 @pytest.fixture(scope="module")
