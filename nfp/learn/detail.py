@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 
+import torch
 import torch.nn.functional as F
 from kornia.filters import guided_blur
 from torch import Tensor
@@ -35,10 +36,10 @@ from nfp.physics.svbrdf import SVBRDF, normalize
 DETAILS = ("guided", "band", "upsample", "tiles")
 DEFAULT_DETAIL = "guided"
 # Guided filter per map: eps in squared guide units (the guide is in [0, 1]); the
-# window's radius is GUIDE_RADIUS px of the estimate's finest level, in output pixels.
-# Validation at 1024 px, ideal / hand-held, against `band`: normals -7.4 / -7.5 % at
-# eps 1e-4, diffuse -10 / -7 % at 1e-2; roughness got worse at every setting tried and
-# specular moved under 1 %, so neither is filtered.
+# window's radius is GUIDE_RADIUS px of the training resolution, in output pixels (8 px
+# at 1024). Chosen on validation at 1024 px (radius 1, 2 or 4 such px, eps 1e-4 to
+# 1e-2): normals best at eps 1e-4, diffuse at 1e-2; roughness got worse at every setting
+# tried and specular moved under 1 %, so neither is filtered.
 GUIDE_EPS = {"normal": 1e-4, "diffuse": 1e-2}
 GUIDE_RADIUS = 2
 
@@ -85,9 +86,16 @@ def follow_edges(maps: SVBRDF, guide: Tensor, radius: int) -> SVBRDF:
     """The normal and diffuse maps ``(B, C, H, W)`` of ``maps`` guided-filtered along the
     edges of ``guide`` ``(B, 1, H, W)`` (:data:`GUIDE_EPS`; window ``2 radius + 1`` px)."""
     size = 2 * max(1, radius) + 1
-    # separable box means: the same filter (within 4e-6), 3x faster at 2048 px
-    n = normalize(guided_blur(guide, maps.n, size, GUIDE_EPS["normal"], separable=True))
-    d = guided_blur(guide, maps.d, size, GUIDE_EPS["diffuse"], separable=True).clamp(0, 1)
+
+    def filtered(t: Tensor, eps: float) -> Tensor:
+        # one channel at a time: the filter's eight temporaries are a third as large
+        # (peak memory at 4096 px); separable box means: the same filter within 4e-6,
+        # 3x faster at 2048 px
+        return torch.cat([guided_blur(guide, t[:, c:c + 1], size, eps, separable=True)
+                          for c in range(t.shape[1])], 1)
+
+    n = normalize(filtered(maps.n, GUIDE_EPS["normal"]))
+    d = filtered(maps.d, GUIDE_EPS["diffuse"]).clamp_(0, 1)
     return SVBRDF(n, d, maps.r, maps.s)
 
 

@@ -299,9 +299,9 @@ def _detailed(model: MaterialModel, near: Tensor, far: Tensor, detail: str, h_ne
     maps = upsampled([_oriented(model, resample(near, shape), resample(far, shape), h_near,
                                 h_far, exposure_ratio, tile, overlap, symmetries).svbrdf
                       for shape in shapes], (h, w))
-    if detail == "guided":  # the window: GUIDE_RADIUS px of the finest level
+    if detail == "guided":  # the window: GUIDE_RADIUS px of the training resolution
         maps = follow_edges(maps, luminance_guide(near),
-                            round(GUIDE_RADIUS * max(h, w) / max(shapes[-1])))
+                            round(GUIDE_RADIUS * max(h, w) / model.resolution))
     dn, df, rel, far_gain = _inputs(model, near, far, h_near, h_far, exposure_ratio, tile,
                                     overlap)
     return Estimate(maps, dn, df, rel, far_gain=far_gain)
