@@ -36,12 +36,14 @@ from nfp.physics.svbrdf import SVBRDF, normalize
 DETAILS = ("guided", "band", "upsample", "tiles")
 DEFAULT_DETAIL = "guided"
 # Guided filter per map: eps in squared guide units (the guide is in [0, 1]); the
-# window's radius is GUIDE_RADIUS px of the training resolution, in output pixels (8 px
-# at 1024). Chosen on validation at 1024 px (radius 1, 2 or 4 such px, eps 1e-4 to
-# 1e-2): normals best at eps 1e-4, diffuse at 1e-2; roughness got worse at every setting
-# tried and specular moved under 1 %, so neither is filtered.
+# window's radius is GUIDE_RADIUS px of the training resolution, in output pixels (4 px
+# at 1024). Chosen on procedural validation materials at 1024 px: eps (1e-4 to 1e-2) and
+# the radius (1, 2 or 4 such px) on 12, the radius again on 36, where 1 was better than
+# 2 on every figure (N .0376 / .0382, re-rendering .0505 / .0524, ideal inputs) and 4
+# worse than upsampling. Normals are best at eps 1e-4, diffuse at 1e-2; roughness got
+# worse at every setting tried and specular moved under 1 %, so neither is filtered.
 GUIDE_EPS = {"normal": 1e-4, "diffuse": 1e-2}
-GUIDE_RADIUS = 2
+GUIDE_RADIUS = 1
 
 
 def level_shapes(height: int, width: int, base: int, detail: str) -> list[tuple[int, int]]:
