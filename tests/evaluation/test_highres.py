@@ -15,7 +15,7 @@ def script():
 
 
 def test_one_material_through_every_mode(script):
-    rows = script.score(load_model("default"), "val", 320, 1, "handheld", list(DETAILS),
+    rows = script.score(load_model("default"), "val", 272, 1, "handheld", list(DETAILS),
                         views=1, progress=False)
     assert len(rows) == 1 and "error" not in rows[0]
     for detail in DETAILS:

@@ -79,8 +79,8 @@ def test_a_constant_metal_at_1024_px_stays_constant_where_tiles_drift(default_mo
     model = default_model
 
     def spread(detail: str) -> dict[str, float]:
-        est = estimate(model, near, far, 2.414, 10.0, model.exposure_ratio, fill="clipped",
-                       detail=detail)
+        est = estimate(model, near, far, 2.414, 10.0, model.exposure_ratio, symmetries=1,
+                       fill="clipped", detail=detail)
         assert est.svbrdf.resolution == (1024, 1024) and est.near.shape == near.shape
         assert est.relation.mask.shape[-2:] == (1024, 1024)
         return {k: float((v - v.mean((2, 3), keepdim=True)).pow(2).mean().sqrt())
