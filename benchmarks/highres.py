@@ -9,11 +9,13 @@ map RMSE (CONVENTIONS section 6) and the re-rendering RMSE over the first ``--vi
 the protocol's seeded views of the material (30 in ``task=eval``; each view of a
 1024-px material takes about 0.8 s to render on one core). Prints a table per input kind
 with each mode's ratio to ``upsample`` and its estimate time; ``--json`` keeps every
-material.
+material; ``--grid PNG`` draws the first material's maps, true and by each mode (the whole
+maps, where levels that drift from tile to tile show, and a full-resolution crop of the
+normals, where the detail does).
 
     python benchmarks/highres.py [--size 1024] [--split val|test] [--count 12]
         [--inputs ideal handheld] [--details guided band upsample tiles] [--views 4]
-        [--checkpoint default] [--threads 1] [--json OUT.json]
+        [--checkpoint default] [--threads 1] [--json OUT.json] [--grid OUT.png]
 
 The modes were chosen on ``--split val`` (procedural seed 4243) and are reported on
 ``--split test`` (seed 7919).
@@ -33,11 +35,14 @@ from nfp.app.loading import load_model, subset_config
 from nfp.errors import NfpError, exit_on_error
 from nfp.evaluation.protocol import as_material
 from nfp.evaluation.selection import FIGURES
+from nfp.io import write_png
 from nfp.io.records import write_json
+from nfp.io.viz import contact_sheet
 from nfp.learn.data import dataset
 from nfp.learn.detail import DETAILS
 from nfp.learn.inference import estimate
 from nfp.physics.metrics import map_rmse, render_configs, rerender
+from nfp.physics.svbrdf import SVBRDF
 
 REFERENCE = "upsample"  # the ratios' reference: the whole-sample estimate, upsampled
 
@@ -76,6 +81,31 @@ def score(model: Any, split: str, size: int, count: int, inputs: str, details: l
             print(f"highres: {ds.describe(i)}: {e}")
         rows.append(row)
     return rows
+
+
+def sheet(model: Any, split: str, size: int, inputs: str, details: list[str]) -> Any:
+    """A contact sheet of the first material: a row of its true maps and one per mode
+    (diffuse, roughness, specular, normals, and the normals' top-left quarter at full
+    resolution), ``(H, W, 3)`` in [0, 1]."""
+    cfg = subset_config(split, 1, inputs, [f"eval.resolution={size}",
+                                           f"capture.resolution={size}"])
+    sample = dataset(cfg, split, size)[0]
+    key = ("near", "far") if inputs == "ideal" else ("noisy_near", "noisy_far")
+    near, far = (sample[k][None] for k in key)
+
+    def row(label: str, m: SVBRDF) -> list[tuple[str, Any]]:
+        quarter = (m.n[0, :, : size // 4, : size // 4] + 1) / 2
+        return [(f"{label}: diffuse", m.d[0]), ("roughness", m.r[0].expand(3, -1, -1)),
+                ("specular", m.s[0]), ("normal", (m.n[0] + 1) / 2),
+                ("normal, top-left crop", quarter)]
+
+    rows = [row("truth", as_material(sample["maps"]))]
+    for detail in details:
+        est = estimate(model, near, far, float(cfg.capture.near), float(cfg.capture.far),
+                       model.exposure_ratio, detail=detail).svbrdf
+        rows.append(row(detail, est))
+    return contact_sheet([[(name, t.permute(1, 2, 0).clamp(0, 1).numpy()) for name, t in r]
+                          for r in rows])
 
 
 def means(rows: list[dict[str, Any]], detail: str) -> dict[str, float | None]:
@@ -120,6 +150,7 @@ def main() -> None:
     ap.add_argument("--checkpoint", default="default", help="a bundle name or folder")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--json", help="write every material's figures here")
+    ap.add_argument("--grid", help="draw the first material's maps by each mode here (PNG)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     model = load_model(args.checkpoint)
@@ -135,6 +166,10 @@ def main() -> None:
         print(table(rows, args.details))
     if args.json:
         write_json(args.json, record)
+    if args.grid:
+        write_png(args.grid, sheet(model, args.split, args.size, args.inputs[0],
+                                   args.details), bits=8)
+        print(f"\n{args.grid}: the first material's maps, true and by each mode")
 
 
 if __name__ == "__main__":

@@ -36,3 +36,9 @@ def test_a_material_that_failed_is_left_out_of_every_mean(script):
     text = script.table(rows, ["guided", "upsample"])
     assert "| guided | 0.0200 (1.000) | 0.0300 (1.000)" in text and "| - |" in text
     assert script.table([{"index": 0, "error": "refused"}], ["guided"]).endswith("| - |")
+
+
+def test_the_grid_shows_the_truth_and_each_mode(script):
+    image = script.sheet(load_model("default"), "val", 272, "ideal", ["upsample", "tiles"])
+    assert image.ndim == 3 and image.shape[2] == 3
+    assert image.shape[0] == 3 * (256 + 22) and image.shape[1] == 5 * 256  # 3 rows, 5 maps
