@@ -161,8 +161,9 @@ class TrainConfig:
 class InferConfig:
     """``task=infer`` (and the demo's exports)."""
 
-    # Working resolution in px; above `tile` the model runs on overlapping tiles. Any:
-    # task=infer checks it and says what it must be.
+    # Working resolution (the maps' size) in px, or native: the material square's own
+    # side in the near photo (at most 4096). Any: task=infer checks it and says what it
+    # must be.
     resolution: Any = 256
     # Tile size of tiled inference: with the overlap, tiles advance by 256 px, so
     # power-of-two images tile with no partial tiles (time grows with the pixel count).

@@ -106,9 +106,15 @@ def _resample(image: np.ndarray, square: tuple[int, int, int], resolution: int) 
     return torch.from_numpy(np.clip(out, 0, None)).permute(2, 0, 1)[None].float()
 
 
-def align(near: Photo, far: Photo, registrar: Any, resolution: int,
+# infer.resolution=native: the material square's own side, at most this (memory: a
+# 4096-px estimate peaks at 3.8 GB, benchmarks/README.md "High-resolution maps")
+NATIVE_MAX = 4096
+
+
+def align(near: Photo, far: Photo, registrar: Any, resolution: int | None,
           q: qc.QualityConfig) -> AlignedPair:
-    """Register ``far`` onto ``near``, cut the material square, resample both.
+    """Register ``far`` onto ``near``, cut the material square, resample both to
+    ``resolution`` px (``None``: the square's own side, at most :data:`NATIVE_MAX`).
 
     Raises:
         InputError: registration failed (each tried method's reason), the photos do not
@@ -128,6 +134,8 @@ def align(near: Photo, far: Photo, registrar: Any, resolution: int,
         raise InputError(far.path, f"the registered far photo covers only a {square[2]} px "
                          f"square of the near photo ({square[2] / short:.0%} of its short "
                          "side): frame the same area in both shots")
+    if resolution is None:
+        resolution = min(square[2], NATIVE_MAX)
     near_t, far_t = _resample(near.linear, square, resolution), _resample(warped, square,
                                                                           resolution)
     checks.append(qc.highlight_offset(near_t[0].permute(1, 2, 0).numpy(),

@@ -135,12 +135,19 @@ def test_the_shots_heights_are_measured_where_the_photos_tell_them(bundle, pair,
         infer_preflight(typo, tmp_path / "typo")
 
 
-def test_tiled_inference_at_a_higher_resolution(bundle, pair, tmp_path):
+def test_maps_at_a_higher_resolution_or_the_photos_own(bundle, pair, tmp_path):
     near, far, _ = pair
     out = tmp_path / "big"
-    infer(out, f"input.near={near}", f"input.far={far}", f"checkpoint={bundle}",
-          "infer.resolution=384", "infer.tile=128", "infer.exporters=[]")
+    big = infer(out, f"input.near={near}", f"input.far={far}", f"checkpoint={bundle}",
+                "infer.resolution=384", "infer.tile=128", "infer.exporters=[]")
     assert read_image(out / "roughness.png").shape[:2] == (384, 384)
+    assert big["detail"] == {"mode": "guided", "trained_resolution": 256, "used": True}
+    # native: the material square's own side (the simulated near photo's 256 px)
+    own = infer(tmp_path / "own", f"input.near={near}", f"input.far={far}",
+                f"checkpoint={bundle}", "infer.resolution=native", "infer.exporters=[]")
+    side = own["material_square_px"]["side"]
+    assert read_image(tmp_path / "own" / "roughness.png").shape[:2] == (side, side)
+    assert own["capture"]["resolution"] == side and own["detail"]["used"] is False
 
 
 def test_distances_other_than_the_models_warn_or_refuse(bundle, pair, tmp_path):
@@ -380,6 +387,7 @@ def test_refused_rerun_into_an_infer_folder_changes_nothing(pair, tmp_path):
     ("dir_is_file", InputError, "input.dir is a file"),
     ("resolution_abc", ConfigError, "infer.resolution=abc: expected a whole number"),
     ("resolution_0", ConfigError, "infer.resolution=0: expected a whole number"),
+    ("detail_typo", ConfigError, "infer.detail must be one of guided, band, upsample, tiles"),
 ])
 def test_bad_infer_options_are_refused_before_anything_runs(case, error, needle, pair, tmp_path):
     near, far, _ = pair
@@ -388,7 +396,9 @@ def test_bad_infer_options_are_refused_before_anything_runs(case, error, needle,
                  "resolution_abc": [f"input.near={near}", f"input.far={far}",
                                     "infer.resolution=abc"],
                  "resolution_0": [f"input.near={near}", f"input.far={far}",
-                                  "infer.resolution=0"]}[case]
+                                  "infer.resolution=0"],
+                 "detail_typo": [f"input.near={near}", f"input.far={far}",
+                                 "infer.detail=tile"]}[case]
     out = tmp_path / "out"
     with pytest.raises(error, match=re.escape(needle)):
         infer(out, *overrides, "checkpoint=/no/bundle")  # refused before the model loads

@@ -27,7 +27,7 @@ from nfp import __version__, registry
 from nfp.app.loading import load_checkpoint
 from nfp.capture import quality as qc
 from nfp.capture.heights import SHOT_HEIGHT_MODES, ShotHeights, capture_heights
-from nfp.capture.pairs import AlignedPair, align, measured_kl, overlay, photo_checks
+from nfp.capture.pairs import NATIVE_MAX, AlignedPair, align, measured_kl, overlay, photo_checks
 from nfp.capture.quality import quality_config
 from nfp.errors import ConfigError, InputError, NfpError, check_choice
 from nfp.io import IMAGE_EXTENSIONS, save_maps_folder, write_png
@@ -115,16 +115,20 @@ def write_outputs(out: StagedOutputs, svbrdf: SVBRDF, pair: AlignedPair, est: Es
     report["exported"] = [str(p.relative_to(out.staging)) for p in written]
 
 
-def working_resolution(cfg: DictConfig) -> int:
-    """``infer.resolution`` as a pixel count, or a ConfigError saying what it must be."""
+def working_resolution(cfg: DictConfig) -> int | None:
+    """``infer.resolution`` as a pixel count (``None`` for ``native``: the material
+    square's own side), or a ConfigError saying what it must be."""
     value = cfg.infer.resolution
+    if str(value).strip() == "native":
+        return None
     try:
         res = int(value) if not isinstance(value, bool) else -1
     except (TypeError, ValueError):
         res = -1
     if res < MIN_RESOLUTION or str(res) != str(value).strip():
         raise ConfigError(f"infer.resolution={value}: expected a whole number of pixels "
-                          f">= {MIN_RESOLUTION} (e.g. 256, 1024)")
+                          f">= {MIN_RESOLUTION} (e.g. 256, 1024) or native (the photo's "
+                          f"material square, at most {NATIVE_MAX} px)")
     return res
 
 
@@ -150,8 +154,8 @@ def infer_pair(near_path: Path, far_path: Path, out_dir: Path, model: MaterialMo
     checks = photo_checks(near, far, q)
     qc.raise_on_errors(checks, f"{near_path} / {far_path}")
     t = time.perf_counter()
-    resolution = working_resolution(cfg)
-    pair = align(near, far, registrar, resolution, q)
+    pair = align(near, far, registrar, working_resolution(cfg), q)
+    resolution = int(pair.near.shape[-1])
     timings["register_s"] = time.perf_counter() - t
     ratio, ratio_source = exposure_ratio(near, far, float(cfg.capture.exposure_ratio))
     # K_L once, over the centre, where K_theta is 1 at any heights (measured_kl): the
