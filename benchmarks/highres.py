@@ -47,23 +47,33 @@ from nfp.physics.svbrdf import SVBRDF
 REFERENCE = "upsample"  # the ratios' reference: the whole-sample estimate, upsampled
 
 
+def material_set(split: str, size: int, count: int, inputs: str) -> tuple[Any, Any]:
+    """``task=eval``'s config and its ``split`` set of ``count`` materials at ``size`` px."""
+    cfg = subset_config(split, count, inputs, [f"eval.resolution={size}",
+                                               f"capture.resolution={size}"])
+    return cfg, dataset(cfg, split, size)
+
+
+def captures(sample: dict[str, Any], inputs: str) -> tuple[Any, Any]:
+    """A sample's near and far captures ``(1, 3, H, W)``, ideal or hand-held."""
+    key = ("near", "far") if inputs == "ideal" else ("noisy_near", "noisy_far")
+    return sample[key[0]][None], sample[key[1]][None]
+
+
 def score(model: Any, split: str, size: int, count: int, inputs: str, details: list[str],
           views: int, progress: bool = True) -> list[dict[str, Any]]:
     """Per material: ``{"material", MODE: {N, D, R, S, render, seconds}}`` of each detail
     mode on ``inputs`` (``ideal`` or ``handheld``) captures at ``size`` px (``render`` is
     ``None`` with ``views=0``); a material a mode refuses gets ``"error"`` instead, and the
     others go on."""
-    cfg = subset_config(split, count, inputs, [f"eval.resolution={size}",
-                                               f"capture.resolution={size}"])
-    ds = dataset(cfg, split, size)
+    cfg, ds = material_set(split, size, count, inputs)
     h_near, h_far = float(cfg.capture.near), float(cfg.capture.far)
     rows = []
     for i in tqdm(range(len(ds)), desc=f"highres {inputs} {size} px", unit="material",
                   disable=not progress):
         sample = ds[i]
         gt = as_material(sample["maps"])
-        key = ("near", "far") if inputs == "ideal" else ("noisy_near", "noisy_far")
-        near, far = (sample[k][None] for k in key)
+        near, far = captures(sample, inputs)
         configs = render_configs(views, 0, i) if views else None
         truth = rerender(gt, configs) if configs is not None else None
         row: dict[str, Any] = {"index": i, "material": ds.describe(i)}
@@ -87,11 +97,9 @@ def sheet(model: Any, split: str, size: int, inputs: str, details: list[str]) ->
     """A contact sheet of the first material: a row of its true maps and one per mode
     (diffuse, roughness, specular, normals, and the normals' top-left quarter at full
     resolution), ``(H, W, 3)`` in [0, 1]."""
-    cfg = subset_config(split, 1, inputs, [f"eval.resolution={size}",
-                                           f"capture.resolution={size}"])
-    sample = dataset(cfg, split, size)[0]
-    key = ("near", "far") if inputs == "ideal" else ("noisy_near", "noisy_far")
-    near, far = (sample[k][None] for k in key)
+    cfg, ds = material_set(split, size, 1, inputs)
+    sample = ds[0]
+    near, far = captures(sample, inputs)
 
     def row(label: str, m: SVBRDF) -> list[tuple[str, Any]]:
         quarter = (m.n[0, :, : size // 4, : size // 4] + 1) / 2

@@ -295,13 +295,17 @@ def _detailed(model: MaterialModel, near: Tensor, far: Tensor, detail: str, h_ne
     ``detail`` (:mod:`nfp.learn.detail`): the maps from the whole sample's pyramid levels,
     the denoised images and the relation map at full resolution."""
     _, _, h, w = near.shape
-    shapes = level_shapes(h, w, model.resolution, detail)
-    maps = upsampled([_oriented(model, resample(near, shape), resample(far, shape), h_near,
-                                h_far, exposure_ratio, tile, overlap, symmetries).svbrdf
-                      for shape in shapes], (h, w))
+    levels = [_oriented(model, resample(near, shape), resample(far, shape), h_near, h_far,
+                        exposure_ratio, tile, overlap, symmetries)
+              for shape in level_shapes(h, w, model.resolution, detail)]
+    maps = upsampled([est.svbrdf for est in levels], (h, w))
     if detail == "guided":  # the window: GUIDE_RADIUS px of the training resolution
         maps = follow_edges(maps, luminance_guide(near),
                             round(GUIDE_RADIUS * max(h, w) / model.resolution))
+    finest = levels[-1]
+    if finest.near.shape == near.shape:  # under twice the training resolution: run there
+        return replace(finest, svbrdf=maps)
+    del levels, finest
     dn, df, rel, far_gain = _inputs(model, near, far, h_near, h_far, exposure_ratio, tile,
                                     overlap)
     return Estimate(maps, dn, df, rel, far_gain=far_gain)
