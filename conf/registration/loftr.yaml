@@ -7,4 +7,5 @@ confidence: 0.5  # matches below this coarse matching score are dropped
 min_inliers: 12  # fewer inliers is a failure
 threshold_px: 2.0  # MAGSAC++ inlier threshold, near pixels at matching size
 refine_side: 512  # near long side (px) of the final ECC polish; null: none
+max_corner_spread: 0.03  # share of the near side the corners may move between fits to inlier subsets; null: unchecked
 device: null  # torch device; null: cuda when available, else cpu

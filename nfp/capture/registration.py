@@ -33,6 +33,10 @@ Shape = tuple[int, ...]  # (h, w) or (h, w, c): only the first two entries are u
 MAX_SCALE = 8.0
 # Share of the near image's outline (mapped into the far photo) that must lie inside it.
 MIN_OVERLAP = 0.5
+# Corner spread (share of the near photo's long side) beyond which the matches do not pin
+# a homography down. Simulated 256-px phone pairs (benchmarks/README.md "Registration"):
+# right homographies spread up to 0.021, the wrong ones SIFT returned 0.041 and more.
+MAX_CORNER_SPREAD = 0.03
 # An ECC fit ending below this correlation is not a measurement of the pair's offset.
 _ECC_MIN_RHO = 0.25
 _REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
@@ -255,9 +259,46 @@ def check_homography(H: np.ndarray, near_shape: Shape, far_shape: Shape,
 Refiner = Callable[[np.ndarray], tuple[np.ndarray | None, str]]
 
 
+def corner_spread(far_pts: np.ndarray, near_pts: np.ndarray, H: np.ndarray, near_shape: Shape,
+                  draws: int = 40, share: float = 0.6, seed: int = 0) -> float:
+    """How far the near photo's corners move between homographies fitted to random
+    subsets of the inliers: the largest per-corner RMS distance (near px) from where ``H``
+    puts them.
+
+    Inliers spread over the sample pin a homography down (under a pixel on a 256-px
+    photo); a handful, or many in one small area, leave its perspective free, and then
+    ``H`` can be off by tens of pixels at the corners while fitting them perfectly (seen
+    on repetitive and faint textures). Each draw refits a plain least-squares homography
+    to ``share`` of the points (at least 4); the seed makes the figure repeatable.
+
+    Args:
+        far_pts, near_pts: ``(N, 2)`` inlier correspondences at full resolution.
+        H: ``(3, 3)`` the far -> near homography fitted to all of them.
+
+    Returns:
+        the spread in near pixels; ``inf`` when no subset gives a homography.
+    """
+    rng = np.random.default_rng(seed)
+    n = len(far_pts)
+    k = min(n, max(4, round(share * n)))
+    corners = outline(near_shape)
+    back = np.linalg.inv(H)  # near -> far, so each refit maps the corners near -> near
+    moved = []
+    for _ in range(draws):
+        idx = rng.choice(n, size=k, replace=False)
+        Hb = cv2.findHomography(far_pts[idx], near_pts[idx], 0)[0]
+        if Hb is not None:
+            moved.append(apply_homography(Hb @ back, corners) - corners)
+    if len(moved) < draws // 2:
+        return math.inf
+    rms = np.sqrt((np.stack(moved) ** 2).sum(-1).mean(0))  # (4,) per corner
+    return float(rms.max())
+
+
 def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
                 far_scale: np.ndarray, near_scale: np.ndarray, near_shape: Shape,
                 far_shape: Shape, threshold_px: float, min_inliers: int,
+                max_spread: float | None = MAX_CORNER_SPREAD,
                 estimator: int = cv2.USAC_MAGSAC, refine: Refiner | None = None,
                 details: dict[str, Any] | None = None) -> Registration:
     """A checked full-resolution homography from matches found at detection size.
@@ -269,6 +310,9 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
             coordinates to those frames (:func:`downscale`).
         threshold_px: inlier threshold, in detection pixels of the near image.
         min_inliers: fewer inliers are an error.
+        max_spread: the largest :func:`corner_spread` accepted, as a share of the near
+            photo's long side; more is an error (the matches do not pin the homography
+            down); ``None``: not checked.
         estimator: ``cv2.USAC_MAGSAC``, ``cv2.RANSAC``, ...
         refine: an optional final polish of the full-resolution H (:func:`refine_ecc`),
             returning the new H or ``None``, and a note.
@@ -276,8 +320,10 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
 
     The robust estimate is polished by a least-squares (Levenberg-Marquardt) fit over its
     inliers and brought back to full resolution, ``H = near_scale^-1 @ H_det @ far_scale``.
-    A ``refine`` result is kept only when it passes :func:`check_homography` and keeps
-    the inliers' RMSE within ``1.25 * rmse + 0.25`` px (it may not contradict them).
+    Inliers that leave the corners free (:func:`corner_spread` over ``max_spread``) are
+    an error rather than a guess. A ``refine`` result is kept only when it passes
+    :func:`check_homography` and keeps the inliers' RMSE within ``1.25 * rmse + 0.25`` px
+    (it may not contradict them).
     """
     far_pts = np.asarray(far_pts, np.float64).reshape(-1, 2)
     near_pts = np.asarray(near_pts, np.float64).reshape(-1, 2)
@@ -299,7 +345,19 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
     far_full = apply_homography(np.linalg.inv(far_scale), far_pts[inl])
     near_full = apply_homography(np.linalg.inv(near_scale), near_pts[inl])
     rmse = reprojection_rmse(far_full, near_full, H)
-    extra: dict[str, Any] = {"correspondences": n}
+    spread = corner_spread(far_full, near_full, H, near_shape)
+    side = max(near_shape[:2])
+    if max_spread is not None and not spread <= max_spread * side:
+        raise RegistrationError(method, (
+            f"the {int(inl.sum())} matches that agree do not pin the homography down: the "
+            f"corners move by up to {spread:.0f} px ({spread / side:.1%} of the near photo, "
+            f"at most {max_spread:.1%} accepted) between fits to subsets of them (a "
+            "repetitive or faint texture matched in one small area: photograph the sample "
+            "with the markers, registration=markers, or in a frame, "
+            "registration=corner_box)"))
+    extra: dict[str, Any] = {"correspondences": n,
+                             "corner_spread_px": round(spread, 3) if math.isfinite(spread)
+                             else None}
     if refine is not None:
         polished, note = refine(H)
         if polished is not None:

@@ -19,6 +19,7 @@ from kornia.feature import LoFTR
 from kornia.feature.loftr import loftr as kornia_loftr
 
 from nfp.capture.registration import (
+    MAX_CORNER_SPREAD,
     Registration,
     RegistrationError,
     downscale,
@@ -68,12 +69,15 @@ class LoftrRegistration:
         min_inliers: fewer inliers than this is a failure.
         threshold_px: MAGSAC++ inlier threshold, in near pixels at matching size.
         refine_side: near long side (px) of the final ECC polish; ``None``: no polish.
+        max_corner_spread: how far (share of the near photo's long side) the corners may
+            move between fits to subsets of the inliers; ``None``: not checked.
         device: torch device; ``None``: CUDA when available, else CPU.
     """
 
     def __init__(self, weights: str | None = None, pretrained: str = "outdoor",
                  max_side: int = 640, confidence: float = 0.5, min_inliers: int = 12,
                  threshold_px: float = 2.0, refine_side: int | None = 512,
+                 max_corner_spread: float | None = MAX_CORNER_SPREAD,
                  device: str | None = None) -> None:
         if pretrained not in kornia_loftr.urls:
             raise ConfigError(f"registration=loftr: pretrained must be one of "
@@ -81,7 +85,7 @@ class LoftrRegistration:
         self.weights = None if weights is None else Path(weights).expanduser()
         self.pretrained, self.max_side, self.confidence = pretrained, max_side, confidence
         self.min_inliers, self.threshold_px = min_inliers, threshold_px
-        self.refine_side = refine_side
+        self.refine_side, self.max_corner_spread = refine_side, max_corner_spread
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self._model: LoFTR | None = None
 
@@ -116,4 +120,5 @@ class LoftrRegistration:
         return fit_matches("loftr", far_pts, near_pts, far_scale=sf, near_scale=sn,
                            near_shape=near.shape, far_shape=far.shape,
                            threshold_px=self.threshold_px, min_inliers=self.min_inliers,
-                           refine=refine, details={"matches": int(keep.sum())})
+                           max_spread=self.max_corner_spread, refine=refine,
+                           details={"matches": int(keep.sum())})

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from nfp.capture.registration import (
+    MAX_CORNER_SPREAD,
     Registration,
     RegistrationError,
     downscale,
@@ -47,12 +48,15 @@ class SiftRegistration:
             few (under ``4 * min_inliers``): low-contrast samples need a lower one, which
             elsewhere only adds weak keypoints and time.
         refine_side: near long side (px) of the final ECC polish; ``None``: no polish.
+        max_corner_spread: how far (share of the near photo's long side) the corners may
+            move between fits to subsets of the inliers; ``None``: not checked.
     """
 
     def __init__(self, max_side: int | None = 1600, ratio: float = 0.75, min_inliers: int = 12,
                  threshold_px: float = 2.0, max_features: int = 20000,
                  contrast_thresholds: Sequence[float] = (0.04, 0.01),
-                 refine_side: int | None = 512) -> None:
+                 refine_side: int | None = 512,
+                 max_corner_spread: float | None = MAX_CORNER_SPREAD) -> None:
         if not 0 < ratio < 1:
             raise ConfigError(f"registration=sift: ratio must be in (0, 1), got {ratio}")
         if not contrast_thresholds:
@@ -60,7 +64,7 @@ class SiftRegistration:
         self.max_side, self.ratio, self.min_inliers = max_side, ratio, min_inliers
         self.threshold_px, self.max_features = threshold_px, max_features
         self.contrast_thresholds = [float(c) for c in contrast_thresholds]
-        self.refine_side = refine_side
+        self.refine_side, self.max_corner_spread = refine_side, max_corner_spread
 
     def _match(self, smalls: list[np.ndarray], contrast: float
                ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -107,4 +111,4 @@ class SiftRegistration:
         return fit_matches("sift", far_pts, near_pts, far_scale=sf, near_scale=sn,
                            near_shape=near.shape, far_shape=far.shape,
                            threshold_px=self.threshold_px, min_inliers=self.min_inliers,
-                           refine=refine, details=info)
+                           max_spread=self.max_corner_spread, refine=refine, details=info)

@@ -24,7 +24,9 @@ from nfp.app.loading import compose_config
 from nfp.capture import registration as R
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import load_deschaintre_panels
+from nfp.io.maps import load_deschaintre
 from nfp.testing import synthetic as synth
+from nfp.testing.simulate import handheld_photos
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "registration"
 SHAPE = (512, 512)
@@ -127,6 +129,32 @@ def test_fit_matches_composes_the_scaling_matrices():
     assert R.corner_error(reg.H, H, near_shape) < 1e-4 and reg.rmse_px < 1e-4
 
 
+def test_corner_spread_tells_spread_matches_from_clustered_ones():
+    """Noisy matches over the whole sample pin the corners to a fraction of a pixel; as
+    many in a tenth of its side leave them free by tens of pixels, and fit_matches then
+    refuses rather than return that homography."""
+    rng = np.random.default_rng(1)
+    near_shape = (256, 256)
+    H, far_shape = synth.random_view(rng, near_shape)
+    near_spread = rng.uniform(0, 256, (60, 2))
+    near_cluster = 100 + rng.uniform(0, 25, (60, 2))
+    results = {}
+    for name, near_pts in (("spread", near_spread), ("cluster", near_cluster)):
+        far_pts = R.apply_homography(np.linalg.inv(H), near_pts)
+        noisy = near_pts + rng.normal(0, 0.3, near_pts.shape)
+        results[name] = (far_pts, noisy, R.corner_spread(far_pts, noisy, H, near_shape))
+    assert results["spread"][2] < 0.5 and results["cluster"][2] > 0.03 * 256
+    assert R.corner_spread(*results["cluster"][:2], H, near_shape) == results["cluster"][2]
+    kw = dict(far_scale=np.eye(3), near_scale=np.eye(3), near_shape=near_shape,
+              far_shape=far_shape, threshold_px=2.0, min_inliers=12)
+    reg = R.fit_matches("sift", *results["spread"][:2], **kw)
+    assert reg.details["corner_spread_px"] == pytest.approx(results["spread"][2], rel=0.5)
+    with pytest.raises(R.RegistrationError, match=r"^sift: the \d+ matches that agree do not "
+                       r"pin the homography down: .*registration=markers"):
+        R.fit_matches("sift", *results["cluster"][:2], **kw)
+    assert R.fit_matches("sift", *results["cluster"][:2], **kw, max_spread=None).inliers >= 12
+
+
 def test_homography_comes_back_at_full_resolution(bricks):
     """Detection at a third of the size still gives H in full-resolution pixels."""
     pair = make_pair(bricks, 11, shape=(768, 1024))
@@ -227,6 +255,29 @@ def test_sift_says_how_to_register_a_plain_sample():
                  capture_pair(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=256), 2.414, 10.0))
     with pytest.raises(R.RegistrationError, match=r"plain sample .*registration=markers"):
         build("sift")(near, far * 8)
+
+
+@pytest.mark.parametrize(("prefix", "seed", "wrong"), [
+    ("0000024;", 4, True),  # tiles: 12 agreeing matches, 66 px off at the corners
+    ("0000016;", 8, True),  # bricks: 16, in one area, 16 px off
+    ("0000016;", 6, False),  # bricks: 25 over the sample, right
+])
+def test_sift_refuses_what_its_matches_do_not_pin_down(deschaintre_files, prefix, seed, wrong):
+    """Simulated phone pairs of 288-px files, lit as flash photos: a homography its
+    matches leave free is refused rather than returned; one they pin down is kept."""
+    material = load_deschaintre(next(f for f in deschaintre_files if f.name.startswith(prefix)))
+    sim = handheld_photos(material, 2.414, 10.0, seed=seed, zoom=0.6 * 10 / 2.414,
+                          exposure_drift=0.0)
+    near, far = ((x / 255.0) ** 2.2 for x in (sim.near, sim.far))
+    unchecked = build("sift", max_corner_spread=None)(near, far)
+    assert (R.corner_error(unchecked.H, sim.H, near.shape) > 10) == wrong
+    if wrong:
+        with pytest.raises(R.RegistrationError, match="do not pin the homography down"):
+            build("sift")(near, far)
+    else:
+        reg = build("sift")(near, far)
+        assert R.corner_error(reg.H, sim.H, near.shape) < 3
+        assert reg.details["corner_spread_px"] < 0.03 * 288
 
 
 def test_sift_lowers_the_contrast_threshold_for_faint_textures(wood):
