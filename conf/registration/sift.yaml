@@ -7,4 +7,5 @@ threshold_px: 2.0  # MAGSAC++ inlier threshold, near pixels at detection size
 max_features: 20000  # keypoints kept per image, strongest first (0: all)
 contrast_thresholds: [0.04, 0.01]  # SIFT contrast thresholds, tried in turn while matches are few
 refine_side: 512  # near long side (px) of the final ECC polish; null: none
+images: [plain, flat]  # grey images tried in turn (flat: log luminance without the flash's shading)
 max_corner_spread: 0.03  # share of the near side the corners may move between fits to inlier subsets; null: unchecked

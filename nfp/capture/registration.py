@@ -37,6 +37,9 @@ MIN_OVERLAP = 0.5
 # a homography down. Simulated 256-px phone pairs (benchmarks/README.md "Registration"):
 # right homographies spread up to 0.021, the wrong ones SIFT returned 0.041 and more.
 MAX_CORNER_SPREAD = 0.03
+SPREAD_HINT = (" (a repetitive or faint texture matched in one small area: photograph the "
+               "sample with the markers, registration=markers, or in a frame, "
+               "registration=corner_box)")
 # An ECC fit ending below this correlation is not a measurement of the pair's offset.
 _ECC_MIN_RHO = 0.25
 _REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
@@ -119,6 +122,30 @@ def to_gray8(img: np.ndarray) -> np.ndarray:
     Detectors are tuned on display-referred images, whose steps are perceptually even.
     """
     return np.round(255.0 * luminance(img) ** (1 / 2.2)).astype(np.uint8)
+
+
+def shading_free(img: np.ndarray, share: float = 1 / 16, min_sigma: float = 4.0) -> np.ndarray:
+    """Log luminance minus its local mean, ``(H, W)`` float32, of a linear ``(H, W, 3)``
+    image: exposure is a constant there and the flash falloff a smooth term, both
+    removed, while the sample's structure stays. The local mean is a Gaussian of sigma
+    ``share`` x the long side (at least ``min_sigma`` px), taken at up to 256 px and
+    upsampled, so large photos cost no more than small ones."""
+    g = np.log(luminance(img) + 1e-3)
+    small, _ = downscale(g, 256)
+    sigma = max(min_sigma * max(small.shape) / max(g.shape), share * max(small.shape))
+    mean = cv2.resize(cv2.GaussianBlur(small, (0, 0), sigma), (g.shape[1], g.shape[0]),
+                      interpolation=cv2.INTER_LINEAR)
+    return g - mean
+
+
+def flat_gray8(img: np.ndarray) -> np.ndarray:
+    """:func:`shading_free` stretched to ``(H, W)`` uint8 (0.5 and 99.5 percentiles at 0
+    and 255): a detector's input where the near flash lights one part of the sample far
+    more brightly than the rest."""
+    x = shading_free(img)
+    step = max(1, round(math.sqrt(x.size / 1e6)))  # the percentiles from about 1 Mpx
+    lo, hi = np.percentile(x[::step, ::step], [0.5, 99.5])
+    return np.round(255.0 * np.clip((x - lo) / max(hi - lo, 1e-6), 0.0, 1.0)).astype(np.uint8)
 
 
 def apply_homography(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -348,13 +375,12 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
     spread = corner_spread(far_full, near_full, H, near_shape)
     side = max(near_shape[:2])
     if max_spread is not None and not spread <= max_spread * side:
+        moved = (f"{spread / side:.1%} of the near photo" if spread < side
+                 else "more than the near photo's side")
         raise RegistrationError(method, (
             f"the {int(inl.sum())} matches that agree do not pin the homography down: the "
-            f"corners move by up to {spread:.0f} px ({spread / side:.1%} of the near photo, "
-            f"at most {max_spread:.1%} accepted) between fits to subsets of them (a "
-            "repetitive or faint texture matched in one small area: photograph the sample "
-            "with the markers, registration=markers, or in a frame, "
-            "registration=corner_box)"))
+            f"corners move by up to {spread:.0f} px ({moved}, at most {max_spread:.1%} "
+            f"accepted) between fits to subsets of them{SPREAD_HINT}"))
     extra: dict[str, Any] = {"correspondences": n,
                              "corner_spread_px": round(spread, 3) if math.isfinite(spread)
                              else None}
@@ -467,10 +493,7 @@ def identity_agreement(near: np.ndarray, far: np.ndarray, max_side: int = 1024) 
     shift or rotation of a pixel or more where the photos have enough structure).
     Structure, not lighting, is compared: the two shots' light differs.
     """
-    def band(img: np.ndarray) -> np.ndarray:
-        g = np.log(luminance(downscale(img, max_side)[0]) + 1e-3)
-        return _band(g, max(4.0, max(g.shape) / 16))
-    a, b = band(near), band(far)
+    a, b = (shading_free(downscale(img, max_side)[0]) for img in (near, far))
     scale = max(near.shape[:2]) / max(a.shape)
     ga, gb = (np.stack([cv2.Sobel(x, cv2.CV_32F, 1, 0), cv2.Sobel(x, cv2.CV_32F, 0, 1)])
               for x in (a, b))

@@ -19,16 +19,20 @@ import numpy as np
 
 from nfp.capture.registration import (
     MAX_CORNER_SPREAD,
+    SPREAD_HINT,
     Registration,
     RegistrationError,
     downscale,
     fit_matches,
+    flat_gray8,
     refine_ecc,
     to_gray8,
 )
 from nfp.errors import ConfigError
 from nfp.registry import register
 
+# The grey images a try detects on, by name (`images`).
+_GREYS = {"plain": to_gray8, "flat": flat_gray8}
 _EXACT_MATCHES = 4_000_000  # descriptor pairs up to which brute-force matching is used
 PLAIN_KEYPOINTS = 50  # fewer in either photo: a sample with too little texture to match
 PLAIN_HINT = (" (a plain sample has too little texture to match: photograph it with the "
@@ -48,6 +52,10 @@ class SiftRegistration:
             few (under ``4 * min_inliers``): low-contrast samples need a lower one, which
             elsewhere only adds weak keypoints and time.
         refine_side: near long side (px) of the final ECC polish; ``None``: no polish.
+        images: the grey images tried in turn until one registers: ``plain`` (the
+            gamma-encoded luminance), ``flat`` (its log without the shading,
+            :func:`nfp.capture.registration.flat_gray8`: where the near flash lights
+            part of the sample far more brightly than the rest).
         max_corner_spread: how far (share of the near photo's long side) the corners may
             move between fits to subsets of the inliers; ``None``: not checked.
     """
@@ -55,16 +63,20 @@ class SiftRegistration:
     def __init__(self, max_side: int | None = 1600, ratio: float = 0.75, min_inliers: int = 12,
                  threshold_px: float = 2.0, max_features: int = 20000,
                  contrast_thresholds: Sequence[float] = (0.04, 0.01),
-                 refine_side: int | None = 512,
+                 refine_side: int | None = 512, images: Sequence[str] = ("plain", "flat"),
                  max_corner_spread: float | None = MAX_CORNER_SPREAD) -> None:
         if not 0 < ratio < 1:
             raise ConfigError(f"registration=sift: ratio must be in (0, 1), got {ratio}")
         if not contrast_thresholds:
             raise ConfigError("registration=sift: contrast_thresholds is empty")
+        if not images or any(i not in _GREYS for i in images):
+            raise ConfigError(f"registration=sift: images must be a non-empty list of "
+                              f"{', '.join(_GREYS)}; got {list(images)}")
         self.max_side, self.ratio, self.min_inliers = max_side, ratio, min_inliers
         self.threshold_px, self.max_features = threshold_px, max_features
         self.contrast_thresholds = [float(c) for c in contrast_thresholds]
         self.refine_side, self.max_corner_spread = refine_side, max_corner_spread
+        self.images = [str(i) for i in images]
 
     def _match(self, smalls: list[np.ndarray], contrast: float
                ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -85,7 +97,24 @@ class SiftRegistration:
                                    "contrast_threshold": contrast}
 
     def __call__(self, near: np.ndarray, far: np.ndarray) -> Registration:
-        grays = to_gray8(near), to_gray8(far)
+        failures = []
+        for kind in self.images:
+            try:
+                reg = self._register([_GREYS[kind](img) for img in (near, far)], near.shape,
+                                     far.shape)
+            except RegistrationError as e:
+                failures.append(e.reason if not failures else f"on {kind} images: {e.reason}")
+                continue
+            reg.details["images"] = kind
+            return reg
+        # each try's advice is the same: say it once, at the end
+        for hint in (PLAIN_HINT, SPREAD_HINT):
+            failures[:-1] = [f.replace(hint, "") for f in failures[:-1]]
+        raise RegistrationError("sift", "; ".join(failures))
+
+    def _register(self, grays: list[np.ndarray], near_shape: tuple[int, ...],
+                  far_shape: tuple[int, ...]) -> Registration:
+        """One try on grey images ``(H, W)`` uint8, near and far."""
         (small_n, sn), (small_f, sf) = (downscale(g, self.max_side) for g in grays)
         need = max(4, self.min_inliers)
         best: tuple[np.ndarray, np.ndarray, dict[str, Any]] | None = None
@@ -109,6 +138,6 @@ class SiftRegistration:
         refine = None if self.refine_side is None else partial(refine_ecc, *grays,
                                                                side=self.refine_side)
         return fit_matches("sift", far_pts, near_pts, far_scale=sf, near_scale=sn,
-                           near_shape=near.shape, far_shape=far.shape,
+                           near_shape=near_shape, far_shape=far_shape,
                            threshold_px=self.threshold_px, min_inliers=self.min_inliers,
                            max_spread=self.max_corner_spread, refine=refine, details=info)

@@ -269,22 +269,53 @@ def test_sift_refuses_what_its_matches_do_not_pin_down(deschaintre_files, prefix
     sim = handheld_photos(material, 2.414, 10.0, seed=seed, zoom=0.6 * 10 / 2.414,
                           exposure_drift=0.0)
     near, far = ((x / 255.0) ** 2.2 for x in (sim.near, sim.far))
-    unchecked = build("sift", max_corner_spread=None)(near, far)
+    unchecked = build("sift", max_corner_spread=None, images=["plain"])(near, far)
     assert (R.corner_error(unchecked.H, sim.H, near.shape) > 10) == wrong
     if wrong:
         with pytest.raises(R.RegistrationError, match="do not pin the homography down"):
-            build("sift")(near, far)
+            build("sift", images=["plain"])(near, far)
     else:
-        reg = build("sift")(near, far)
+        reg = build("sift", images=["plain"])(near, far)
         assert R.corner_error(reg.H, sim.H, near.shape) < 3
         assert reg.details["corner_spread_px"] < 0.03 * 288
+
+
+def test_sift_tries_shading_free_images_when_the_plain_ones_fail(deschaintre_files):
+    """A phone pair whose near flash lights the centre far brighter than the rest: the
+    plain grey images give too few agreeing matches, the shading-free ones register it."""
+    material = load_deschaintre(next(f for f in deschaintre_files if f.name.startswith(
+        "0000014;")))
+    sim = handheld_photos(material, 2.414, 10.0, seed=0, zoom=0.6 * 10 / 2.414,
+                          exposure_drift=0.0)
+    near, far = ((x / 255.0) ** 2.2 for x in (sim.near, sim.far))
+    with pytest.raises(R.RegistrationError):
+        build("sift", images=["plain"])(near, far)
+    reg = build("sift")(near, far)
+    assert reg.details["images"] == "flat"
+    assert R.corner_error(reg.H, sim.H, near.shape) < 2
+
+
+def test_shading_free_removes_exposure_and_falloff(wood):
+    """Under a darker exposure and a flash falloff to a quarter at the corners, the
+    shading-free images of a texture still correlate at 0.99; the plain grey ones at
+    0.71."""
+    yy, xx = np.mgrid[0:256, 0:256] / 255.0 - 0.5
+    falloff = (1 / (1 + 3 * (xx**2 + yy**2)) ** 1.5)[..., None].astype(np.float32)
+    lit = wood * 0.3 * falloff
+
+    def corr(a: np.ndarray, b: np.ndarray) -> float:
+        return float(np.corrcoef(a.ravel().astype(float), b.ravel().astype(float))[0, 1])
+    assert corr(R.shading_free(wood), R.shading_free(lit)) > 0.98
+    assert corr(R.flat_gray8(wood), R.flat_gray8(lit)) > 0.98
+    assert corr(R.to_gray8(wood), R.to_gray8(lit)) < 0.8
+    assert R.flat_gray8(lit).dtype == np.uint8
 
 
 def test_sift_lowers_the_contrast_threshold_for_faint_textures(wood):
     faint = wood.mean() + 0.3 * (wood - wood.mean())
     pair = make_pair(faint, 12)
     with pytest.raises(R.RegistrationError, match="too few keypoints"):
-        build("sift", contrast_thresholds=[0.04])(pair.near, pair.far)
+        build("sift", contrast_thresholds=[0.04], images=["plain"])(pair.near, pair.far)
     reg = build("sift")(pair.near, pair.far)
     assert reg.details["contrast_threshold"] == 0.01
     assert R.corner_error(reg.H, pair.H, SHAPE) < 1.0
