@@ -107,10 +107,11 @@ class SiftRegistration:
                 continue
             reg.details["images"] = kind
             return reg
-        # each try's advice is the same: say it once, at the end
-        for hint in (PLAIN_HINT, SPREAD_HINT):
-            failures[:-1] = [f.replace(hint, "") for f in failures[:-1]]
-        raise RegistrationError("sift", "; ".join(failures))
+        # the tries' advice, said once at the end
+        hints = [h for h in (PLAIN_HINT, SPREAD_HINT) if any(h in f for f in failures)]
+        for hint in hints:
+            failures = [f.replace(hint, "") for f in failures]
+        raise RegistrationError("sift", "; ".join(failures) + "".join(hints[:1]))
 
     def _register(self, grays: list[np.ndarray], near_shape: tuple[int, ...],
                   far_shape: tuple[int, ...]) -> Registration:

@@ -274,6 +274,10 @@ def test_sift_refuses_what_its_matches_do_not_pin_down(deschaintre_files, prefix
     if wrong:
         with pytest.raises(R.RegistrationError, match="do not pin the homography down"):
             build("sift", images=["plain"])(near, far)
+        if prefix == "0000024;":  # the shading-free images fail too: the advice said once
+            with pytest.raises(R.RegistrationError, match="on flat images: ") as e:
+                build("sift")(near, far)
+            assert str(e.value).count("registration=markers") == 1
     else:
         reg = build("sift", images=["plain"])(near, far)
         assert R.corner_error(reg.H, sim.H, near.shape) < 3
