@@ -1,6 +1,7 @@
 """Benchmark of the registration plugins on synthetic pairs with a known homography.
 
-    python benchmarks/registration.py [--size 1024] [--trials 10] [--out bench_registration.json]
+    python benchmarks/registration.py [--size 1024] [--trials 10] [--setups flash ...]
+        [--out bench_registration.json]
 
 Textures: the rendering and diffuse panels of the Deschaintre 2018 files in the shared
 folder (one file per material mix, panels alternating), upsampled to ``--size``; they
@@ -11,8 +12,12 @@ perspective, a table around the sample; the far shot frames about the same area)
 an exposure change, the flash falloff, sensor noise and JPEG compression. Setups:
 ``table`` (the sample on a table: sift, sift without its final ECC polish, loftr, and
 the plain OpenCV SIFT + MAGSAC reference), ``markers`` (AprilTags printed around the
-sample: markers) and ``frame`` (a frame just outside the near photo, or visible at its
-edges, dark or light to contrast with the sample: corner_box).
+sample: markers), ``frame`` (a frame just outside the near photo, or visible at its
+edges, dark or light to contrast with the sample: corner_box) and ``flash`` (the table
+setup's methods on flash photos: each material of the same files, its maps resized to
+``--size``, rendered by the near and the far flash from hand-held positions, CONVENTIONS
+section 5, and framed by a pinhole camera: :func:`nfp.testing.simulate.handheld_photos`;
+the near flash lights the centre far brighter than the rest and relief from the side).
 
 The plugins are built as their configs say (``conf/registration/NAME.yaml``) by
 ``registration_method`` of ``task=bench``, whose registration section times the same
@@ -36,21 +41,29 @@ from typing import Any
 
 import cv2
 import numpy as np
+import torch.nn.functional as F
 
 import nfp.plugins
 from nfp import registry
+from nfp.app.loading import compose_config
 from nfp.app.tasks.bench import registration_method
 from nfp.capture import registration as R
 from nfp.errors import exit_on_error
 from nfp.io import atomic_write, load_deschaintre_panels
+from nfp.io.maps import load_deschaintre
+from nfp.physics.noise import MIN_HEIGHT
+from nfp.physics.svbrdf import SVBRDF
 from nfp.testing import synthetic as synth
+from nfp.testing.simulate import handheld_photos
 
 GROSS_PX = 5.0
 # A method maps (near, far, what the setup drew) to a far -> near H, or raises.
 Method = Callable[[np.ndarray, np.ndarray, dict[str, str]], np.ndarray]
 NO_ECC = "sift without the ECC polish"
 SETUPS = {"table": ("plain OpenCV SIFT + MAGSAC", NO_ECC, "sift", "loftr"),
-          "markers": ("markers",), "frame": ("corner_box",)}
+          "markers": ("markers",), "frame": ("corner_box",),
+          "flash": ("plain OpenCV SIFT + MAGSAC", NO_ECC, "sift", "loftr")}
+FAR_SHARE = 0.6  # of the far photo's side the sample fills in the flash setup
 
 
 def plain_sift_magsac(near: np.ndarray, far: np.ndarray, setup: dict[str, str]) -> np.ndarray:
@@ -117,6 +130,36 @@ def textures(shared: Path, count: int) -> tuple[list[tuple[str, np.ndarray]], st
                     s.d[0].permute(1, 2, 0).numpy() * (0.5 + 0.5 * s.n[0, 2:].permute(1, 2, 0)
                                                        .numpy())))
     return out, "procedural materials (no shared folder)"
+
+
+def materials(shared: Path, count: int) -> list[SVBRDF]:
+    """The SVBRDFs of the textures' files (:func:`textures`: one per material mix), or
+    procedural ones without the shared folder."""
+    files = sorted((shared / "data" / "deschaintre2018").glob("*.png"))
+    if files:
+        first: dict[str, Path] = {}
+        for f in files:
+            first.setdefault(f.name.split(";")[1], f)
+        return [load_deschaintre(f) for f in list(first.values())[:count]]
+    material = registry.build("material", {"name": "procedural", "seed": 3})
+    return [material(i, 256) for i in range(count)]
+
+
+def flash_pair(material: SVBRDF, size: int, heights: tuple[float, float],
+               lamp_intensity: float, seed: list[int]) -> tuple[synth.SyntheticPair, dict]:
+    """Phone photos of ``material`` (resized to ``size`` px) from hand-held positions
+    around ``heights`` (near, far), decoded to linear RGB, and the true homography."""
+    rng = np.random.default_rng(seed)
+    m = SVBRDF.from_network(F.interpolate(material.to_network(), size=(size, size),
+                                          mode="bilinear", align_corners=False))
+    near_pos, far_pos = ((float(rng.normal(0, 0.2)), float(rng.normal(0, 0.2)),
+                          max(h + float(rng.normal(0, 1.0)), MIN_HEIGHT * h)) for h in heights)
+    sim = handheld_photos(m, *heights, seed=int(rng.integers(2**31)),
+                          lamp_intensity=lamp_intensity, near_position=near_pos,
+                          far_position=far_pos, zoom=FAR_SHARE * far_pos[2] / near_pos[2],
+                          exposure_drift=0.0)
+    near, far = ((x / 255.0).astype(np.float32) ** 2.2 for x in (sim.near, sim.far))
+    return synth.SyntheticPair(near, far, sim.H), {}
 
 
 def scene(setup: str, sample: np.ndarray, pad: int, rng: np.random.Generator,
@@ -198,10 +241,12 @@ def table(rows: list[dict[str, Any]], size: int, full: tuple[int, int]) -> str:
             lines.append(f"| {r['method']} | {r['setup']} | {r['skipped']} |" + " |" * 7)
             continue
         fr = r["full_size"]
+        full = ("-" if fr["seconds"] is None else
+                f"{fr['seconds']:.2f} ({fmt(fr['error_px'], 2)})")
         lines.append(
             f"| {r['method']} | {r['setup']} | {r['pairs']} | {r['failed']} | {r['gross']} | "
             f"{fmt(r['mean_px'])} | {fmt(r['median_px'])} | {fmt(r['max_px'])} | "
-            f"{r['median_s']:.2f} | {fr['seconds']:.2f} ({fmt(fr['error_px'], 2)}) |")
+            f"{r['median_s']:.2f} | {full} |")
     return "\n".join(lines)
 
 
@@ -213,6 +258,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--full-size", default="4032x3024", help="WxH of the timing pair")
     ap.add_argument("--shared", type=Path, default=Path(os.environ.get(
         "NFP_SHARED_DIR", Path(__file__).resolve().parents[2] / "shared")))
+    ap.add_argument("--setups", nargs="+", choices=list(SETUPS), default=list(SETUPS),
+                    help="the setups to run (default: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("bench_registration.json"))
     args = ap.parse_args(argv)
@@ -223,23 +270,33 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     nfp.plugins.discover()
     available, skipped = methods()
     texs, source = textures(args.shared, args.textures)
+    mats = materials(args.shared, args.textures)
+    cfg = compose_config([])
+    heights = float(cfg.capture.near), float(cfg.capture.far)
+    lamp = float(cfg.capture.lamp_intensity)
     rows: list[dict[str, Any]] = []
-    for s_idx, (setup, names) in enumerate(SETUPS.items()):
+    setups = {k: v for k, v in SETUPS.items() if k in args.setups}
+    for s_idx, (setup, names) in enumerate(setups.items()):
         names = [n for n in names if n in available]
         results: dict[str, list[tuple[float | None, float, str]]] = {n: [] for n in names}
         for t_idx, (_, tex) in enumerate(texs):
             for trial in range(args.trials):  # one pair at a time: far photos are large
-                pair = make_pair(setup, tex, (args.size, args.size),
-                                 [args.seed, t_idx, trial], trial)
+                seed = [args.seed, t_idx, trial]
+                pair = (flash_pair(mats[t_idx], args.size, heights, lamp, seed)
+                        if setup == "flash" else
+                        make_pair(setup, tex, (args.size, args.size), seed, trial))
                 for name in names:
                     results[name].append(run(available[name], pair))
-        full = full_size_pair(setup, texs[0][1], (fh, fw), args.seed)
+        # the full-size timing pair: a camera's frame on a table (not rendered by the flash)
+        full = None if setup == "flash" else full_size_pair(setup, texs[0][1], (fh, fw),
+                                                            args.seed)
         for name in SETUPS[setup]:
             if name not in available:
                 rows.append({"method": name, "setup": setup, "skipped": skipped[name]})
                 continue
             res = results[name]
-            f_err, f_s, f_why = run(available[name], full)
+            f_err, f_s, f_why = (None, None, "") if full is None else run(available[name],
+                                                                          full)
             rows.append({"method": name, "setup": setup,
                          **summary([r[0] for r in res], [r[1] for r in res]),
                          "full_size": {"shape": [fh, fw], "seconds": f_s, "error_px": f_err,
@@ -248,7 +305,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                                        "seconds": round(t, 4), "failure": why}
                                       for i, (e, t, why) in enumerate(res)]})
         del full
-        print(f"[{s_idx + 1}/{len(SETUPS)}] {setup}: done", flush=True)
+        print(f"[{s_idx + 1}/{len(setups)}] {setup}: done", flush=True)
     report = {"size": args.size, "trials": args.trials, "textures": [n for n, _ in texs],
               "texture_source": source, "gross_px": GROSS_PX, "rows": rows}
     with atomic_write(args.out) as tmp:
