@@ -34,8 +34,9 @@ MAX_SCALE = 8.0
 # Share of the near image's outline (mapped into the far photo) that must lie inside it.
 MIN_OVERLAP = 0.5
 # Corner spread (share of the near photo's long side) beyond which the matches do not pin
-# a homography down. Simulated 256-px phone pairs (benchmarks/README.md "Registration"):
-# right homographies spread up to 0.021, the wrong ones SIFT returned 0.041 and more.
+# a homography down. Simulated 256-px phone pairs of the held-out files: right homographies
+# spread up to 0.021, the wrong ones SIFT returned 0.041 and more (benchmarks/README.md,
+# "Flash-lit phone pairs"; its flash setup refuses 3 right ones of 76 for it).
 MAX_CORNER_SPREAD = 0.03
 SPREAD_HINT = (" (a repetitive or faint texture matched in one small area: photograph the "
                "sample with the markers, registration=markers, or in a frame, "

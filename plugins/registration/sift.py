@@ -2,10 +2,12 @@
 
 Detection runs at a bounded size (``max_side``); the homography is fitted in those
 frames, polished by least squares over the inliers and brought back to full resolution
-(:func:`nfp.capture.registration.fit_matches`). A final ECC pass on band-passed images
+(:func:`nfp.capture.registration.fit_matches`), which refuses one its inliers do not pin
+down (``max_corner_spread``). A final ECC pass on band-passed images
 (:func:`nfp.capture.registration.refine_ecc`) cuts the corner error several-fold (see
 ``benchmarks/README.md``); it is kept only when it raises the correlation and agrees
-with the inliers.
+with the inliers. When the plain grey images do not register, shading-free ones are
+tried (``images``): the near flash lights the sample's centre far brighter than the rest.
 """
 
 from __future__ import annotations
