@@ -41,6 +41,8 @@ MAX_CORNER_SPREAD = 0.03
 SPREAD_HINT = (" (a repetitive or faint texture matched in one small area: photograph the "
                "sample with the markers, registration=markers, or in a frame, "
                "registration=corner_box)")
+# Seeded tries of the robust estimator in fit_matches (the one with most inliers is kept).
+ESTIMATOR_SEEDS = 3
 # An ECC fit ending below this correlation is not a measurement of the pair's offset.
 _ECC_MIN_RHO = 0.25
 _REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
@@ -358,10 +360,20 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
     n, need = len(far_pts), max(4, min_inliers)
     if n < need:
         raise RegistrationError(method, f"only {n} correspondences (need >= {need})")
-    H, mask = cv2.findHomography(far_pts, near_pts, estimator, threshold_px,
-                                 maxIters=10_000, confidence=0.9999)
-    if H is None:
+    # The robust estimator draws its samples from OpenCV's global RNG: seeded, the result
+    # is a function of the matches alone (not of what ran before in the process). Its
+    # consensus can differ from seed to seed on few or biased matches (seen: 2.3 and 92 px
+    # off at the corners, 35 and 30 inliers): the largest of ESTIMATOR_SEEDS tries is kept.
+    fits = []
+    for seed in range(ESTIMATOR_SEEDS):
+        cv2.setRNGSeed(seed)
+        H, mask = cv2.findHomography(far_pts, near_pts, estimator, threshold_px,
+                                     maxIters=10_000, confidence=0.9999)
+        if H is not None:
+            fits.append((int(mask.sum()), -seed, H, mask))
+    if not fits:
         raise RegistrationError(method, f"no homography fits the {n} correspondences")
+    _, _, H, mask = max(fits, key=lambda f: f[:2])
     inl = mask.ravel().astype(bool)
     if inl.sum() < need:
         raise RegistrationError(method, f"only {int(inl.sum())} of {n} correspondences agree on "

@@ -91,6 +91,7 @@ class SiftRegistration:
             # approximate nearest neighbours (FLANN k-d trees) then, exact when cheap.
             matcher = (cv2.BFMatcher() if len(kn) * len(kf) <= _EXACT_MATCHES else
                        cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64}))
+            cv2.setRNGSeed(0)  # FLANN's randomised trees: the same matches on every run
             pairs = [p for p in matcher.knnMatch(df, dn, k=2) if len(p) == 2]
             good = [m for m, n in pairs if m.distance < self.ratio * n.distance]
         far_pts = np.float64([kf[m.queryIdx].pt for m in good]).reshape(-1, 2)

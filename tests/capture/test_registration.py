@@ -27,6 +27,7 @@ from nfp.io import load_deschaintre_panels
 from nfp.io.maps import load_deschaintre
 from nfp.testing import synthetic as synth
 from nfp.testing.simulate import handheld_photos
+from tests.benchmark_scripts import load_script
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "registration"
 SHAPE = (512, 512)
@@ -282,6 +283,21 @@ def test_sift_refuses_what_its_matches_do_not_pin_down(deschaintre_files, prefix
         reg = build("sift", images=["plain"])(near, far)
         assert R.corner_error(reg.H, sim.H, near.shape) < 3
         assert reg.details["corner_spread_px"] < 0.03 * 288
+
+
+def test_sift_is_a_function_of_the_photos(shared_dir, deschaintre_files):
+    """OpenCV's robust estimator and FLANN's trees draw from a global RNG: a flash pair of
+    the registration benchmark on which unseeded runs gave 2.3 and 92 px in turn
+    registers the same whatever ran before."""
+    bench = load_script("registration")
+    material = bench.materials(shared_dir, 11)[10]
+    pair, _ = bench.flash_pair(material, 1024, (2.414, 10.0), 16.0, [0, 10, 9])
+    sift = build("sift", refine_side=None)
+    first = sift(pair.near, pair.far).H
+    cv2.setRNGSeed(12345)
+    cv2.randu(np.zeros((64, 64), np.float32), 0, 1)  # whatever else draws from the RNG
+    assert np.array_equal(sift(pair.near, pair.far).H, first)
+    assert R.corner_error(first, pair.H, pair.near.shape) < 5
 
 
 def test_sift_tries_shading_free_images_when_the_plain_ones_fail(deschaintre_files):
