@@ -71,6 +71,7 @@ class SiftRegistration:
             raise ConfigError(f"registration=sift: ratio must be in (0, 1), got {ratio}")
         if not contrast_thresholds:
             raise ConfigError("registration=sift: contrast_thresholds is empty")
+        images = [images] if isinstance(images, str) else list(images)
         if not images or any(i not in _GREYS for i in images):
             raise ConfigError(f"registration=sift: images must be a non-empty list of "
                               f"{', '.join(_GREYS)}; got {list(images)}")
@@ -109,6 +110,8 @@ class SiftRegistration:
                 failures.append(e.reason if not failures else f"on {kind} images: {e.reason}")
                 continue
             reg.details["images"] = kind
+            if failures:  # why the earlier kinds did not register
+                reg.details["images_failed"] = failures
             return reg
         # the tries' advice, said once at the end
         hints = [h for h in (PLAIN_HINT, SPREAD_HINT) if any(h in f for f in failures)]

@@ -311,8 +311,11 @@ def test_sift_tries_shading_free_images_when_the_plain_ones_fail(deschaintre_fil
     with pytest.raises(R.RegistrationError):
         build("sift", images=["plain"])(near, far)
     reg = build("sift")(near, far)
-    assert reg.details["images"] == "flat"
+    assert reg.details["images"] == "flat" and len(reg.details["images_failed"]) == 1
     assert R.corner_error(reg.H, sim.H, near.shape) < 2
+    assert build("sift", images="flat")(near, far).details["images"] == "flat"
+    with pytest.raises(ConfigError, match="images must be a non-empty list of plain, flat"):
+        build("sift", images=["grey"])
 
 
 def test_shading_free_removes_exposure_and_falloff(wood):
