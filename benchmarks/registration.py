@@ -51,7 +51,6 @@ from nfp.capture import registration as R
 from nfp.errors import exit_on_error
 from nfp.io import atomic_write, load_deschaintre_panels
 from nfp.io.maps import load_deschaintre
-from nfp.physics.noise import MIN_HEIGHT
 from nfp.physics.svbrdf import SVBRDF
 from nfp.testing import synthetic as synth
 from nfp.testing.simulate import handheld_photos
@@ -106,15 +105,21 @@ def methods() -> tuple[dict[str, Method], dict[str, str]]:
     return out, skipped
 
 
+def mix_files(shared: Path, count: int) -> list[Path]:
+    """The first ``count`` Deschaintre files of the shared folder, one per material mix
+    (the middle part of the name); none without the folder."""
+    first: dict[str, Path] = {}
+    for f in sorted((shared / "data" / "deschaintre2018").glob("*.png")):
+        first.setdefault(f.name.split(";")[1], f)
+    return list(first.values())[:count]
+
+
 def textures(shared: Path, count: int) -> tuple[list[tuple[str, np.ndarray]], str]:
     """``count`` linear ``(S, S, 3)`` textures and where they come from."""
-    files = sorted((shared / "data" / "deschaintre2018").glob("*.png"))
+    files = mix_files(shared, count)
     if files:
-        first: dict[str, Path] = {}
-        for f in files:  # one file per material mix (the middle part of the name)
-            first.setdefault(f.name.split(";")[1], f)
         out = []
-        for i, f in enumerate(list(first.values())[:count]):
+        for i, f in enumerate(files):
             panel = "rendering" if i % 2 == 0 else "diffuse"
             img = load_deschaintre_panels(f)[panel]
             out.append((f"{f.name.split(';')[1]}:{panel}",
@@ -135,27 +140,27 @@ def textures(shared: Path, count: int) -> tuple[list[tuple[str, np.ndarray]], st
 def materials(shared: Path, count: int) -> list[SVBRDF]:
     """The SVBRDFs of the textures' files (:func:`textures`: one per material mix), or
     procedural ones without the shared folder."""
-    files = sorted((shared / "data" / "deschaintre2018").glob("*.png"))
+    files = mix_files(shared, count)
     if files:
-        first: dict[str, Path] = {}
-        for f in files:
-            first.setdefault(f.name.split(";")[1], f)
-        return [load_deschaintre(f) for f in list(first.values())[:count]]
+        return [load_deschaintre(f) for f in files]
     material = registry.build("material", {"name": "procedural", "seed": 3})
     return [material(i, 256) for i in range(count)]
 
 
-def flash_pair(material: SVBRDF, size: int, heights: tuple[float, float],
-               lamp_intensity: float, seed: list[int]) -> tuple[synth.SyntheticPair, dict]:
+def flash_pair(material: SVBRDF, size: int, capture: Any, noise: Any,
+               seed: list[int]) -> tuple[synth.SyntheticPair, dict]:
     """Phone photos of ``material`` (resized to ``size`` px) from hand-held positions
-    around ``heights`` (near, far), decoded to linear RGB, and the true homography."""
+    around the ``capture`` config's heights, offset as the ``noise`` config's hand-held
+    draws are (CONVENTIONS section 5), decoded to linear RGB, and the true homography."""
     rng = np.random.default_rng(seed)
     m = SVBRDF.from_network(F.interpolate(material.to_network(), size=(size, size),
                                           mode="bilinear", align_corners=False))
-    near_pos, far_pos = ((float(rng.normal(0, 0.2)), float(rng.normal(0, 0.2)),
-                          max(h + float(rng.normal(0, 1.0)), MIN_HEIGHT * h)) for h in heights)
+    heights = float(capture.near), float(capture.far)
+    xy, z, floor = float(noise.xy_std), float(noise.z_std), float(noise.min_height)
+    near_pos, far_pos = ((float(rng.normal(0, xy)), float(rng.normal(0, xy)),
+                          max(h + float(rng.normal(0, z)), floor * h)) for h in heights)
     sim = handheld_photos(m, *heights, seed=int(rng.integers(2**31)),
-                          lamp_intensity=lamp_intensity, near_position=near_pos,
+                          lamp_intensity=float(capture.lamp_intensity), near_position=near_pos,
                           far_position=far_pos, zoom=FAR_SHARE * far_pos[2] / near_pos[2],
                           exposure_drift=0.0)
     near, far = ((x / 255.0).astype(np.float32) ** 2.2 for x in (sim.near, sim.far))
@@ -270,10 +275,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     nfp.plugins.discover()
     available, skipped = methods()
     texs, source = textures(args.shared, args.textures)
-    mats = materials(args.shared, args.textures)
-    cfg = compose_config([])
-    heights = float(cfg.capture.near), float(cfg.capture.far)
-    lamp = float(cfg.capture.lamp_intensity)
+    mats = materials(args.shared, args.textures) if "flash" in args.setups else []
+    cfg = compose_config(["noise=handheld"])
     rows: list[dict[str, Any]] = []
     setups = {k: v for k, v in SETUPS.items() if k in args.setups}
     for s_idx, (setup, names) in enumerate(setups.items()):
@@ -282,7 +285,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for t_idx, (_, tex) in enumerate(texs):
             for trial in range(args.trials):  # one pair at a time: far photos are large
                 seed = [args.seed, t_idx, trial]
-                pair = (flash_pair(mats[t_idx], args.size, heights, lamp, seed)
+                pair = (flash_pair(mats[t_idx], args.size, cfg.capture, cfg.noise, seed)
                         if setup == "flash" else
                         make_pair(setup, tex, (args.size, args.size), seed, trial))
                 for name in names:

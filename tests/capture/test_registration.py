@@ -291,7 +291,8 @@ def test_sift_is_a_function_of_the_photos(shared_dir, deschaintre_files):
     registers the same whatever ran before."""
     bench = load_script("registration")
     material = bench.materials(shared_dir, 11)[10]
-    pair, _ = bench.flash_pair(material, 1024, (2.414, 10.0), 16.0, [0, 10, 9])
+    cfg = compose_config(["noise=handheld"])
+    pair, _ = bench.flash_pair(material, 1024, cfg.capture, cfg.noise, [0, 10, 9])
     sift = build("sift", refine_side=None)
     first = sift(pair.near, pair.far).H
     cv2.setRNGSeed(12345)

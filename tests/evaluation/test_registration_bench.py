@@ -9,6 +9,7 @@ import pytest
 
 import nfp.plugins
 from nfp import registry
+from nfp.app.loading import compose_config
 from nfp.capture import registration as R
 from tests.benchmark_scripts import load_script
 
@@ -23,7 +24,8 @@ def test_flash_pairs_carry_their_true_homography(script):
     """A flash pair's far photo, warped by its homography, is the near photo's sample:
     the shading-free structure of both agrees (lighting aside)."""
     material = registry.build("material", {"name": "procedural", "seed": 3})(1, 128)
-    pair, drawn = script.flash_pair(material, 192, (2.414, 10.0), 16.0, [0, 1, 2])
+    cfg = compose_config(["noise=handheld"])
+    pair, drawn = script.flash_pair(material, 192, cfg.capture, cfg.noise, [0, 1, 2])
     assert drawn == {} and pair.near.shape == (192, 192, 3) and pair.near.dtype == np.float32
     assert pair.far.shape[0] > 192  # the table around the sample
     warped, valid = R.warp_to_near(pair.far, pair.H, pair.near.shape)
