@@ -10,14 +10,17 @@ is absent). Each texture is photographed ``--trials`` times from random hand-hel
 views (nfp.testing.synthetic.random_view: scale change 0.5-2x, rotation up to 30 deg,
 perspective, a table around the sample; the far shot frames about the same area), with
 an exposure change, the flash falloff, sensor noise and JPEG compression. Setups:
-``table`` (the sample on a table: sift, sift without its final ECC polish, loftr, and
-the plain OpenCV SIFT + MAGSAC reference), ``markers`` (AprilTags printed around the
-sample: markers), ``frame`` (a frame just outside the near photo, or visible at its
-edges, dark or light to contrast with the sample: corner_box) and ``flash`` (the table
+``table`` (the sample on a table: sift, sift without its final ECC polish, sift without
+its perspective prior, loftr, and the plain OpenCV SIFT + MAGSAC reference),
+``markers`` (AprilTags printed around the sample: markers), ``frame`` (a frame just
+outside the near photo, or visible at its edges, dark or light to contrast with the
+sample: corner_box) and ``flash`` (the table
 setup's methods on flash photos: each material of the same files, its maps resized to
 ``--size``, rendered by the near and the far flash from hand-held positions, CONVENTIONS
 section 5, and framed by a pinhole camera: :func:`nfp.testing.simulate.handheld_photos`;
-the near flash lights the centre far brighter than the rest and relief from the side).
+the near flash lights the centre far brighter than the rest and relief from the side)
+and ``tilted`` (the flash setup with each camera turned from looking straight down by
+angles about its axes drawn from N(0, 2 deg^2): the perspective a hand-held phone adds).
 
 The plugins are built as their configs say (``conf/registration/NAME.yaml``) by
 ``registration_method`` of ``task=bench``, whose registration section times the same
@@ -59,10 +62,12 @@ GROSS_PX = 5.0
 # A method maps (near, far, what the setup drew) to a far -> near H, or raises.
 Method = Callable[[np.ndarray, np.ndarray, dict[str, str]], np.ndarray]
 NO_ECC = "sift without the ECC polish"
-SETUPS = {"table": ("plain OpenCV SIFT + MAGSAC", NO_ECC, "sift", "loftr"),
-          "markers": ("markers",), "frame": ("corner_box",),
-          "flash": ("plain OpenCV SIFT + MAGSAC", NO_ECC, "sift", "loftr")}
-FAR_SHARE = 0.6  # of the far photo's side the sample fills in the flash setup
+NO_PRIOR = "sift without the perspective prior"
+FEATURES = ("plain OpenCV SIFT + MAGSAC", NO_ECC, NO_PRIOR, "sift", "loftr")
+SETUPS = {"table": FEATURES, "markers": ("markers",), "frame": ("corner_box",),
+          "flash": FEATURES, "tilted": FEATURES}
+FLASH_SETUPS = {"flash": 0.0, "tilted": 2.0}  # each camera's tilt std (degrees per axis)
+FAR_SHARE = 0.6  # of the far photo's side the sample fills in the flash setups
 
 
 def plain_sift_magsac(near: np.ndarray, far: np.ndarray, setup: dict[str, str]) -> np.ndarray:
@@ -92,6 +97,7 @@ def methods() -> tuple[dict[str, Method], dict[str, str]]:
     built = {"sift": registration_method("sift"), "loftr": registration_method("loftr"),
              "markers": registration_method("markers"),
              NO_ECC: registration_method("sift", refine_side=None),
+             NO_PRIOR: registration_method("sift", perspective_std=None),
              **{f"corner_box:{c}": registration_method("corner_box", frame=c)
                 for c in ("dark", "light")}}
     for name, (plugin, why) in built.items():
@@ -148,10 +154,13 @@ def materials(shared: Path, count: int) -> list[SVBRDF]:
 
 
 def flash_pair(material: SVBRDF, size: int, capture: Any, noise: Any,
-               seed: list[int]) -> tuple[synth.SyntheticPair, dict]:
+               seed: list[int], tilt_std_deg: float = 0.0) -> tuple[synth.SyntheticPair, dict]:
     """Phone photos of ``material`` (resized to ``size`` px) from hand-held positions
     around the ``capture`` config's heights, offset as the ``noise`` config's hand-held
-    draws are (CONVENTIONS section 5), decoded to linear RGB, and the true homography."""
+    draws are (CONVENTIONS section 5), decoded to linear RGB, and the true homography.
+    With ``tilt_std_deg``, each camera is also turned from looking straight down by
+    angles about its x and y axes drawn from N(0, ``tilt_std_deg``^2) (the same positions
+    as without)."""
     rng = np.random.default_rng(seed)
     m = SVBRDF.from_network(F.interpolate(material.to_network(), size=(size, size),
                                           mode="bilinear", align_corners=False))
@@ -159,10 +168,13 @@ def flash_pair(material: SVBRDF, size: int, capture: Any, noise: Any,
     xy, z, floor = float(noise.xy_std), float(noise.z_std), float(noise.min_height)
     near_pos, far_pos = ((float(rng.normal(0, xy)), float(rng.normal(0, xy)),
                           max(h + float(rng.normal(0, z)), floor * h)) for h in heights)
-    sim = handheld_photos(m, *heights, seed=int(rng.integers(2**31)),
+    photo_seed = int(rng.integers(2**31))
+    tilts = (tuple(map(tuple, rng.normal(0, tilt_std_deg, (2, 2)))) if tilt_std_deg > 0
+             else None)
+    sim = handheld_photos(m, *heights, seed=photo_seed,
                           lamp_intensity=float(capture.lamp_intensity), near_position=near_pos,
                           far_position=far_pos, zoom=FAR_SHARE * far_pos[2] / near_pos[2],
-                          exposure_drift=0.0)
+                          exposure_drift=0.0, tilts_deg=tilts)
     near, far = ((x / 255.0).astype(np.float32) ** 2.2 for x in (sim.near, sim.far))
     return synth.SyntheticPair(near, far, sim.H), {}
 
@@ -275,7 +287,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     nfp.plugins.discover()
     available, skipped = methods()
     texs, source = textures(args.shared, args.textures)
-    mats = materials(args.shared, args.textures) if "flash" in args.setups else []
+    mats = materials(args.shared, args.textures) if FLASH_SETUPS.keys() & set(args.setups) else []
     cfg = compose_config(["noise=handheld"])
     rows: list[dict[str, Any]] = []
     setups = {k: v for k, v in SETUPS.items() if k in args.setups}
@@ -285,14 +297,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for t_idx, (_, tex) in enumerate(texs):
             for trial in range(args.trials):  # one pair at a time: far photos are large
                 seed = [args.seed, t_idx, trial]
-                pair = (flash_pair(mats[t_idx], args.size, cfg.capture, cfg.noise, seed)
-                        if setup == "flash" else
+                pair = (flash_pair(mats[t_idx], args.size, cfg.capture, cfg.noise, seed,
+                                   FLASH_SETUPS[setup]) if setup in FLASH_SETUPS else
                         make_pair(setup, tex, (args.size, args.size), seed, trial))
                 for name in names:
                     results[name].append(run(available[name], pair))
         # the full-size timing pair: a camera's frame on a table (not rendered by the flash)
-        full = None if setup == "flash" else full_size_pair(setup, texs[0][1], (fh, fw),
-                                                            args.seed)
+        full = None if setup in FLASH_SETUPS else full_size_pair(setup, texs[0][1], (fh, fw),
+                                                                 args.seed)
         for name in SETUPS[setup]:
             if name not in available:
                 rows.append({"method": name, "setup": setup, "skipped": skipped[name]})

@@ -9,3 +9,4 @@ contrast_thresholds: [0.04, 0.01]  # SIFT contrast thresholds, tried in turn whi
 refine_side: 512  # near long side (px) of the final ECC polish; null: none
 images: [plain, flat]  # grey images tried in turn (flat: log luminance without the flash's shading)
 max_corner_spread: 0.03  # share of the near side the corners may move between fits to inlier subsets; null: unchecked
+perspective_std: 0.02  # prior std of the perspective terms (a hand-held tilt), applied to matches that pass the spread check; null: none

@@ -43,6 +43,11 @@ SPREAD_HINT = (" (a repetitive or faint texture matched in one small area: photo
                "registration=corner_box)")
 # Seeded tries of the robust estimator in fit_matches (the one with most inliers is kept).
 ESTIMATOR_SEEDS = 3
+# The prior's standard deviation of a homography's perspective terms (perspective_prior):
+# a phone's main camera (half field of view 35 deg) turned 2 deg about each axis from
+# looking straight down puts about 0.024 into them; benchmarks/README.md ("Perspective
+# prior") has the choice.
+PERSPECTIVE_STD = 0.02
 # An ECC fit ending below this correlation is not a measurement of the pair's offset.
 _ECC_MIN_RHO = 0.25
 _REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
@@ -228,10 +233,16 @@ def reprojection_rmse(src_pts: np.ndarray, dst_pts: np.ndarray, H: np.ndarray) -
     return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
 
-def corner_error(H_est: np.ndarray, H_true: np.ndarray, shape: Shape) -> float:
-    """Mean distance (px) between the 4 corners of an image of ``shape`` mapped by both."""
-    corners = outline(shape)
-    d = apply_homography(H_est, corners) - apply_homography(H_true, corners)
+def corner_error(H_est: np.ndarray, H_true: np.ndarray, near_shape: Shape) -> float:
+    """Mean distance (near px) between where two far -> near homographies put the far
+    points that belong at the near photo's 4 corners: how far off the estimate warps the
+    far photo's content at the corners of the near one.
+
+    (Mapping the corners of a ``near_shape`` image as far points, as this did until
+    session 41, measures the error where the far photo's corners go, outside the near
+    photo when the far shot frames more than the sample.)"""
+    corners = outline(near_shape)
+    d = apply_homography(H_est @ np.linalg.inv(H_true), corners) - corners
     return float(np.mean(np.linalg.norm(d, axis=1)))
 
 
@@ -289,46 +300,96 @@ def check_homography(H: np.ndarray, near_shape: Shape, far_shape: Shape,
 Refiner = Callable[[np.ndarray], tuple[np.ndarray | None, str]]
 
 
-def corner_spread(far_pts: np.ndarray, near_pts: np.ndarray, H: np.ndarray, near_shape: Shape,
-                  draws: int = 40, share: float = 0.6, seed: int = 0) -> float:
-    """How far the near photo's corners move between homographies fitted to random
-    subsets of the inliers: the largest per-corner RMS distance (near px) from where ``H``
-    puts them.
-
-    Inliers spread over the sample pin a homography down (under a pixel on a 256-px
-    photo); a handful, or many in one small area, leave its perspective free, and then
-    ``H`` can be off by tens of pixels at the corners while fitting them perfectly (seen
-    on repetitive and faint textures). Each draw refits a plain least-squares homography
-    to ``share`` of the points (at least 4); the seed makes the figure repeatable.
-
-    Args:
-        far_pts, near_pts: ``(N, 2)`` inlier correspondences at full resolution.
-        H: ``(3, 3)`` the far -> near homography fitted to all of them.
-
-    Returns:
-        the spread in near pixels; ``inf`` when no subset gives a homography.
-    """
+def subset_fits(far_pts: np.ndarray, near_pts: np.ndarray, draws: int = 40, share: float = 0.6,
+                seed: int = 0) -> list[np.ndarray]:
+    """Plain least-squares far -> near homographies ``(3, 3)`` fitted to ``draws`` random
+    subsets of ``share`` of the correspondences ``(N, 2)`` (at least 4 each; seeded, so
+    repeatable). Their scatter is how well the matches pin the homography down, whatever
+    their errors' distribution: keypoints on relief lit from different sides err
+    together, not independently."""
     rng = np.random.default_rng(seed)
     n = len(far_pts)
     k = min(n, max(4, round(share * n)))
-    corners = outline(near_shape)
-    back = np.linalg.inv(H)  # near -> far, so each refit maps the corners near -> near
-    moved = []
+    fits = []
     for _ in range(draws):
         idx = rng.choice(n, size=k, replace=False)
         Hb = cv2.findHomography(far_pts[idx], near_pts[idx], 0)[0]
         if Hb is not None:
-            moved.append(apply_homography(Hb @ back, corners) - corners)
-    if len(moved) < draws // 2:
+            fits.append(Hb)
+    return fits
+
+
+def corner_spread(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape,
+                  draws: int = 40) -> float:
+    """How far the near photo's corners move between the homographies of
+    :func:`subset_fits` (of ``draws``): the largest per-corner RMS distance (near px) from
+    where ``H``, the fit to all the inliers, puts them.
+
+    Inliers spread over the sample pin a homography down (under a pixel on a 256-px
+    photo); a handful, or many in one small area, leave its perspective free, and then
+    ``H`` can be off by tens of pixels at the corners while fitting them perfectly (seen
+    on repetitive and faint textures).
+
+    Returns:
+        the spread in near pixels; ``inf`` when under half the subsets gave a homography.
+    """
+    if len(fits) < draws // 2:
         return math.inf
-    rms = np.sqrt((np.stack(moved) ** 2).sum(-1).mean(0))  # (4,) per corner
-    return float(rms.max())
+    corners = outline(near_shape)
+    back = np.linalg.inv(H)  # near -> far, so each refit maps the corners near -> near
+    moved = np.stack([apply_homography(Hb @ back, corners) - corners for Hb in fits])
+    return float(np.sqrt((moved ** 2).sum(-1).mean(0)).max())  # per corner, then the worst
+
+
+def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, std: float,
+                      share: float = 0.6) -> np.ndarray:
+    """The far -> near homography ``H`` (fitted to all the inliers) updated by a Gaussian
+    prior on its perspective: the near -> far
+    map's perspective terms (its last row, for near coordinates centred and divided by
+    half the near photo's long side) drawn from N(0, ``std``^2).
+
+    A phone held over a flat sample is tilted a few degrees, and that is all the
+    perspective a pair has (a turn by t of a camera whose half field of view is a puts
+    about ``tan t * tan a`` into these terms). Inliers in part of the sample leave the
+    perspective nearly free, and a least-squares fit then extrapolates one that puts the
+    far corners tens of pixels off; inliers over the sample pin it down, and the prior
+    hardly moves it. How free it is comes from the scatter of the subset fits (``share``
+    of the inliers each): their covariance about ``H`` is ``n / m - 1`` times that of
+    ``H`` itself. The update is the conditional (Kalman) one: the perspective terms
+    shrink by their uncertainty against the prior's, and the other six entries move with
+    them as the subsets say they covary.
+
+    Args:
+        H: ``(3, 3)`` far -> near homography.
+        fits: :func:`subset_fits` of the same inliers.
+        std: the prior's standard deviation of each perspective term.
+
+    Returns:
+        ``(3, 3)`` the updated homography (``H`` when there are under 8 fits).
+    """
+    if len(fits) < 8:
+        return H
+    s = max(near_shape[:2]) / 2
+    c = ((near_shape[1] - 1) / 2, (near_shape[0] - 1) / 2)
+    Tn = np.array([[1 / s, 0, -c[0] / s], [0, 1 / s, -c[1] / s], [0, 0, 1]])
+
+    def params(Hx: np.ndarray) -> np.ndarray:  # near -> far, near coordinates normalised
+        G = np.linalg.inv(Hx) @ np.linalg.inv(Tn)
+        return (G / G[2, 2]).ravel()[:8]
+
+    theta = params(H)
+    dev = np.stack([params(Hb) for Hb in fits]) - theta
+    cov = dev.T @ dev / len(fits) / (1 / share - 1)  # of H's parameters
+    gain = cov[:, 6:] @ np.linalg.inv(cov[6:, 6:] + std ** 2 * np.eye(2))  # (8, 2)
+    out = np.linalg.inv(np.append(theta - gain @ theta[6:], 1.0).reshape(3, 3) @ Tn)
+    return out / out[2, 2]
 
 
 def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
                 far_scale: np.ndarray, near_scale: np.ndarray, near_shape: Shape,
                 far_shape: Shape, threshold_px: float, min_inliers: int,
                 max_spread: float | None = MAX_CORNER_SPREAD,
+                perspective_std: float | None = PERSPECTIVE_STD,
                 estimator: int = cv2.USAC_MAGSAC, refine: Refiner | None = None,
                 details: dict[str, Any] | None = None) -> Registration:
     """A checked full-resolution homography from matches found at detection size.
@@ -343,6 +404,9 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
         max_spread: the largest :func:`corner_spread` accepted, as a share of the near
             photo's long side; more is an error (the matches do not pin the homography
             down); ``None``: not checked.
+        perspective_std: the prior's standard deviation of the perspective terms
+            (:func:`perspective_prior`, applied once the spread has passed);
+            ``None``: a plain least-squares fit.
         estimator: ``cv2.USAC_MAGSAC``, ``cv2.RANSAC``, ...
         refine: an optional final polish of the full-resolution H (:func:`refine_ecc`),
             returning the new H or ``None``, and a note.
@@ -351,7 +415,8 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
     The robust estimate is polished by a least-squares (Levenberg-Marquardt) fit over its
     inliers and brought back to full resolution, ``H = near_scale^-1 @ H_det @ far_scale``.
     Inliers that leave the corners free (:func:`corner_spread` over ``max_spread``) are
-    an error rather than a guess. A ``refine`` result is kept only when it passes
+    an error rather than a guess; those that pass are refitted under the perspective
+    prior (``perspective_std``). A ``refine`` result is kept only when it passes
     :func:`check_homography` and keeps the inliers' RMSE within ``1.25 * rmse + 0.25`` px
     (it may not contradict them).
     """
@@ -384,8 +449,8 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
     H = check_homography(np.linalg.inv(near_scale) @ H @ far_scale, near_shape, far_shape, method)
     far_full = apply_homography(np.linalg.inv(far_scale), far_pts[inl])
     near_full = apply_homography(np.linalg.inv(near_scale), near_pts[inl])
-    rmse = reprojection_rmse(far_full, near_full, H)
-    spread = corner_spread(far_full, near_full, H, near_shape)
+    fits = subset_fits(far_full, near_full)
+    spread = corner_spread(H, fits, near_shape)
     side = max(near_shape[:2])
     if max_spread is not None and not spread <= max_spread * side:
         moved = (f"{spread / side:.1%} of the near photo" if spread < side
@@ -394,6 +459,10 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
             f"the {int(inl.sum())} matches that agree do not pin the homography down: the "
             f"corners move by up to {spread:.0f} px ({moved}, at most {max_spread:.1%} "
             f"accepted) between fits to subsets of them{SPREAD_HINT}"))
+    if perspective_std is not None:  # after the check: no pair the matches leave free gets in
+        H = check_homography(perspective_prior(H, fits, near_shape, perspective_std),
+                             near_shape, far_shape, method)
+    rmse = reprojection_rmse(far_full, near_full, H)
     extra: dict[str, Any] = {"correspondences": n,
                              "corner_spread_px": round(spread, 3) if math.isfinite(spread)
                              else None}

@@ -57,13 +57,22 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
                     far_gain: float = 8.0,
                     near_position: tuple[float, float, float] | None = None,
                     far_position: tuple[float, float, float] | None = None,
-                    zoom: float | None = None, exposure_drift: float = 0.2) -> SimulatedPair:
+                    zoom: float | None = None, exposure_drift: float = 0.2,
+                    tilts_deg: tuple[tuple[float, float], tuple[float, float]] | None = None
+                    ) -> SimulatedPair:
     """Photos of ``m`` ``(1, C, N, N)``: near at (0, 0, h_N), far at (0, 0, h_F) (or the
     given hand-held positions), the far one re-framed on a table by
     :func:`nfp.testing.synthetic.random_view` (or, with ``zoom``, by :func:`camera_view`)
     and both finished by :func:`nfp.testing.synthetic.photo_finish` (noise, 8-bit JPEG).
     The far exposure differs from the one EXIF records by a factor uniform in
-    ``1 +- exposure_drift``."""
+    ``1 +- exposure_drift``.
+
+    ``tilts_deg`` (with ``zoom`` only): the near and the far camera turned by these angles
+    (degrees, about their x and y axes) away from looking straight down. A turn about the
+    camera's centre changes where each ray lands in the photo, not what it sees (the flash
+    turns with it), so each photo is the straight-down one warped by
+    :func:`tilt_homography`, with the table where the near photo now shows beyond the
+    sample; ``H`` includes both turns."""
     rng = np.random.default_rng(seed)
     size = m.resolution[0]
     positions = (near_position or (0.0, 0.0, h_near), far_position or (0.0, 0.0, h_far))
@@ -75,7 +84,19 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
     else:
         H, focal, fh = camera_view(rng, size, positions[0][2], positions[1][2], zoom)
         fw = fh
-    to_far = np.linalg.inv(H)
+    near_tilt = np.eye(3)
+    if tilts_deg is not None:
+        if focal is None:
+            raise ValueError("tilts_deg needs zoom (the cameras' focal lengths)")
+        near_tilt = tilt_homography(positions[0][2] * size / 2, size, tilts_deg[0])
+        far_f = focal[1] * math.hypot(fh, fw) / FULL_FRAME_DIAGONAL_MM
+        H = near_tilt @ H @ np.linalg.inv(tilt_homography(far_f, fh, tilts_deg[1]))
+        inside_n = cv2.warpPerspective(np.ones((size, size), np.float32), near_tilt,
+                                       (size, size), flags=cv2.INTER_LINEAR)[..., None]
+        linear[0] = (table_texture((size, size), rng) * (1 - inside_n) + inside_n *
+                     cv2.warpPerspective(linear[0], near_tilt, (size, size),
+                                         flags=cv2.INTER_LINEAR))
+    to_far = np.linalg.inv(H) @ near_tilt
     # Auto-exposure (with some drift) brightens the far sample; the lit table is not dim.
     drift = rng.uniform(1 - exposure_drift, 1 + exposure_drift)
     far_sample = linear[1] * np.float32(far_gain * drift)
@@ -87,6 +108,19 @@ def handheld_photos(m: SVBRDF, h_near: float, h_far: float, seed: int,
               for img in (linear[0], far)]
     encoded = [np.round(np.clip(x, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8) for x in photos]
     return SimulatedPair(encoded[0], encoded[1], H, far_gain, focal)
+
+
+def tilt_homography(focal_px: float, side: int, angles_deg: tuple[float, float]) -> np.ndarray:
+    """``(3, 3)``: where a square ``side``-px photo's pixels go when its pinhole camera
+    (``focal_px``, centred principal point) turns about its centre by ``angles_deg``
+    about its x and then its y axis: ``K R K^-1``."""
+    a, b = (math.radians(float(v)) for v in angles_deg)
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    c = (side - 1) / 2
+    K = np.array([[focal_px, 0, c], [0, focal_px, c], [0, 0, 1]])
+    T = K @ rx @ ry @ np.linalg.inv(K)
+    return T / T[2, 2]
 
 
 # The largest share of the far photo's side the camera-framed sample may fill (the rest

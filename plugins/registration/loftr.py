@@ -20,6 +20,7 @@ from kornia.feature.loftr import loftr as kornia_loftr
 
 from nfp.capture.registration import (
     MAX_CORNER_SPREAD,
+    PERSPECTIVE_STD,
     Registration,
     RegistrationError,
     downscale,
@@ -71,6 +72,9 @@ class LoftrRegistration:
         refine_side: near long side (px) of the final ECC polish; ``None``: no polish.
         max_corner_spread: how far (share of the near photo's long side) the corners may
             move between fits to subsets of the inliers; ``None``: not checked.
+        perspective_std: the prior's standard deviation of the homography's perspective
+            terms (a hand-held phone's tilt:
+            :func:`nfp.capture.registration.perspective_prior`); ``None``: none.
         device: torch device; ``None``: CUDA when available, else CPU.
     """
 
@@ -78,6 +82,7 @@ class LoftrRegistration:
                  max_side: int = 640, confidence: float = 0.5, min_inliers: int = 12,
                  threshold_px: float = 2.0, refine_side: int | None = 512,
                  max_corner_spread: float | None = MAX_CORNER_SPREAD,
+                 perspective_std: float | None = PERSPECTIVE_STD,
                  device: str | None = None) -> None:
         if pretrained not in kornia_loftr.urls:
             raise ConfigError(f"registration=loftr: pretrained must be one of "
@@ -86,6 +91,7 @@ class LoftrRegistration:
         self.pretrained, self.max_side, self.confidence = pretrained, max_side, confidence
         self.min_inliers, self.threshold_px = min_inliers, threshold_px
         self.refine_side, self.max_corner_spread = refine_side, max_corner_spread
+        self.perspective_std = perspective_std
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self._model: LoFTR | None = None
 
@@ -120,5 +126,6 @@ class LoftrRegistration:
         return fit_matches("loftr", far_pts, near_pts, far_scale=sf, near_scale=sn,
                            near_shape=near.shape, far_shape=far.shape,
                            threshold_px=self.threshold_px, min_inliers=self.min_inliers,
-                           max_spread=self.max_corner_spread, refine=refine,
+                           max_spread=self.max_corner_spread,
+                           perspective_std=self.perspective_std, refine=refine,
                            details={"matches": int(keep.sum())})

@@ -21,6 +21,7 @@ import numpy as np
 
 from nfp.capture.registration import (
     MAX_CORNER_SPREAD,
+    PERSPECTIVE_STD,
     SPREAD_HINT,
     Registration,
     RegistrationError,
@@ -60,13 +61,17 @@ class SiftRegistration:
             part of the sample far more brightly than the rest).
         max_corner_spread: how far (share of the near photo's long side) the corners may
             move between fits to subsets of the inliers; ``None``: not checked.
+        perspective_std: the prior's standard deviation of the homography's perspective
+            terms (a hand-held phone's tilt:
+            :func:`nfp.capture.registration.perspective_prior`); ``None``: none.
     """
 
     def __init__(self, max_side: int | None = 1600, ratio: float = 0.75, min_inliers: int = 12,
                  threshold_px: float = 2.0, max_features: int = 20000,
                  contrast_thresholds: Sequence[float] = (0.04, 0.01),
                  refine_side: int | None = 512, images: Sequence[str] = ("plain", "flat"),
-                 max_corner_spread: float | None = MAX_CORNER_SPREAD) -> None:
+                 max_corner_spread: float | None = MAX_CORNER_SPREAD,
+                 perspective_std: float | None = PERSPECTIVE_STD) -> None:
         if not 0 < ratio < 1:
             raise ConfigError(f"registration=sift: ratio must be in (0, 1), got {ratio}")
         if not contrast_thresholds:
@@ -79,6 +84,7 @@ class SiftRegistration:
         self.threshold_px, self.max_features = threshold_px, max_features
         self.contrast_thresholds = [float(c) for c in contrast_thresholds]
         self.refine_side, self.max_corner_spread = refine_side, max_corner_spread
+        self.perspective_std = perspective_std
         self.images = [str(i) for i in images]
 
     def _match(self, smalls: list[np.ndarray], contrast: float
@@ -147,4 +153,5 @@ class SiftRegistration:
         return fit_matches("sift", far_pts, near_pts, far_scale=sf, near_scale=sn,
                            near_shape=near_shape, far_shape=far_shape,
                            threshold_px=self.threshold_px, min_inliers=self.min_inliers,
-                           max_spread=self.max_corner_spread, refine=refine, details=info)
+                           max_spread=self.max_corner_spread,
+                           perspective_std=self.perspective_std, refine=refine, details=info)

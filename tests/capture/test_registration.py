@@ -25,6 +25,7 @@ from nfp.capture import registration as R
 from nfp.errors import ConfigError, InputError, NfpError
 from nfp.io import load_deschaintre_panels
 from nfp.io.maps import load_deschaintre
+from nfp.physics.svbrdf import SVBRDF
 from nfp.testing import synthetic as synth
 from nfp.testing.simulate import handheld_photos
 from tests.benchmark_scripts import load_script
@@ -143,9 +144,11 @@ def test_corner_spread_tells_spread_matches_from_clustered_ones():
     for name, near_pts in (("spread", near_spread), ("cluster", near_cluster)):
         far_pts = R.apply_homography(np.linalg.inv(H), near_pts)
         noisy = near_pts + rng.normal(0, 0.3, near_pts.shape)
-        results[name] = (far_pts, noisy, R.corner_spread(far_pts, noisy, H, near_shape))
+        spread = R.corner_spread(H, R.subset_fits(far_pts, noisy), near_shape)
+        results[name] = (far_pts, noisy, spread)
     assert results["spread"][2] < 0.5 and results["cluster"][2] > 0.03 * 256
-    assert R.corner_spread(*results["cluster"][:2], H, near_shape) == results["cluster"][2]
+    again = R.corner_spread(H, R.subset_fits(*results["cluster"][:2]), near_shape)
+    assert again == results["cluster"][2]
     kw = dict(far_scale=np.eye(3), near_scale=np.eye(3), near_shape=near_shape,
               far_shape=far_shape, threshold_px=2.0, min_inliers=12)
     reg = R.fit_matches("sift", *results["spread"][:2], **kw)
@@ -154,6 +157,72 @@ def test_corner_spread_tells_spread_matches_from_clustered_ones():
                        r"pin the homography down: .*registration=markers"):
         R.fit_matches("sift", *results["cluster"][:2], **kw)
     assert R.fit_matches("sift", *results["cluster"][:2], **kw, max_spread=None).inliers >= 12
+
+
+def _tilted(q: tuple[float, float], shape: tuple[int, int]) -> np.ndarray:
+    """A far -> near H: a zoom and turn, with near -> far perspective terms ``q`` (near
+    coordinates centred, per half the long side)."""
+    s, c = max(shape) / 2, (np.array(shape[::-1]) - 1) / 2
+    to_unit = np.array([[1 / s, 0, -c[0] / s], [0, 1 / s, -c[1] / s], [0, 0, 1]])
+    zoom = np.array([[280.0, -40, 600], [40, 280, 500], [0, 0, 1]])  # far px per unit
+    G = zoom @ np.array([[1.0, 0, 0], [0, 1, 0], [q[0], q[1], 1]]) @ to_unit  # near -> far
+    return np.linalg.inv(G)
+
+
+def test_perspective_prior_shrinks_only_what_the_matches_leave_free():
+    """Matches in one corner of a 1024-px photo leave the perspective free: the least-
+    squares fit extrapolates it to pixels off at the far corners, and the prior (a
+    hand-held tilt) takes most of that back, whether the truth is flat or tilted within
+    the prior. Matches over the photo pin a strong perspective down, and the prior leaves
+    it (as a very wide prior leaves any fit)."""
+    shape = (1024, 1024)
+    errors: dict[str, list[float]] = {"ls": [], "prior": [], "ls_t": [], "prior_t": []}
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        corner = rng.uniform(0, 800, 2)
+        near = corner + rng.uniform(0, 220, (40, 2))
+        for tag, q in (("", (0.0, 0.0)), ("_t", tuple(rng.normal(0, 0.02, 2)))):
+            H = _tilted(q, shape)
+            far = R.apply_homography(np.linalg.inv(H), near) + rng.normal(0, 0.7, near.shape)
+            ls = cv2.findHomography(far, near, 0)[0]
+            fit = R.perspective_prior(ls, R.subset_fits(far, near), shape, 0.02)
+            errors["ls" + tag].append(R.corner_error(ls, H, shape))
+            errors["prior" + tag].append(R.corner_error(fit, H, shape))
+    mean = {k: float(np.mean(v)) for k, v in errors.items()}
+    assert mean["ls"] > 10 and mean["prior"] < 0.6 * mean["ls"]
+    assert mean["prior_t"] < 0.85 * mean["ls_t"]
+    rng = np.random.default_rng(0)
+    near = rng.uniform(0, 1024, (300, 2))
+    H = _tilted((0.08, -0.06), shape)  # a 10-degree tilt of a phone's near shot
+    far = R.apply_homography(np.linalg.inv(H), near) + rng.normal(0, 0.7, near.shape)
+    ls = cv2.findHomography(far, near, 0)[0]
+    fit = R.perspective_prior(ls, R.subset_fits(far, near), shape, 0.02)
+    assert R.corner_error(fit, ls, shape) < 0.05 and R.corner_error(fit, H, shape) < 0.5
+
+
+def test_tilted_cameras_keep_the_true_homography():
+    """Cameras turned from looking straight down (nfp.testing.simulate.handheld_photos'
+    ``tilts_deg``) change the photos by K R K^-1 each: the pair's H still brings the far
+    photo's checkerboard onto the near one's, and the straight-down H no longer does."""
+    board = (np.indices((256, 256)) // 16).sum(0) % 2
+    d = torch.from_numpy(0.15 + 0.6 * board).float().expand(1, 3, 256, 256)
+    m = SVBRDF.constant(d=0.5, r=0.6, s=0.04, size=256)
+    m = SVBRDF(m.n, d.clone(), m.r, m.s)
+    kw = dict(seed=5, zoom=0.6 * 10 / 2.414, exposure_drift=0.0)
+    tilted = handheld_photos(m, 2.414, 10.0, tilts_deg=((3.0, -2.0), (2.0, 4.0)), **kw)
+    straight = handheld_photos(m, 2.414, 10.0, **kw)
+    assert R.corner_error(straight.H, tilted.H, (256, 256)) > 10
+
+    def agreement(H: np.ndarray) -> float:
+        near, far = (R.shading_free(x / 255.0) for x in (tilted.near, tilted.far))
+        warped = cv2.warpPerspective(far, H, (256, 256))
+        inside = cv2.warpPerspective(np.ones_like(far), H, (256, 256)) > 0.99
+        inside &= np.abs(near) > 0  # not the table around the tilted near photo's sample
+        return float(np.corrcoef(near[inside], warped[inside])[0, 1])
+
+    assert agreement(tilted.H) > 0.9 > 0.5 > agreement(straight.H)
+    with pytest.raises(ValueError, match="needs zoom"):
+        handheld_photos(m, 2.414, 10.0, seed=0, tilts_deg=((1.0, 0.0), (0.0, 0.0)))
 
 
 def test_homography_comes_back_at_full_resolution(bricks):
@@ -250,7 +319,6 @@ def test_sift_says_how_to_register_a_plain_sample():
     the message names the registrations that do not need texture (a textured pair that
     fails for another reason does not get it: the test above)."""
     from nfp.physics.render import capture_pair
-    from nfp.physics.svbrdf import SVBRDF
 
     near, far = (t[0].permute(1, 2, 0).numpy() for t in
                  capture_pair(SVBRDF.constant(d=0.3, r=0.3, s=0.04, size=256), 2.414, 10.0))
@@ -259,19 +327,23 @@ def test_sift_says_how_to_register_a_plain_sample():
 
 
 @pytest.mark.parametrize(("prefix", "seed", "wrong"), [
-    ("0000024;", 4, True),  # tiles: 12 agreeing matches, 66 px off at the corners
-    ("0000016;", 8, True),  # bricks: 16, in one area, 16 px off
+    ("0000024;", 4, True),  # tiles: 12 agreeing matches, 81 px off at the corners
+    ("0000016;", 8, True),  # bricks: 16, in one area, 12 px off
     ("0000016;", 6, False),  # bricks: 25 over the sample, right
 ])
 def test_sift_refuses_what_its_matches_do_not_pin_down(deschaintre_files, prefix, seed, wrong):
     """Simulated phone pairs of 288-px files, lit as flash photos: a homography its
-    matches leave free is refused rather than returned; one they pin down is kept."""
+    matches leave free is refused rather than returned; one they pin down is kept. The
+    perspective prior alone takes back most of what such matches extrapolate."""
     material = load_deschaintre(next(f for f in deschaintre_files if f.name.startswith(prefix)))
     sim = handheld_photos(material, 2.414, 10.0, seed=seed, zoom=0.6 * 10 / 2.414,
                           exposure_drift=0.0)
     near, far = ((x / 255.0) ** 2.2 for x in (sim.near, sim.far))
-    unchecked = build("sift", max_corner_spread=None, images=["plain"])(near, far)
+    unchecked = build("sift", max_corner_spread=None, perspective_std=None,
+                      images=["plain"])(near, far)
     assert (R.corner_error(unchecked.H, sim.H, near.shape) > 10) == wrong
+    prior = build("sift", max_corner_spread=None, images=["plain"])(near, far)
+    assert R.corner_error(prior.H, sim.H, near.shape) < 5
     if wrong:
         with pytest.raises(R.RegistrationError, match="do not pin the homography down"):
             build("sift", images=["plain"])(near, far)

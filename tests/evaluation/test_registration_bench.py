@@ -20,12 +20,16 @@ def script():
     return load_script("registration")
 
 
-def test_flash_pairs_carry_their_true_homography(script):
+@pytest.mark.parametrize("setup", ["flash", "tilted"])
+def test_flash_pairs_carry_their_true_homography(script, setup):
     """A flash pair's far photo, warped by its homography, is the near photo's sample:
-    the shading-free structure of both agrees (lighting aside)."""
+    the shading-free structure of both agrees (lighting aside); the tilted setup's
+    cameras add perspective to it."""
     material = registry.build("material", {"name": "procedural", "seed": 3})(1, 128)
     cfg = compose_config(["noise=handheld"])
-    pair, drawn = script.flash_pair(material, 192, cfg.capture, cfg.noise, [0, 1, 2])
+    pair, drawn = script.flash_pair(material, 192, cfg.capture, cfg.noise, [0, 1, 2],
+                                    script.FLASH_SETUPS[setup])
+    assert (np.abs(pair.H[2, :2]).max() > 1e-5) == (setup == "tilted")
     assert drawn == {} and pair.near.shape == (192, 192, 3) and pair.near.dtype == np.float32
     assert pair.far.shape[0] > 192  # the table around the sample
     warped, valid = R.warp_to_near(pair.far, pair.H, pair.near.shape)
