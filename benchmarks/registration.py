@@ -14,13 +14,13 @@ an exposure change, the flash falloff, sensor noise and JPEG compression. Setups
 its perspective prior, loftr, and the plain OpenCV SIFT + MAGSAC reference),
 ``markers`` (AprilTags printed around the sample: markers), ``frame`` (a frame just
 outside the near photo, or visible at its edges, dark or light to contrast with the
-sample: corner_box) and ``flash`` (the table
-setup's methods on flash photos: each material of the same files, its maps resized to
-``--size``, rendered by the near and the far flash from hand-held positions, CONVENTIONS
-section 5, and framed by a pinhole camera: :func:`nfp.testing.simulate.handheld_photos`;
-the near flash lights the centre far brighter than the rest and relief from the side)
-and ``tilted`` (the flash setup with each camera turned from looking straight down by
-angles about its axes drawn from N(0, 2 deg^2): the perspective a hand-held phone adds).
+sample: corner_box), ``flash`` (the table setup's methods on flash photos: each material
+of the same files, its maps resized to ``--size``, rendered by the near and the far
+flash from hand-held positions, CONVENTIONS section 5, and framed by a pinhole camera:
+:func:`nfp.testing.simulate.handheld_photos`; the near flash lights the centre far
+brighter than the rest and relief from the side) and ``tilted`` (the flash setup with
+each camera turned from looking straight down by angles about its axes drawn from
+N(0, 2 deg^2): the perspective a hand-held phone adds).
 
 The plugins are built as their configs say (``conf/registration/NAME.yaml``) by
 ``registration_method`` of ``task=bench``, whose registration section times the same

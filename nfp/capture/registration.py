@@ -459,13 +459,14 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
             f"the {int(inl.sum())} matches that agree do not pin the homography down: the "
             f"corners move by up to {spread:.0f} px ({moved}, at most {max_spread:.1%} "
             f"accepted) between fits to subsets of them{SPREAD_HINT}"))
-    if perspective_std is not None:  # after the check: no pair the matches leave free gets in
-        H = check_homography(perspective_prior(H, fits, near_shape, perspective_std),
-                             near_shape, far_shape, method)
-    rmse = reprojection_rmse(far_full, near_full, H)
     extra: dict[str, Any] = {"correspondences": n,
                              "corner_spread_px": round(spread, 3) if math.isfinite(spread)
                              else None}
+    if perspective_std is not None:  # after the check: no pair the matches leave free gets in
+        fitted, H = H, check_homography(perspective_prior(H, fits, near_shape, perspective_std),
+                                        near_shape, far_shape, method)
+        extra["perspective_prior_moved_px"] = round(corner_error(H, fitted, near_shape), 3)
+    rmse = reprojection_rmse(far_full, near_full, H)
     if refine is not None:
         polished, note = refine(H)
         if polished is not None:

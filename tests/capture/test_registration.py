@@ -344,6 +344,7 @@ def test_sift_refuses_what_its_matches_do_not_pin_down(deschaintre_files, prefix
     assert (R.corner_error(unchecked.H, sim.H, near.shape) > 10) == wrong
     prior = build("sift", max_corner_spread=None, images=["plain"])(near, far)
     assert R.corner_error(prior.H, sim.H, near.shape) < 5
+    assert (prior.details["perspective_prior_moved_px"] > 5) == wrong
     if wrong:
         with pytest.raises(R.RegistrationError, match="do not pin the homography down"):
             build("sift", images=["plain"])(near, far)
