@@ -25,7 +25,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from nfp.errors import InputError, NfpError
+from nfp.errors import ConfigError, InputError, NfpError
 
 Shape = tuple[int, ...]  # (h, w) or (h, w, c): only the first two entries are used
 
@@ -43,6 +43,8 @@ SPREAD_HINT = (" (a repetitive or faint texture matched in one small area: photo
                "registration=corner_box)")
 # Seeded tries of the robust estimator in fit_matches (the one with most inliers is kept).
 ESTIMATOR_SEEDS = 3
+# subset_fits: how many refits, each to what share of the inliers.
+SUBSET_DRAWS, SUBSET_SHARE = 40, 0.6
 # The prior's standard deviation of a homography's perspective terms (perspective_prior):
 # a phone's main camera (half field of view 35 deg) turned 2 deg about each axis from
 # looking straight down puts about 0.024 into them; benchmarks/README.md ("Perspective
@@ -300,8 +302,8 @@ def check_homography(H: np.ndarray, near_shape: Shape, far_shape: Shape,
 Refiner = Callable[[np.ndarray], tuple[np.ndarray | None, str]]
 
 
-def subset_fits(far_pts: np.ndarray, near_pts: np.ndarray, draws: int = 40, share: float = 0.6,
-                seed: int = 0) -> list[np.ndarray]:
+def subset_fits(far_pts: np.ndarray, near_pts: np.ndarray, draws: int = SUBSET_DRAWS,
+                share: float = SUBSET_SHARE, seed: int = 0) -> list[np.ndarray]:
     """Plain least-squares far -> near homographies ``(3, 3)`` fitted to ``draws`` random
     subsets of ``share`` of the correspondences ``(N, 2)`` (at least 4 each; seeded, so
     repeatable). Their scatter is how well the matches pin the homography down, whatever
@@ -320,7 +322,7 @@ def subset_fits(far_pts: np.ndarray, near_pts: np.ndarray, draws: int = 40, shar
 
 
 def corner_spread(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape,
-                  draws: int = 40) -> float:
+                  draws: int = SUBSET_DRAWS) -> float:
     """How far the near photo's corners move between the homographies of
     :func:`subset_fits` (of ``draws``): the largest per-corner RMS distance (near px) from
     where ``H``, the fit to all the inliers, puts them.
@@ -342,11 +344,11 @@ def corner_spread(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape,
 
 
 def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, std: float,
-                      share: float = 0.6) -> np.ndarray:
+                      share: float = SUBSET_SHARE) -> np.ndarray:
     """The far -> near homography ``H`` (fitted to all the inliers) updated by a Gaussian
-    prior on its perspective: the near -> far
-    map's perspective terms (its last row, for near coordinates centred and divided by
-    half the near photo's long side) drawn from N(0, ``std``^2).
+    prior on its perspective: the near -> far map's perspective terms (its last row, for
+    near coordinates centred and divided by half the near photo's long side) drawn from
+    N(0, ``std``^2).
 
     A phone held over a flat sample is tilted a few degrees, and that is all the
     perspective a pair has (a turn by t of a camera whose half field of view is a puts
@@ -362,7 +364,8 @@ def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, 
     Args:
         H: ``(3, 3)`` far -> near homography.
         fits: :func:`subset_fits` of the same inliers.
-        std: the prior's standard deviation of each perspective term.
+        std: the prior's standard deviation of each perspective term (> 0; see
+            :func:`check_perspective_std`).
 
     Returns:
         ``(3, 3)`` the updated homography (``H`` when there are under 8 fits).
@@ -383,6 +386,15 @@ def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, 
     gain = cov[:, 6:] @ np.linalg.inv(cov[6:, 6:] + std ** 2 * np.eye(2))  # (8, 2)
     out = np.linalg.inv(np.append(theta - gain @ theta[6:], 1.0).reshape(3, 3) @ Tn)
     return out / out[2, 2]
+
+
+def check_perspective_std(method: str, std: float | None) -> float | None:
+    """A plugin's ``perspective_std``: ``None`` or a positive number (0 would force an
+    affine map, singular when the matches say nothing of the perspective)."""
+    if std is not None and not (isinstance(std, int | float) and std > 0):
+        raise ConfigError(f"registration={method}: perspective_std must be a positive "
+                          f"number or null, got {std!r}")
+    return None if std is None else float(std)
 
 
 def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,

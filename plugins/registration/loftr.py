@@ -23,6 +23,7 @@ from nfp.capture.registration import (
     PERSPECTIVE_STD,
     Registration,
     RegistrationError,
+    check_perspective_std,
     downscale,
     fit_matches,
     refine_ecc,
@@ -91,7 +92,7 @@ class LoftrRegistration:
         self.pretrained, self.max_side, self.confidence = pretrained, max_side, confidence
         self.min_inliers, self.threshold_px = min_inliers, threshold_px
         self.refine_side, self.max_corner_spread = refine_side, max_corner_spread
-        self.perspective_std = perspective_std
+        self.perspective_std = check_perspective_std("loftr", perspective_std)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self._model: LoFTR | None = None
 

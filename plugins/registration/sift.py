@@ -25,6 +25,7 @@ from nfp.capture.registration import (
     SPREAD_HINT,
     Registration,
     RegistrationError,
+    check_perspective_std,
     downscale,
     fit_matches,
     flat_gray8,
@@ -84,7 +85,7 @@ class SiftRegistration:
         self.threshold_px, self.max_features = threshold_px, max_features
         self.contrast_thresholds = [float(c) for c in contrast_thresholds]
         self.refine_side, self.max_corner_spread = refine_side, max_corner_spread
-        self.perspective_std = perspective_std
+        self.perspective_std = check_perspective_std("sift", perspective_std)
         self.images = [str(i) for i in images]
 
     def _match(self, smalls: list[np.ndarray], contrast: float

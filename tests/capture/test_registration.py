@@ -425,6 +425,10 @@ def test_sift_config_is_checked():
         build("sift", contrast_thresholds=[])
     with pytest.raises(ConfigError, match="its parameters are"):
         build("sift", unknown=1)
+    for bad in (0, -0.02, "wide"):
+        with pytest.raises(ConfigError, match="perspective_std must be a positive number"):
+            build("sift", perspective_std=bad)
+    assert build("sift", perspective_std=None).perspective_std is None
 
 
 # ---- markers, corner_box -----------------------------------------------------------
