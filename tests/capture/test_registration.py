@@ -171,10 +171,10 @@ def _tilted(q: tuple[float, float], shape: tuple[int, int]) -> np.ndarray:
 
 def test_perspective_prior_shrinks_only_what_the_matches_leave_free():
     """Matches in one corner of a 1024-px photo leave the perspective free: the least-
-    squares fit extrapolates it to pixels off at the far corners, and the prior (a
-    hand-held tilt) takes most of that back, whether the truth is flat or tilted within
-    the prior. Matches over the photo pin a strong perspective down, and the prior leaves
-    it (as a very wide prior leaves any fit)."""
+    squares fit extrapolates it to tens of pixels off at the far corners, and the prior
+    (a hand-held tilt) takes much of that back, whether the truth is flat or tilted
+    within the prior. Matches over the photo pin a strong perspective down, and the prior
+    leaves it (within 0.05 px)."""
     shape = (1024, 1024)
     errors: dict[str, list[float]] = {"ls": [], "prior": [], "ls_t": [], "prior_t": []}
     for seed in range(20):
@@ -193,7 +193,7 @@ def test_perspective_prior_shrinks_only_what_the_matches_leave_free():
     assert mean["prior_t"] < 0.85 * mean["ls_t"]
     rng = np.random.default_rng(0)
     near = rng.uniform(0, 1024, (300, 2))
-    H = _tilted((0.08, -0.06), shape)  # a 10-degree tilt of a phone's near shot
+    H = _tilted((0.08, -0.06), shape)  # a phone's near shot tilted by 8 degrees
     far = R.apply_homography(np.linalg.inv(H), near) + rng.normal(0, 0.7, near.shape)
     ls = cv2.findHomography(far, near, 0)[0]
     fit = R.perspective_prior(ls, R.subset_fits(far, near), shape, 0.02)
