@@ -41,6 +41,12 @@ MAX_CORNER_SPREAD = 0.03
 SPREAD_HINT = (" (a repetitive or faint texture matched in one small area: photograph the "
                "sample with the markers, registration=markers, or in a frame, "
                "registration=corner_box)")
+# The robust estimator's consensus is degenerate: the matches that agree do so by chance
+# (on simulated flash pairs of glossy marble and metal mixes, under 10 % of the matches
+# are right, and the true homography has fewer inliers than the degenerate one).
+CHANCE_HINT = (" (the matches that agree do so by chance, as on a glossy, faint or "
+               "repetitive sample: photograph it with the markers, registration=markers, or "
+               "in a frame, registration=corner_box)")
 # Seeded tries of the robust estimator in fit_matches (the one with most inliers is kept).
 ESTIMATOR_SEEDS = 3
 # subset_fits: how many refits, each to what share of the inliers.
@@ -458,7 +464,12 @@ def fit_matches(method: str, far_pts: np.ndarray, near_pts: np.ndarray, *,
     # cv2's plain fit returns None for (nearly) degenerate point sets: keep the robust H.
     refined = cv2.findHomography(far_pts[inl], near_pts[inl], 0)[0] if inl.sum() > 4 else None
     H = H if refined is None else refined
-    H = check_homography(np.linalg.inv(near_scale) @ H @ far_scale, near_shape, far_shape, method)
+    try:
+        H = check_homography(np.linalg.inv(near_scale) @ H @ far_scale, near_shape, far_shape,
+                             method)
+    except RegistrationError as e:
+        raise RegistrationError(method, f"the {int(inl.sum())} of {n} matches that agree "
+                                f"give a {e.reason}{CHANCE_HINT}") from None
     far_full = apply_homography(np.linalg.inv(far_scale), far_pts[inl])
     near_full = apply_homography(np.linalg.inv(near_scale), near_pts[inl])
     fits = subset_fits(far_full, near_full)

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from nfp.capture.registration import (
+    CHANCE_HINT,
     MAX_CORNER_SPREAD,
     PERSPECTIVE_STD,
     SPREAD_HINT,
@@ -121,7 +122,8 @@ class SiftRegistration:
                 reg.details["images_failed"] = failures
             return reg
         # the tries' advice, said once at the end
-        hints = [h for h in (PLAIN_HINT, SPREAD_HINT) if any(h in f for f in failures)]
+        hints = [h for h in (PLAIN_HINT, SPREAD_HINT, CHANCE_HINT)
+                 if any(h in f for f in failures)]
         for hint in hints:
             failures = [f.replace(hint, "") for f in failures]
         raise RegistrationError("sift", "; ".join(failures) + "".join(hints[:1]))

@@ -267,6 +267,22 @@ def test_check_homography_rejects_degenerate(H, why):
     assert info.value.method == "sift" and "degenerate homography" in info.value.reason
 
 
+def test_fit_matches_says_a_degenerate_consensus_is_chance():
+    """Matches that agree only on an impossible homography (here one that puts the near
+    photo's corners past the far photo's horizon, as wrong matches of a glossy sample
+    agree by chance) are refused with what to do."""
+    rng = np.random.default_rng(0)
+    far = rng.uniform(0, 40, (40, 2))
+    near = R.apply_homography(np.array([[1.0, 0, 0], [0, 1, 0], [0.02, 0, 1]]), far)
+    with pytest.raises(R.RegistrationError, match=r"^sift: the 40 of 40 matches that agree "
+                       r"give a degenerate homography: .*horizon.*by chance.*registration="
+                       r"markers") as info:
+        R.fit_matches("sift", far, near, far_scale=np.eye(3), near_scale=np.eye(3),
+                      near_shape=(100, 100), far_shape=(100, 100), threshold_px=2.0,
+                      min_inliers=12)
+    assert str(info.value).count("registration=markers") == 1
+
+
 def test_registration_json_round_trip(wood):
     pair = make_pair(wood, 2)
     reg = build("sift")(pair.near, pair.far)
