@@ -308,18 +308,17 @@ def check_homography(H: np.ndarray, near_shape: Shape, far_shape: Shape,
 Refiner = Callable[[np.ndarray], tuple[np.ndarray | None, str]]
 
 
-def subset_fits(far_pts: np.ndarray, near_pts: np.ndarray, draws: int = SUBSET_DRAWS,
-                share: float = SUBSET_SHARE, seed: int = 0) -> list[np.ndarray]:
-    """Plain least-squares far -> near homographies ``(3, 3)`` fitted to ``draws`` random
-    subsets of ``share`` of the correspondences ``(N, 2)`` (at least 4 each; seeded, so
-    repeatable). Their scatter is how well the matches pin the homography down, whatever
-    their errors' distribution: keypoints on relief lit from different sides err
-    together, not independently."""
+def subset_fits(far_pts: np.ndarray, near_pts: np.ndarray, seed: int = 0) -> list[np.ndarray]:
+    """Plain least-squares far -> near homographies ``(3, 3)`` fitted to ``SUBSET_DRAWS``
+    random subsets of ``SUBSET_SHARE`` of the correspondences ``(N, 2)`` (at least 4 each;
+    seeded, so repeatable; a degenerate subset gives none). Their scatter is how well the
+    matches pin the homography down, whatever their errors' distribution: keypoints on
+    relief lit from different sides err together, not independently."""
     rng = np.random.default_rng(seed)
     n = len(far_pts)
-    k = min(n, max(4, round(share * n)))
+    k = min(n, max(4, round(SUBSET_SHARE * n)))
     fits = []
-    for _ in range(draws):
+    for _ in range(SUBSET_DRAWS):
         idx = rng.choice(n, size=k, replace=False)
         Hb = cv2.findHomography(far_pts[idx], near_pts[idx], 0)[0]
         if Hb is not None:
@@ -327,11 +326,10 @@ def subset_fits(far_pts: np.ndarray, near_pts: np.ndarray, draws: int = SUBSET_D
     return fits
 
 
-def corner_spread(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape,
-                  draws: int = SUBSET_DRAWS) -> float:
+def corner_spread(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape) -> float:
     """How far the near photo's corners move between the homographies of
-    :func:`subset_fits` (of ``draws``): the largest per-corner RMS distance (near px) from
-    where ``H``, the fit to all the inliers, puts them.
+    :func:`subset_fits`: the largest per-corner RMS distance (near px) from where ``H``,
+    the fit to all the inliers, puts them.
 
     Inliers spread over the sample pin a homography down (under a pixel on a 256-px
     photo); a handful, or many in one small area, leave its perspective free, and then
@@ -341,7 +339,7 @@ def corner_spread(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape,
     Returns:
         the spread in near pixels; ``inf`` when under half the subsets gave a homography.
     """
-    if len(fits) < draws // 2:
+    if len(fits) < SUBSET_DRAWS // 2:
         return math.inf
     corners = outline(near_shape)
     back = np.linalg.inv(H)  # near -> far, so each refit maps the corners near -> near
@@ -349,8 +347,16 @@ def corner_spread(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape,
     return float(np.sqrt((moved ** 2).sum(-1).mean(0)).max())  # per corner, then the worst
 
 
-def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, std: float,
-                      share: float = SUBSET_SHARE) -> np.ndarray:
+def unit_frame(near_shape: Shape) -> np.ndarray:
+    """``(3, 3)``: near pixels to coordinates centred on the photo and divided by half its
+    long side (where :func:`perspective_prior` states the perspective terms)."""
+    s = max(near_shape[:2]) / 2
+    cx, cy = (near_shape[1] - 1) / 2, (near_shape[0] - 1) / 2
+    return np.array([[1 / s, 0, -cx / s], [0, 1 / s, -cy / s], [0, 0, 1]])
+
+
+def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape,
+                      std: float) -> np.ndarray:
     """The far -> near homography ``H`` (fitted to all the inliers) updated by a Gaussian
     prior on its perspective: the near -> far map's perspective terms (its last row, for
     near coordinates centred and divided by half the near photo's long side) drawn from
@@ -361,9 +367,9 @@ def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, 
     about ``tan t * tan a`` into these terms). Inliers in part of the sample leave the
     perspective nearly free, and a least-squares fit then extrapolates one that puts the
     far corners tens of pixels off; inliers over the sample pin it down, and the prior
-    hardly moves it. How free it is comes from the scatter of the subset fits (``share``
-    of the inliers each): their covariance about ``H`` is ``n / m - 1`` times that of
-    ``H`` itself. The update is the conditional (Kalman) one: the perspective terms
+    hardly moves it. How free it is comes from the scatter of the subset fits (m =
+    ``SUBSET_SHARE`` of the n inliers each): their covariance about ``H`` is ``n / m - 1``
+    times that of ``H`` itself. The update is the conditional (Kalman) one: the perspective terms
     shrink by their uncertainty against the prior's, and the other six entries move with
     them as the subsets say they covary.
 
@@ -378,9 +384,7 @@ def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, 
     """
     if len(fits) < 8:
         return H
-    s = max(near_shape[:2]) / 2
-    c = ((near_shape[1] - 1) / 2, (near_shape[0] - 1) / 2)
-    Tn = np.array([[1 / s, 0, -c[0] / s], [0, 1 / s, -c[1] / s], [0, 0, 1]])
+    Tn = unit_frame(near_shape)
 
     def params(Hx: np.ndarray) -> np.ndarray:  # near -> far, near coordinates normalised
         G = np.linalg.inv(Hx) @ np.linalg.inv(Tn)
@@ -388,7 +392,7 @@ def perspective_prior(H: np.ndarray, fits: list[np.ndarray], near_shape: Shape, 
 
     theta = params(H)
     dev = np.stack([params(Hb) for Hb in fits]) - theta
-    cov = dev.T @ dev / len(fits) / (1 / share - 1)  # of H's parameters
+    cov = dev.T @ dev / len(fits) / (1 / SUBSET_SHARE - 1)  # of H's parameters
     gain = cov[:, 6:] @ np.linalg.inv(cov[6:, 6:] + std ** 2 * np.eye(2))  # (8, 2)
     out = np.linalg.inv(np.append(theta - gain @ theta[6:], 1.0).reshape(3, 3) @ Tn)
     return out / out[2, 2]

@@ -162,10 +162,9 @@ def test_corner_spread_tells_spread_matches_from_clustered_ones():
 def _tilted(q: tuple[float, float], shape: tuple[int, int]) -> np.ndarray:
     """A far -> near H: a zoom and turn, with near -> far perspective terms ``q`` (near
     coordinates centred, per half the long side)."""
-    s, c = max(shape) / 2, (np.array(shape[::-1]) - 1) / 2
-    to_unit = np.array([[1 / s, 0, -c[0] / s], [0, 1 / s, -c[1] / s], [0, 0, 1]])
     zoom = np.array([[280.0, -40, 600], [40, 280, 500], [0, 0, 1]])  # far px per unit
-    G = zoom @ np.array([[1.0, 0, 0], [0, 1, 0], [q[0], q[1], 1]]) @ to_unit  # near -> far
+    tilt = np.array([[1.0, 0, 0], [0, 1, 0], [q[0], q[1], 1]])
+    G = zoom @ tilt @ R.unit_frame(shape)  # near -> far
     return np.linalg.inv(G)
 
 
@@ -217,7 +216,6 @@ def test_tilted_cameras_keep_the_true_homography():
         near, far = (R.shading_free(x / 255.0) for x in (tilted.near, tilted.far))
         warped = cv2.warpPerspective(far, H, (256, 256))
         inside = cv2.warpPerspective(np.ones_like(far), H, (256, 256)) > 0.99
-        inside &= np.abs(near) > 0  # not the table around the tilted near photo's sample
         return float(np.corrcoef(near[inside], warped[inside])[0, 1])
 
     assert agreement(tilted.H) > 0.9 > 0.5 > agreement(straight.H)
